@@ -1,0 +1,238 @@
+"""The camera bank and the multi-view renderer.
+
+Cameras are MuJoCo *free* cameras given by (azimuth, elevation, distance, lookat), as in the paper.
+:class:`MultiViewRenderer` draws every configured view of one MuJoCo model into a single offscreen
+buffer (one viewport per view, laid out in a grid) and reads it back with one ``glReadPixels``:
+on software GL (Mesa llvmpipe under EGL) the per-call overhead of reading back each view separately
+and multisample resolving dominate, so anti-aliasing is off and the readback is done once.
+``bench/render.py`` measures this against the plain path (gymnasium's ``env.render()`` per camera).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rmtl.errors import RenderError
+
+LOOKAT = (1.3, 0.75, 0.42)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """One free camera.
+
+    Attributes:
+        name: Label used in configs, plots and ``info``.
+        azimuth: Degrees around the vertical axis.
+        elevation: Degrees; negative looks down.
+        distance: Metres from ``lookat``.
+        lookat: World point the camera looks at.
+    """
+
+    name: str
+    azimuth: float
+    elevation: float
+    distance: float
+    lookat: tuple[float, float, float] = field(default=LOOKAT)
+
+
+# The paper's six views (SPEC "Camera bank"), in the paper's order.
+DEFAULT_CAMERAS: dict[str, CameraSpec] = {
+    c.name: c
+    for c in (
+        CameraSpec("wide_view", 132.0, -14.0, 1.5),
+        CameraSpec("front", 180.0, -20.0, 1.1),
+        CameraSpec("front_side", 45.0, -30.0, 1.2),
+        CameraSpec("isometric", 225.0, -35.0, 1.1),
+        CameraSpec("side", 90.0, -15.0, 1.2),
+        CameraSpec("close_up", 135.0, -25.0, 0.8),
+    )
+}
+
+
+def ensure_gl_backend() -> None:
+    """Default ``MUJOCO_GL`` to EGL (headless) unless the user chose a backend.
+
+    Must run before ``mujoco`` creates a context; osmesa is not usable as installed here.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def grid_shape(n_views: int) -> tuple[int, int]:
+    """Rows and columns of the viewport grid for ``n_views`` views (as square as possible)."""
+    cols = math.ceil(math.sqrt(n_views))
+    rows = math.ceil(n_views / cols)
+    return rows, cols
+
+
+def apply_camera(cam, spec: CameraSpec) -> None:
+    """Set a ``mujoco.MjvCamera`` to the free camera ``spec``."""
+    import mujoco
+
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.azimuth = spec.azimuth
+    cam.elevation = spec.elevation
+    cam.distance = spec.distance
+    cam.lookat[:] = spec.lookat
+
+
+def prepare_model_for_rendering(model, cameras: list[CameraSpec], width: int, height: int) -> None:
+    """Size the offscreen buffer for the view grid and turn multisampling off.
+
+    Must be called before any GL context for ``model`` is made: MuJoCo allocates the offscreen
+    framebuffer from these fields when the ``MjrContext`` is created.
+    """
+    rows, cols = grid_shape(len(cameras))
+    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), cols * width)
+    model.vis.global_.offheight = max(int(model.vis.global_.offheight), rows * height)
+    # Multisample anti-aliasing roughly doubles software-GL render time and does not help a VLM
+    # that sees 224-448 px inputs.
+    model.vis.quality.offsamples = 0
+
+
+class MultiViewRenderer:
+    """Renders all views of one MuJoCo model into a ``(V, H, W, 3)`` uint8 array.
+
+    One GL context per renderer, made current before every draw (another renderer in the same
+    process, or a closed one, may have changed the current context); the scene geometry is built
+    once per frame and only the camera changes between views.
+
+    Args:
+        model: ``mujoco.MjModel`` (call :func:`prepare_model_for_rendering` first, or let this do it
+            when no context exists yet).
+        data: ``mujoco.MjData`` to render.
+        cameras: Views to draw, in output order.
+        width: Per-view width in pixels.
+        height: Per-view height in pixels.
+        check_blank: Raise :class:`RenderError` if a frame comes back a single flat colour (the
+            symptom of a lost GL context).
+    """
+
+    def __init__(
+        self,
+        model,
+        data,
+        cameras: list[CameraSpec],
+        width: int,
+        height: int,
+        check_blank: bool = True,
+    ):
+        if not cameras:
+            raise ValueError("MultiViewRenderer needs at least one camera")
+        ensure_gl_backend()
+        import mujoco
+
+        self._mujoco = mujoco
+        self.model, self.data = model, data
+        self.cameras = list(cameras)
+        self.width, self.height = int(width), int(height)
+        self.check_blank = check_blank
+        self.rows, self.cols = grid_shape(len(cameras))
+        prepare_model_for_rendering(model, self.cameras, self.width, self.height)
+        buf_w, buf_h = self.cols * self.width, self.rows * self.height
+        try:
+            self._gl = mujoco.GLContext(buf_w, buf_h)
+            self._gl.make_current()
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        except Exception as exc:  # noqa: BLE001 - any GL failure is the same user problem
+            backend = os.environ.get("MUJOCO_GL", "<unset>")
+            raise RenderError(
+                f"could not create an offscreen GL context (MUJOCO_GL={backend}): {exc}; "
+                "export MUJOCO_GL=egl before Python starts (or import rmtl before mujoco) and make "
+                "sure EGL is installed (apt-get install libegl1 libgl1-mesa-dri)"
+            ) from exc
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._scene = mujoco.MjvScene(model, maxgeom=2000)
+        self._opt = mujoco.MjvOption()
+        self._pert = mujoco.MjvPerturb()
+        self._cams = []
+        for spec in self.cameras:
+            cam = mujoco.MjvCamera()
+            apply_camera(cam, spec)
+            self._cams.append(cam)
+        self._viewports = []
+        for i in range(len(self.cameras)):
+            r, c = divmod(i, self.cols)
+            # OpenGL's origin is bottom-left; row 0 of the grid is drawn at the top.
+            bottom = (self.rows - 1 - r) * self.height
+            self._viewports.append(
+                mujoco.MjrRect(c * self.width, bottom, self.width, self.height)
+            )
+        self._full = mujoco.MjrRect(0, 0, buf_w, buf_h)
+        self._buf = np.empty((buf_h, buf_w, 3), dtype=np.uint8)
+        self._closed = False
+
+    @property
+    def n_views(self) -> int:
+        return len(self.cameras)
+
+    def render(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Draw every view of the current ``data`` state.
+
+        Args:
+            out: Optional preallocated ``(V, H, W, 3)`` uint8 array to fill.
+
+        Returns:
+            The frames, view-major, top row first (ready for a VLM).
+        """
+        if self._closed:
+            raise RenderError("render() called after close()")
+        mj = self._mujoco
+        self._gl.make_current()
+        mj.mjr_setBuffer(mj.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        catmask = mj.mjtCatBit.mjCAT_ALL
+        mj.mjv_updateScene(
+            self.model, self.data, self._opt, self._pert, self._cams[0], catmask, self._scene
+        )
+        for i, (cam, rect) in enumerate(zip(self._cams, self._viewports)):
+            if i > 0:
+                # Geometry is shared by all views: only the camera needs recomputing.
+                mj.mjv_updateCamera(self.model, self.data, cam, self._scene)
+            mj.mjr_render(rect, self._scene, self._ctx)
+        mj.mjr_readPixels(self._buf, None, self._full, self._ctx)
+        V, H, W = self.n_views, self.height, self.width
+        if out is None:
+            out = np.empty((V, H, W, 3), dtype=np.uint8)
+        flipped = self._buf[::-1]
+        for i in range(V):
+            r, c = divmod(i, self.cols)
+            out[i] = flipped[r * H : (r + 1) * H, c * W : (c + 1) * W]
+        if self.check_blank:
+            check_not_blank(out)
+        return out
+
+    def close(self) -> None:
+        """Free the GL resources. Other renderers keep working (they re-bind their own context)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._ctx.free()
+        finally:
+            self._gl.free()
+
+    def __del__(self):  # best effort; explicit close() is preferred
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def check_not_blank(frames: np.ndarray) -> None:
+    """Raise :class:`RenderError` if any view is one flat colour.
+
+    A flat frame is what a lost or unbound GL context returns (black), and a VLM would happily
+    score it. Checked on a 1-in-8 pixel subsample to keep it off the hot path.
+    """
+    sub = frames[:, ::8, ::8].reshape(frames.shape[0], -1)
+    flat = sub.max(axis=1) == sub.min(axis=1)
+    if flat.any():
+        bad = np.flatnonzero(flat).tolist()
+        raise RenderError(
+            f"blank frame(s) in view(s) {bad}: the GL context was lost or never bound; "
+            "check MUJOCO_GL (egl is the supported headless backend)"
+        )

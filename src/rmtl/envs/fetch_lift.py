@@ -1,0 +1,342 @@
+"""The RMTL grasp-and-lift task on ``FetchPickAndPlace-v4``.
+
+:class:`FetchLiftEnv` wraps gymnasium-robotics' MuJoCo pick-and-place env (it does not copy it):
+
+* start states: object on the table, goal and gripper drawn in the workspace box; the gripper's
+  start is the curriculum interpolation between "5 cm above the cube" (d = 0) and the random draw
+  (d = 1), reached physically through the mocap weld while the cube is parked out of reach;
+* success: gripper-object distance <= 0.025 m and cube >= 0.02 m above its resting height for two
+  consecutive steps; the episode then terminates and that step's reward is +1.0 (the success
+  bonus; every other step's env reward is 0 -- the learning reward is added by
+  ``rmtl.rewards.VecRewardWrapper``);
+* 40-step episodes (truncation);
+* the active micro-task as a one-hot ``"phase"`` observation entry;
+* every step renders the configured views *inside* ``step``, before any auto-reset, into
+  ``info["rmtl/frames"]`` (``(V, H, W, 3)`` uint8), so a terminal step's frames show the terminal
+  state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rmtl.envs.cameras import DEFAULT_CAMERAS, CameraSpec, MultiViewRenderer, ensure_gl_backend
+
+# SPEC workspace box (x, y, z), metres.
+WORKSPACE_LOW = np.array([1.00, 0.35, 0.43])
+WORKSPACE_HIGH = np.array([1.60, 1.15, 0.90])
+# The arm misses gripper targets beyond x ~= 1.55 by 2.5-3.6 cm, so random gripper draws are clipped.
+REACH_X_MAX = 1.55
+# Table top of FetchPickAndPlace: centre (1.3, 0.75), half sizes (0.25, 0.35).
+TABLE_LOW = np.array([1.05, 0.40])
+TABLE_HIGH = np.array([1.55, 1.10])
+TABLE_MARGIN = 0.05
+# d = 0 start: 5 cm above the cube centre (at 4 cm the fingertips start 4 mm inside the cube).
+ABOVE_CUBE = 0.05
+# Keep-out around the cube for interpolated starts: never start lower than ABOVE_CUBE over the cube.
+CUBE_KEEPOUT_XY = 0.06
+FINGER_OPEN = 0.05  # finger joint range is [0, 0.05] each
+
+SUCCESS_DISTANCE = 0.025
+SUCCESS_LIFT = 0.02
+SUCCESS_STREAK = 2
+SUCCESS_BONUS = 1.0
+EPISODE_STEPS = 40
+N_PHASES = 3
+PHASE_NAMES = ("approach", "align", "grasp")
+
+# Where the cube waits while the gripper is being placed: far outside the arm's reach.
+_PARK = np.array([3.0, 3.0, 0.5, 1.0, 0.0, 0.0, 0.0])
+_PLACE_STEPS = 12  # env steps (x n_substeps sim steps) for the mocap to settle the arm
+
+
+def object_region() -> tuple[np.ndarray, np.ndarray]:
+    """Where the cube may start (x, y): the workspace box within the table top, less a margin."""
+    low = np.maximum(WORKSPACE_LOW[:2], TABLE_LOW + TABLE_MARGIN)
+    high = np.minimum(WORKSPACE_HIGH[:2], TABLE_HIGH - TABLE_MARGIN)
+    return low, high
+
+
+def gripper_region() -> tuple[np.ndarray, np.ndarray]:
+    """Where a random gripper start may be (x, y, z): the workspace box clipped to the arm's reach."""
+    high = WORKSPACE_HIGH.copy()
+    high[0] = min(high[0], REACH_X_MAX)
+    return WORKSPACE_LOW.copy(), high
+
+
+def interpolate_start(
+    above_cube: np.ndarray, random_draw: np.ndarray, d: float, object_pos: np.ndarray
+) -> np.ndarray:
+    """The gripper start for difficulty ``d``, kept out of the cube.
+
+    Linear interpolation between the easy start and the random draw; if the result lies over the
+    cube (within ``CUBE_KEEPOUT_XY``) it is raised to at least ``ABOVE_CUBE`` above the cube centre
+    so placing the gripper never touches the cube.
+    """
+    p = (1.0 - d) * above_cube + d * random_draw
+    if np.linalg.norm(p[:2] - object_pos[:2]) < CUBE_KEEPOUT_XY:
+        p[2] = max(p[2], object_pos[2] + ABOVE_CUBE)
+    return p
+
+
+def success_parts(
+    grip_pos: np.ndarray, object_pos: np.ndarray, rest_height: float
+) -> tuple[float, float, bool, bool]:
+    """Distance, lift height, and the reached / lifted flags of one state."""
+    dist = float(np.linalg.norm(grip_pos - object_pos))
+    lift = float(object_pos[2] - rest_height)
+    return dist, lift, dist <= SUCCESS_DISTANCE, lift >= SUCCESS_LIFT
+
+
+def _make_base_env(visual_domain: bool, width: int, height: int, render_mode: str | None):
+    """The gymnasium-robotics env, optionally compiled with the RMTL visual domain."""
+    from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
+
+    from rmtl.envs.visual import compile_visual_model
+
+    class _Base(MujocoFetchPickAndPlaceEnv):
+        def _initialize_simulation(self):
+            super()._initialize_simulation()
+            if not visual_domain:
+                return
+            # Swap in the same model compiled with appearance edits; carry the settled state over.
+            import mujoco
+
+            model = compile_visual_model(self.fullpath)
+            assert (model.nq, model.nv, model.nbody) == (
+                self.model.nq,
+                self.model.nv,
+                self.model.nbody,
+            ), "visual domain changed the model's physics layout"
+            # _env_setup edited the stock model (mocap weld reset): carry that over too.
+            model.eq_data[:] = self.model.eq_data
+            model.vis.global_.offwidth = self.width
+            model.vis.global_.offheight = self.height
+            data = mujoco.MjData(model)
+            spec = mujoco.mjtState.mjSTATE_INTEGRATION
+            state = np.empty(mujoco.mj_stateSize(self.model, spec))
+            mujoco.mj_getState(self.model, self.data, state, spec)
+            mujoco.mj_setState(model, data, state, spec)
+            mujoco.mj_forward(model, data)
+            self.model, self.data = model, data
+
+    return _Base(render_mode=render_mode, width=width, height=height)
+
+
+class FetchLiftEnv(gym.Env):
+    """Grasp-and-lift on Fetch with curriculum starts, a phase one-hot and multi-view frames.
+
+    Args:
+        cameras: Views rendered into ``info["rmtl/frames"]`` every step; empty for no rendering
+            (state-only rewards and evaluation).
+        width: Per-view render width.
+        height: Per-view render height.
+        visual_domain: Apply the RMTL appearance (SPEC "Visual domain").
+        phases: Add the ``"phase"`` one-hot observation entry (False: plain PPO baseline).
+        difficulty_range: Initial ``[d_min, d_max]`` the start difficulty is drawn from.
+        max_episode_steps: Truncation horizon.
+        render_mode: gymnasium render mode of the underlying env (``"rgb_array"`` for the plain
+            rendering path used by ``bench/render.py``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        cameras: Sequence[CameraSpec | str] = (),
+        width: int = 224,
+        height: int | None = None,
+        visual_domain: bool = True,
+        phases: bool = True,
+        difficulty_range: tuple[float, float] = (1.0, 1.0),
+        max_episode_steps: int = EPISODE_STEPS,
+        render_mode: str | None = None,
+    ):
+        ensure_gl_backend()
+        self.cameras = [DEFAULT_CAMERAS[c] if isinstance(c, str) else c for c in cameras]
+        self.width = int(width)
+        self.height = int(height or width)
+        self.phases = phases
+        self.max_episode_steps = int(max_episode_steps)
+        self.render_mode = render_mode
+        self._base = _make_base_env(visual_domain, self.width, self.height, render_mode)
+        self._u = self._base  # gymnasium-robotics env (kept as the single source of sim state)
+        self.model, self.data = self._u.model, self._u.data
+        self.action_space = self._base.action_space
+        spaces = dict(self._base.observation_space.spaces)
+        if phases:
+            spaces["phase"] = gym.spaces.Box(0.0, 1.0, (N_PHASES,), dtype=np.float64)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self._phase = 0
+        self.set_difficulty_range(*difficulty_range)
+        self.curriculum_stage = 0
+        self._renderer: MultiViewRenderer | None = None
+        if self.cameras:
+            self._renderer = MultiViewRenderer(
+                self.model, self.data, self.cameras, self.width, self.height
+            )
+        self._mj = self._u._mujoco
+        self._utils = self._u._utils
+        self._obj_joint = "object0:joint"
+        self._finger_joints = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
+        self._finger_geoms = {
+            self._mj.mj_name2id(self.model, self._mj.mjtObj.mjOBJ_GEOM, n)
+            for n in ("robot0:l_gripper_finger_link", "robot0:r_gripper_finger_link")
+        }
+        self._object_geom = self._mj.mj_name2id(self.model, self._mj.mjtObj.mjOBJ_GEOM, "object0")
+        self._mocap_body = self._mj.mj_name2id(
+            self.model, self._mj.mjtObj.mjOBJ_BODY, "robot0:gripper_link"
+        )
+        self._steps = 0
+        self._streak = 0
+        self._difficulty = 0.0
+        self._last_obs: dict[str, np.ndarray] | None = None
+
+    # -- configuration from outside (selector, curriculum) ------------------------------------
+    def set_phase(self, phase: int) -> None:
+        """Set the active micro-task shown in the ``"phase"`` observation entry."""
+        if not 0 <= int(phase) < N_PHASES:
+            raise ValueError(f"phase must be in [0, {N_PHASES}), got {phase}")
+        self._phase = int(phase)
+
+    def set_difficulty_range(self, d_min: float, d_max: float, stage: int | None = None) -> None:
+        """Set the range the next resets draw ``d`` from (the learner's current curriculum stage)."""
+        if not 0.0 <= d_min <= d_max <= 1.0:
+            raise ValueError(f"difficulty range must satisfy 0 <= d_min <= d_max <= 1: {d_min, d_max}")
+        self.difficulty_range = (float(d_min), float(d_max))
+        if stage is not None:
+            self.curriculum_stage = int(stage)
+
+    def get_curriculum(self) -> tuple[int, tuple[float, float]]:
+        return self.curriculum_stage, self.difficulty_range
+
+    @property
+    def rest_height(self) -> float:
+        return float(self._u.height_offset)
+
+    # -- gym API --------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._base.reset(seed=seed)
+        rng = self.np_random
+        options = options or {}
+        if "difficulty" in options:
+            d = float(options["difficulty"])
+        else:
+            d = float(rng.uniform(*self.difficulty_range))
+        self._difficulty = d
+        self._place_start(rng, d)
+        self._steps = 0
+        self._streak = 0
+        obs = self._obs()
+        info = {"rmtl/difficulty": d, "rmtl/curriculum_stage": self.curriculum_stage}
+        return obs, info
+
+    def _place_start(self, rng: np.random.Generator, d: float) -> None:
+        u, model, data, mj = self._u, self.model, self.data, self._mj
+        olo, ohi = object_region()
+        obj_xy = rng.uniform(olo, ohi)
+        rest = self.rest_height
+        obj_pos = np.array([obj_xy[0], obj_xy[1], rest])
+        goal = rng.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
+        glo, ghi = gripper_region()
+        grip_draw = rng.uniform(glo, ghi)
+        finger_draw = rng.uniform(0.0, FINGER_OPEN)
+        target = interpolate_start(obj_pos + [0, 0, ABOVE_CUBE], grip_draw, d, obj_pos)
+        fingers = (1.0 - d) * FINGER_OPEN + d * finger_draw
+
+        # Park the cube out of reach, drive the gripper there through the mocap weld.
+        self._utils.set_joint_qpos(model, data, self._obj_joint, _PARK)
+        self._utils.set_joint_qvel(model, data, self._obj_joint, np.zeros(6))
+        mj.mj_forward(model, data)
+        grip_site = self._utils.get_site_xpos(model, data, "robot0:grip")
+        offset = grip_site - data.xpos[self._mocap_body]
+        self._utils.reset_mocap2body_xpos(model, data)
+        data.mocap_pos[0] = target - offset
+        for f in self._finger_joints:
+            self._utils.set_joint_qpos(model, data, f, fingers)
+        data.ctrl[:] = fingers
+        for _ in range(_PLACE_STEPS):
+            mj.mj_step(model, data, nstep=u.n_substeps)
+            self._utils.set_joint_qpos(model, data, self._obj_joint, _PARK)
+            self._utils.set_joint_qvel(model, data, self._obj_joint, np.zeros(6))
+        # Put the cube down at rest and stop everything moving.
+        self._utils.set_joint_qpos(
+            model, data, self._obj_joint, np.concatenate([obj_pos, [1.0, 0.0, 0.0, 0.0]])
+        )
+        data.qvel[:] = 0.0
+        if model.na:
+            data.act[:] = 0.0
+        self._utils.reset_mocap2body_xpos(model, data)
+        mj.mj_forward(model, data)
+        u.goal = goal.copy()
+        self._start_gripper_target = target
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        obs = self._u._get_obs()
+        if self.phases:
+            onehot = np.zeros(N_PHASES)
+            onehot[self._phase] = 1.0
+            obs["phase"] = onehot
+        self._last_obs = obs
+        return obs
+
+    def _grasped(self) -> bool:
+        """Both fingers in contact with the cube."""
+        touching = set()
+        data = self.data
+        for i in range(data.ncon):
+            c = data.contact[i]
+            pair = {int(c.geom1), int(c.geom2)}
+            if self._object_geom in pair:
+                touching |= pair & self._finger_geoms
+        return touching == self._finger_geoms
+
+    def step(self, action):
+        obs, _, _, _, base_info = self._base.step(action)
+        self._steps += 1
+        grip, obj = obs["observation"][0:3], obs["observation"][3:6]
+        dist, lift, reached, lifted = success_parts(grip, obj, self.rest_height)
+        self._streak = self._streak + 1 if (reached and lifted) else 0
+        success = self._streak >= SUCCESS_STREAK
+        reward = SUCCESS_BONUS if success else 0.0
+        terminated = success
+        truncated = self._steps >= self.max_episode_steps
+        obs = self._obs()
+        info = {
+            "is_success": success,
+            "rmtl/success": success,
+            "rmtl/reached": reached,
+            "rmtl/grasped": self._grasped(),
+            "rmtl/lifted": lifted,
+            "rmtl/distance": dist,
+            "rmtl/lift_height": lift,
+            "rmtl/difficulty": self._difficulty,
+            "rmtl/curriculum_stage": self.curriculum_stage,
+            "rmtl/phase": self._phase,
+        }
+        if self._renderer is not None:
+            # Inside step, before any auto-reset: these frames show this step's resulting state.
+            info["rmtl/frames"] = self._renderer.render()
+        return obs, reward, terminated, truncated, info
+
+    def render_views(self) -> np.ndarray:
+        """Frames of the current state from every configured camera (fast path)."""
+        if self._renderer is None:
+            raise RuntimeError("no cameras configured")
+        return self._renderer.render()
+
+    def render(self):
+        """The plain gymnasium path (one default camera); used only for comparisons."""
+        return self._base.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._base.close()
+        super().close()

@@ -1,0 +1,21 @@
+"""User-facing errors.
+
+An :class:`RmtlError` is a problem the user can fix (a bad config value, missing weights, no GL
+backend). The CLI prints its message as one line and exits with code 2, never a traceback.
+"""
+
+
+class RmtlError(Exception):
+    """A one-line, user-fixable error. The message says what is wrong and how to fix it."""
+
+
+class ConfigError(RmtlError):
+    """A config key or value is invalid; the message names the key."""
+
+
+class RenderError(RmtlError):
+    """Rendering failed or produced blank frames (usually a GL backend problem)."""
+
+
+class WeightsError(RmtlError):
+    """VLM weights could not be loaded (offline, wrong name, missing local file)."""
