@@ -10,6 +10,7 @@ and multisample resolving dominate, so anti-aliasing is off and the readback is 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from dataclasses import dataclass, field
@@ -99,7 +100,7 @@ class MultiViewRenderer:
 
     One GL context per renderer, made current before every draw (another renderer in the same
     process, or a closed one, may have changed the current context); the scene geometry is built
-    once per frame and only the camera changes between views.
+    once per frame and only the camera (and the camera-attached headlight) changes between views.
 
     Args:
         model: ``mujoco.MjModel`` (call :func:`prepare_model_for_rendering` first, or let this do it
@@ -134,9 +135,14 @@ class MultiViewRenderer:
         self.rows, self.cols = grid_shape(len(cameras))
         prepare_model_for_rendering(model, self.cameras, self.width, self.height)
         buf_w, buf_h = self.cols * self.width, self.rows * self.height
+        self._egl = None
+        if os.environ.get("MUJOCO_GL", "").lower() == "egl":
+            from mujoco.egl import egl_ext
+
+            self._egl = egl_ext
         try:
             self._gl = mujoco.GLContext(buf_w, buf_h)
-            self._gl.make_current()
+            self._make_current()
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         except Exception as exc:  # noqa: BLE001 - any GL failure is the same user problem
             backend = os.environ.get("MUJOCO_GL", "<unset>")
@@ -159,9 +165,7 @@ class MultiViewRenderer:
             r, c = divmod(i, self.cols)
             # OpenGL's origin is bottom-left; row 0 of the grid is drawn at the top.
             bottom = (self.rows - 1 - r) * self.height
-            self._viewports.append(
-                mujoco.MjrRect(c * self.width, bottom, self.width, self.height)
-            )
+            self._viewports.append(mujoco.MjrRect(c * self.width, bottom, self.width, self.height))
         self._full = mujoco.MjrRect(0, 0, buf_w, buf_h)
         self._buf = np.empty((buf_h, buf_w, 3), dtype=np.uint8)
         self._closed = False
@@ -182,7 +186,7 @@ class MultiViewRenderer:
         if self._closed:
             raise RenderError("render() called after close()")
         mj = self._mujoco
-        self._gl.make_current()
+        self._make_current()
         mj.mjr_setBuffer(mj.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         catmask = mj.mjtCatBit.mjCAT_ALL
         mj.mjv_updateScene(
@@ -190,9 +194,14 @@ class MultiViewRenderer:
         )
         for i, (cam, rect) in enumerate(zip(self._cams, self._viewports)):
             if i > 0:
-                # Geometry is shared by all views: only the camera needs recomputing.
+                # Geometry is shared by all views: only the camera needs recomputing -- and the
+                # lights, because the headlight moves with the camera.
                 mj.mjv_updateCamera(self.model, self.data, cam, self._scene)
+                mj.mjv_makeLights(self.model, self.data, self._scene)
             mj.mjr_render(rect, self._scene, self._ctx)
+        # A readback that silently fails leaves the buffer as it was: the previous step's frames.
+        # Zeroing it first turns that into a black frame, which check_not_blank catches.
+        self._buf.fill(0)
         mj.mjr_readPixels(self._buf, None, self._full, self._ctx)
         V, H, W = self.n_views, self.height, self.width
         if out is None:
@@ -205,21 +214,31 @@ class MultiViewRenderer:
             check_not_blank(out)
         return out
 
+    def _make_current(self) -> None:
+        if self._egl is not None:
+            # Freeing any EGL context (ours, another env's, gymnasium's viewer) calls
+            # eglReleaseThread, which resets this thread's bound API to OpenGL ES; eglMakeCurrent
+            # then binds our desktop-GL context to the wrong API and every draw and readback is a
+            # silent no-op (stale frames, not blank ones). Re-bind the API before each frame.
+            self._egl.eglBindAPI(self._egl.EGL_OPENGL_API)
+        self._gl.make_current()
+
     def close(self) -> None:
         """Free the GL resources. Other renderers keep working (they re-bind their own context)."""
         if self._closed:
             return
         self._closed = True
         try:
+            # mjr_freeContext deletes GL objects *in the current context*: make it ours, or the
+            # framebuffer of whichever renderer is current (same object ids) is deleted instead.
+            self._make_current()
             self._ctx.free()
         finally:
             self._gl.free()
 
     def __del__(self):  # best effort; explicit close() is preferred
-        try:
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:  # noqa: BLE001
-            pass
 
 
 def check_not_blank(frames: np.ndarray) -> None:

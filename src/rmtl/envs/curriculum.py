@@ -154,9 +154,17 @@ class Curriculum:
             )
         self.enabled = bool(state["enabled"])
         self.stage_index = int(state["stage_index"])
-        self._outcomes = deque(
-            (bool(o) for o in state["outcomes"]), maxlen=self._outcomes.maxlen
-        )
+        self._outcomes = deque((bool(o) for o in state["outcomes"]), maxlen=self._outcomes.maxlen)
         self.episodes_at_stage = int(state["episodes_at_stage"])
         self.episodes_total = int(state["episodes_total"])
         self.history = [tuple(h) for h in state["history"]]
+
+
+def sync_envs(venv, curriculum: Curriculum) -> None:
+    """Tell every env (in this process or a subprocess) the learner's current stage.
+
+    Called whenever the stage changes and after a resume; resets after this draw from the new
+    range. ``venv`` is any SB3 VecEnv (wrappers forward ``env_method``).
+    """
+    d_min, d_max = curriculum.d_range
+    venv.env_method("set_difficulty_range", d_min, d_max, curriculum.stage_index)

@@ -37,8 +37,10 @@ TABLE_HIGH = np.array([1.55, 1.10])
 TABLE_MARGIN = 0.05
 # d = 0 start: 5 cm above the cube centre (at 4 cm the fingertips start 4 mm inside the cube).
 ABOVE_CUBE = 0.05
-# Keep-out around the cube for interpolated starts: never start lower than ABOVE_CUBE over the cube.
-CUBE_KEEPOUT_XY = 0.06
+# Keep-out around the cube for interpolated starts: within this horizontal radius the gripper never
+# starts lower than ABOVE_CUBE over the cube centre. Open fingers reach ~7 cm to each side of the grip
+# site and the cube's half-diagonal is 3.5 cm; at 6 cm a start 3 cm above the table clipped the cube.
+CUBE_KEEPOUT_XY = 0.12
 FINGER_OPEN = 0.05  # finger joint range is [0, 0.05] each
 
 SUCCESS_DISTANCE = 0.025
@@ -92,9 +94,20 @@ def success_parts(
     return dist, lift, dist <= SUCCESS_DISTANCE, lift >= SUCCESS_LIFT
 
 
+def _import_pick_and_place():
+    # gymnasium_robotics prints a Farama notice about Adroit reward versions to stderr on import;
+    # it does not concern Fetch, and it would be the first line of every run's output.
+    import contextlib
+    import io
+
+    with contextlib.redirect_stderr(io.StringIO()):
+        from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
+    return MujocoFetchPickAndPlaceEnv
+
+
 def _make_base_env(visual_domain: bool, width: int, height: int, render_mode: str | None):
     """The gymnasium-robotics env, optionally compiled with the RMTL visual domain."""
-    from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
+    MujocoFetchPickAndPlaceEnv = _import_pick_and_place()
 
     from rmtl.envs.visual import compile_visual_model
 
@@ -141,6 +154,8 @@ class FetchLiftEnv(gym.Env):
         max_episode_steps: Truncation horizon.
         render_mode: gymnasium render mode of the underlying env (``"rgb_array"`` for the plain
             rendering path used by ``bench/render.py``).
+        fast_render: Render ``cameras`` every step with :class:`MultiViewRenderer` (False: only
+            :meth:`render_views_plain`, for comparisons).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -155,6 +170,7 @@ class FetchLiftEnv(gym.Env):
         difficulty_range: tuple[float, float] = (1.0, 1.0),
         max_episode_steps: int = EPISODE_STEPS,
         render_mode: str | None = None,
+        fast_render: bool = True,
     ):
         ensure_gl_backend()
         self.cameras = [DEFAULT_CAMERAS[c] if isinstance(c, str) else c for c in cameras]
@@ -175,7 +191,7 @@ class FetchLiftEnv(gym.Env):
         self.set_difficulty_range(*difficulty_range)
         self.curriculum_stage = 0
         self._renderer: MultiViewRenderer | None = None
-        if self.cameras:
+        if self.cameras and fast_render:
             self._renderer = MultiViewRenderer(
                 self.model, self.data, self.cameras, self.width, self.height
             )
@@ -206,7 +222,9 @@ class FetchLiftEnv(gym.Env):
     def set_difficulty_range(self, d_min: float, d_max: float, stage: int | None = None) -> None:
         """Set the range the next resets draw ``d`` from (the learner's current curriculum stage)."""
         if not 0.0 <= d_min <= d_max <= 1.0:
-            raise ValueError(f"difficulty range must satisfy 0 <= d_min <= d_max <= 1: {d_min, d_max}")
+            raise ValueError(
+                f"difficulty range must satisfy 0 <= d_min <= d_max <= 1: {d_min, d_max}"
+            )
         self.difficulty_range = (float(d_min), float(d_max))
         if stage is not None:
             self.curriculum_stage = int(stage)
@@ -330,13 +348,37 @@ class FetchLiftEnv(gym.Env):
             raise RuntimeError("no cameras configured")
         return self._renderer.render()
 
+    def render_views_plain(self) -> np.ndarray:
+        """The plain path: gymnasium's ``env.render()`` once per camera (needs
+        ``render_mode="rgb_array"``). Slow; kept as the reference for tests and ``bench/render.py``."""
+        from rmtl.envs.cameras import apply_camera
+
+        if self.render_mode != "rgb_array":
+            raise RuntimeError("render_views_plain needs render_mode='rgb_array'")
+        viewer = self._base.mujoco_renderer._get_viewer("rgb_array")
+        out = []
+        for spec in self.cameras:
+            apply_camera(viewer.cam, spec)
+            out.append(self._base.render())
+        return np.stack(out)
+
     def render(self):
-        """The plain gymnasium path (one default camera); used only for comparisons."""
+        """gymnasium's render of the underlying env (default camera)."""
         return self._base.render()
 
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        # gymnasium's offscreen viewer frees its GL context on close but leaves its MjrContext to
+        # the garbage collector, whose mjr_freeContext then runs in whatever context is current
+        # -- another env's -- and deletes that env's framebuffer (its frames silently stop
+        # updating). Free it properly, with its own context current.
+        renderer = getattr(self._base, "mujoco_renderer", None)
+        for viewer in list(getattr(renderer, "_viewers", {}).values()):
+            con = getattr(viewer, "con", None)
+            if con is not None:
+                viewer.make_context_current()
+                con.free()
         self._base.close()
         super().close()

@@ -1,0 +1,168 @@
+"""The ``rmtl`` command line.
+
+Subcommands: ``render`` (look at the cameras and the visual domain), ``score`` (the VLM reward
+along a scripted pick), ``train`` (Stage 1), ``eval`` (paired-seed evaluation), ``config`` (print
+a resolved preset). A bad argument or config value is one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from rmtl.errors import RmtlError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage dump
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "config",
+        nargs="?",
+        default="smoke",
+        help="preset name under configs/ (smoke, oracle, paper/stage1_rmtl, ...) or a YAML path",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set ppo.learning_rate=1e-4 (repeatable)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="rmtl",
+        description="RMTL: RL for manipulation with per-micro-task, multi-view VLM rewards.",
+    )
+    from rmtl import __version__
+
+    parser.add_argument("--version", action="version", version=f"rmtl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser(
+        "render",
+        help="write the camera views of one reset (PNG) or an episode (GIF/MP4)",
+        description="Render every configured view of one reset side by side, labelled; with "
+        "--episode, a short animation of a scripted or random episode.",
+    )
+    p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d in [0, 1]")
+    p.add_argument("--seed", type=int, default=0, help="reset seed")
+    p.add_argument(
+        "--out", default="views.png", help="output file (.png; .gif/.mp4 with --episode)"
+    )
+    p.add_argument(
+        "--episode",
+        choices=["scripted", "random"],
+        default=None,
+        help="render a whole episode driven by the scripted picker or random actions",
+    )
+    p.add_argument("--resolution", type=int, default=224, help="per-view size in pixels")
+    p.add_argument("--views", default=None, help="comma-separated camera names (default: all six)")
+    p.add_argument("--no-visual-domain", action="store_true", help="stock Fetch appearance")
+
+    p = sub.add_parser(
+        "score",
+        help="plot the VLM reward along a scripted pick",
+        description="Run one scripted pick (approach, align, grasp, lift) and plot per-view VLM "
+        "scores, their mean and the shaped reward, with the active micro-task as background bands "
+        "and -||g - o|| for reference.",
+    )
+    _add_config_args(p)
+    p.add_argument("--episode", choices=["scripted"], default="scripted", help="trajectory source")
+    p.add_argument("--seed", type=int, default=0, help="reset seed")
+    p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
+    p.add_argument("--out", default="reward.png", help="output plot (PNG); a .json sits beside it")
+
+    p = sub.add_parser(
+        "train",
+        help="train a Stage-1 PPO worker (rule selector) from a preset",
+        description="Stage 1: PPO worker with the distance-rule selector, VLM (or baseline) "
+        "reward, reverse curriculum, periodic evaluation and checkpoints.",
+    )
+    _add_config_args(p)
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        default=None,
+        help="continue a run from its latest checkpoint",
+    )
+
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a checkpoint on paired seeds",
+        description="Paired-seed evaluation: episode i gets the same initial state for every "
+        "policy evaluated. Prints success with a 95%% interval and the behaviour breakdown.",
+    )
+    p.add_argument("target", help="run directory or checkpoint folder")
+    p.add_argument("--episodes", type=int, default=1000, help="number of episodes")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed+i)")
+    p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
+    p.add_argument("--selector", choices=["rule"], default="rule", help="micro-task selector")
+    p.add_argument("--n-envs", type=int, default=8, help="parallel evaluation envs")
+    p.add_argument(
+        "--deterministic",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="use the policy mean",
+    )
+    p.add_argument("--json", dest="json_out", default=None, help="write results to this JSON file")
+    p.add_argument(
+        "--video", type=int, default=0, metavar="N", help="also write a GIF of the first N episodes"
+    )
+
+    p = sub.add_parser(
+        "config",
+        help="print a resolved config",
+        description="Print a preset after --set overrides, as YAML.",
+    )
+    _add_config_args(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        if args.command == "render":
+            from rmtl.eval.render import render_command
+
+            return render_command(args)
+        if args.command == "score":
+            from rmtl.eval.score import score_command
+
+            return score_command(args)
+        if args.command == "train":
+            from rmtl.train.stage1 import train_command
+
+            return train_command(args)
+        if args.command == "eval":
+            from rmtl.eval.evaluate import eval_command
+
+            return eval_command(args)
+        if args.command == "config":
+            from rmtl.config.load import dump_config, load_config
+
+            print(dump_config(load_config(args.config, args.overrides)), end="")
+            return 0
+    except RmtlError as exc:
+        print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"rmtl {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

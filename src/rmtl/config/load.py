@@ -1,0 +1,150 @@
+"""Loading configs: YAML presets with ``extends``, ``--set key=value`` overrides, one-line errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from rmtl.config.schema import Config
+from rmtl.errors import ConfigError
+
+CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def resolve_preset(name_or_path: str | Path) -> Path:
+    """A config path, or a preset name under ``configs/`` (``smoke``, ``paper/stage1_rmtl``)."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        return p
+    for cand in (CONFIG_DIR / p, CONFIG_DIR / f"{p}.yaml"):
+        if cand.is_file():
+            return cand
+    if p.exists():
+        return p
+    presets = sorted(
+        str(q.relative_to(CONFIG_DIR).with_suffix("")) for q in CONFIG_DIR.rglob("*.yaml")
+    )
+    raise ConfigError(f"config '{name_or_path}' not found; presets: {', '.join(presets)}")
+
+
+def read_yaml_with_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """Read a YAML config, merging it over the file named by its ``extends`` key (if any)."""
+    path = path.resolve()
+    if path in _seen:
+        raise ConfigError(f"{path}: 'extends' loops back to itself")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping")
+    parent = data.pop("extends", None)
+    if parent:
+        base = read_yaml_with_extends((path.parent / parent), (*_seen, path))
+        data = _deep_merge(base, data)
+    return data
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``ppo.learning_rate=1e-4`` -> (["ppo", "learning_rate"], 1e-4). Values are YAML."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. ppo.learning_rate=1e-4")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"--set {text!r}: empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    return key.split("."), value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    data = dict(data)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = data
+        for part in path[:-1]:
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = {}
+            elif not isinstance(nxt, dict):
+                raise ConfigError(f"--set {text!r}: '{part}' is not a section")
+            node[part] = dict(nxt)
+            node = node[part]
+        node[path[-1]] = value
+    return data
+
+
+def _allowed_keys(loc: tuple) -> list[str]:
+    model: type[BaseModel] = Config
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part))
+        ann = getattr(field, "annotation", None) if field else None
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            model = ann
+        else:
+            return []
+    return sorted(model.model_fields)
+
+
+def format_validation_error(exc: ValidationError) -> str:
+    """The first problem, as one line naming the dotted key."""
+    err = exc.errors()[0]
+    loc = tuple(err.get("loc", ()))
+    key = ".".join(str(p) for p in loc) or "<config>"
+    if err["type"] == "extra_forbidden":
+        allowed = _allowed_keys(loc)
+        hint = f"; allowed: {', '.join(allowed)}" if allowed else ""
+        return f"unknown config key '{key}'{hint}"
+    msg = err["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+        if not loc:
+            return msg
+    return f"config key '{key}': {msg} (got {err.get('input')!r})"
+
+
+def config_from_dict(data: dict) -> Config:
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc)) from None
+
+
+def load_config(name_or_path: str | Path, overrides: list[str] | None = None) -> Config:
+    """Load a preset or YAML file, apply ``--set`` overrides, validate.
+
+    Raises:
+        ConfigError: one line naming the bad key and what is allowed.
+    """
+    path = resolve_preset(name_or_path)
+    data = read_yaml_with_extends(path)
+    data.setdefault("preset", str(path.stem) if path.parent == CONFIG_DIR else _preset_name(path))
+    data = apply_overrides(data, overrides or [])
+    return config_from_dict(data)
+
+
+def _preset_name(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(CONFIG_DIR).with_suffix(""))
+    except ValueError:
+        return path.stem
+
+
+def dump_config(cfg: Config) -> str:
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)

@@ -1,0 +1,358 @@
+"""The one typed config of an rmtl run.
+
+Every field has a docstring (shown by ``rmtl config --help`` and in ``docs/config.md``). Unknown
+keys and bad values are rejected at load with a one-line message that names the key
+(:func:`rmtl.config.load.load_config`).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from rmtl.envs.cameras import DEFAULT_CAMERAS, LOOKAT
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+class CameraConfig(_Section):
+    """A free camera added to (or overriding one of) the built-in bank."""
+
+    azimuth: float
+    """Degrees around the vertical axis."""
+    elevation: float
+    """Degrees; negative looks down."""
+    distance: float = Field(gt=0)
+    """Metres from ``lookat``."""
+    lookat: tuple[float, float, float] = LOOKAT
+    """World point the camera looks at."""
+
+
+class EnvConfig(_Section):
+    """The Fetch grasp-and-lift task."""
+
+    n_envs: int = Field(16, ge=1, le=256)
+    """Parallel environments per learner (paper: 16)."""
+    vec_env: Literal["auto", "subproc", "dummy"] = "auto"
+    """``auto``: SubprocVecEnv for more than one env, DummyVecEnv for one."""
+    max_episode_steps: int = Field(40, ge=1)
+    """Episode length (truncation)."""
+    visual_domain: bool = True
+    """Red cube, wooden table, grey background, contrast lighting (same for every method)."""
+    phases: bool = True
+    """Add the active micro-task one-hot to the observation (False: plain PPO baseline)."""
+
+
+class RenderConfig(_Section):
+    """Which views are rendered every step, and how large."""
+
+    views: list[str] = Field(
+        default_factory=lambda: [
+            "wide_view",
+            "front",
+            "front_side",
+            "isometric",
+            "side",
+            "close_up",
+        ]
+    )
+    """Camera names, from the built-in bank or ``render.extra_cameras``; the reward averages them."""
+    resolution: int | Literal["model"] = "model"
+    """Square render size in px; ``model`` renders at the VLM's input size (fast default; the
+    paper rendered 720 and resized)."""
+    extra_cameras: dict[str, CameraConfig] = Field(default_factory=dict)
+    """Additional free cameras by name (or overrides of built-in ones)."""
+
+    @field_validator("views")
+    @classmethod
+    def _views_nonempty(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("views must not repeat")
+        return v
+
+
+class VLMConfig(_Section):
+    """The frozen open_clip backbone."""
+
+    model: str = "PE-Core-bigG-14-448"
+    """open_clip architecture name, or ``hf-hub:org/repo``."""
+    pretrained: str | None = "meta"
+    """Weights: a pretrained tag (``meta`` for PE-Core), a local file or directory path, or null for
+    random weights (smoke tests only: the reward is then meaningless)."""
+    device: str = "auto"
+    """``auto`` (CUDA if available, else CPU), ``cpu``, ``cuda``, ``cuda:1``, ..."""
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"
+    """``auto``: bf16 autocast on CUDA (fp16 where bf16 is unsupported), fp32 on CPU."""
+    batch_size: int = Field(64, ge=1)
+    """Images per VLM forward pass (paper: 64)."""
+    image_size: int | None = Field(None, ge=16)
+    """Override the model's input size (smoke runs shrink it; positional embeddings are resized)."""
+
+
+class ScorerConfig(_Section):
+    """VLM-RM projection scorer, per micro-task."""
+
+    mode: Literal["micro_task", "single_prompt"] = "micro_task"
+    """``micro_task``: score the active micro-task's prompt; ``single_prompt``: the global prompt."""
+    alpha: float = Field(0.9, ge=0.0, le=1.0)
+    """Projection mix: 0 = cosine form, 1 = pure projection on the target-baseline axis."""
+    baseline_prompt: str = "a robot gripper and a red cube on a table"
+    """The no-progress prompt b."""
+    prompts: list[str] = Field(
+        default_factory=lambda: [
+            "a two-finger robot gripper with open jaws centered above a red cube",
+            "a robot gripper pinching a red cube between two fingers",
+            "a robot gripper lifting a red cube between its fingers",
+        ]
+    )
+    """One target prompt per micro-task, in phase order (approach, align, grasp)."""
+    single_prompt: str = "a robot gripper lifting a red cube"
+    """The global prompt p_G of the single-prompt baseline."""
+    negative_prompt: str | None = None
+    """Optional distractor prompt; its cosine similarity is subtracted with ``negative_weight``."""
+    negative_weight: float = Field(0.0, ge=0.0)
+    """Weight of the negative-prompt term (off by default, as in the paper)."""
+
+
+class ShapingConfig(_Section):
+    """Reward shaping of the raw aggregated VLM score (SPEC "Reward shaping")."""
+
+    mode: Literal["adaptive", "none"] = "adaptive"
+    """``adaptive``: the paper's running-bounds + trend + momentum shaping; ``none``: running
+    per-episode min-max to [-1, 0] (ablation)."""
+    init_lo: float = 0.45
+    """Initial lower bound of the running range."""
+    init_hi: float = 0.70
+    """Initial upper bound of the running range."""
+    rate: float = Field(0.01, gt=0.0, le=1.0)
+    """Adaptation rate of the bounds."""
+    window: int = Field(3, ge=1)
+    """Window (steps) of raw rewards for the bounds and of normalised rewards for the trend."""
+    trend_weight: float = 0.3
+    """Weight of the trend term."""
+    momentum_weight: float = 0.3
+    """Weight of the momentum term."""
+    momentum_decay: float = Field(0.7, ge=0.0, lt=1.0)
+    """momentum <- decay * momentum + (1 - decay) * trend."""
+    drop_penalty: float = Field(2.0, ge=1.0)
+    """Multiplier on a negative trend."""
+    min_range: float = Field(1e-3, gt=0.0)
+    """Smallest allowed hi - lo."""
+
+    @model_validator(mode="after")
+    def _bounds(self):
+        if self.init_hi - self.init_lo < self.min_range:
+            raise ValueError("shaping.init_hi must exceed shaping.init_lo by at least min_range")
+        return self
+
+
+class RewardConfig(_Section):
+    """What the learning reward is."""
+
+    mode: Literal["vlm", "dense", "sparse", "oracle"] = "vlm"
+    """``vlm``: the VLM reward (micro-task or single-prompt, see ``scorer.mode``); ``dense``:
+    -||gripper - object||; ``sparse``: the success bonus only; ``oracle``: a *privileged* banded
+    per-micro-task geometric reward (upper bound, not a VLM method)."""
+    success_bonus: float = 1.0
+    """Added to the reward of the success step (after shaping)."""
+
+
+class CurriculumStageConfig(_Section):
+    """One reverse-curriculum level."""
+
+    difficulty: float = Field(ge=0.0, le=1.0)
+    """Nominal d of the stage."""
+    d_range: tuple[float, float]
+    """[d_min, d_max] drawn uniformly at each reset."""
+    threshold: float | None = Field(None, ge=0.0, le=1.0)
+    """Rolling success rate to advance; null for the last, ungated stage."""
+    min_episodes: int = Field(0, ge=0)
+    """Episodes at this stage before it may advance."""
+
+
+def _paper_stages() -> list[CurriculumStageConfig]:
+    from rmtl.envs.curriculum import PAPER_STAGES
+
+    return [
+        CurriculumStageConfig(
+            difficulty=s.difficulty,
+            d_range=(s.d_min, s.d_max),
+            threshold=s.threshold,
+            min_episodes=s.min_episodes,
+        )
+        for s in PAPER_STAGES
+    ]
+
+
+class CurriculumConfig(_Section):
+    """Scalar reverse curriculum on the gripper's start."""
+
+    enabled: bool = True
+    """False: start and stay at the last stage (the no-curriculum ablation)."""
+    window: int = Field(100, ge=1)
+    """Rolling window (episodes) of the success rate."""
+    stages: list[CurriculumStageConfig] = Field(default_factory=_paper_stages)
+    """Levels, easiest first."""
+
+
+class SelectorConfig(_Section):
+    """Which micro-task is active."""
+
+    kind: Literal["rule"] = "rule"
+    """``rule``: gripper-object distance bins (Stage 1)."""
+    bins: tuple[float, float] = (0.04, 0.15)
+    """Distance edges: (0, a] -> grasp, (a, b] -> align, (b, inf) -> approach."""
+
+
+class PPOConfig(_Section):
+    """stable-baselines3 PPO (SPEC "Stage 1")."""
+
+    learning_rate: float = Field(3e-4, gt=0)
+    """Adam step size."""
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    """``linear`` anneals the learning rate to 0 over the run."""
+    n_steps: int = Field(40, ge=1)
+    """Rollout length per env."""
+    batch_size: int = Field(64, ge=1)
+    """Minibatch size."""
+    n_epochs: int = Field(10, ge=1)
+    """Epochs per update."""
+    gamma: float = Field(0.95, gt=0, le=1)
+    """Discount."""
+    gae_lambda: float = Field(0.95, ge=0, le=1)
+    """GAE lambda."""
+    clip_range: float = Field(0.2, gt=0)
+    """PPO clip."""
+    ent_coef: float = Field(0.01, ge=0)
+    """Entropy bonus."""
+    vf_coef: float = Field(0.5, ge=0)
+    """Value loss weight."""
+    max_grad_norm: float = Field(0.5, gt=0)
+    """Gradient clipping."""
+    target_kl: float | None = Field(None, gt=0)
+    """Stop an update's epochs early past this approx-KL (off in the paper)."""
+    net_arch: list[int] = Field(default_factory=lambda: [256, 256])
+    """Hidden sizes of both the policy and the value MLP."""
+    normalize_obs: bool = True
+    """Running mean/std normalisation of the state (not the reward); saved in every checkpoint."""
+    device: str = "cpu"
+    """Torch device of the policy (the MLP is small: CPU is usually fastest)."""
+
+
+class EvalConfig(_Section):
+    """Periodic evaluation during training."""
+
+    every_steps: int = Field(20_000, ge=0)
+    """Env steps between evaluations (0: never)."""
+    episodes: int = Field(100, ge=1)
+    """Episodes per evaluation, on fixed seeds."""
+    difficulty: float = Field(1.0, ge=0.0, le=1.0)
+    """Start difficulty of evaluation episodes (1: full random init)."""
+    seed: int = 10_000
+    """First seed of the fixed evaluation seed set."""
+    n_envs: int = Field(8, ge=1)
+    """Parallel envs for evaluation (no rendering, no VLM: success is geometric)."""
+
+
+class RunConfig(_Section):
+    """Budget, seeds, outputs."""
+
+    total_steps: int = Field(600_000, ge=1)
+    """Env steps to train for (summed over envs)."""
+    seed: int = 0
+    """Seed of envs, policy init and sampling."""
+    out_dir: str = "runs"
+    """Parent folder of run directories."""
+    name: str | None = None
+    """Run directory name (default: preset name + timestamp)."""
+    checkpoint_every: int = Field(50_000, ge=0)
+    """Env steps between checkpoints (0: only at the end and on interrupt)."""
+    keep_checkpoints: int = Field(3, ge=1)
+    """Periodic checkpoints kept on disk (the newest)."""
+    log_every: int = Field(0, ge=0)
+    """Env steps between metric rows (0: once per PPO rollout)."""
+    progress: bool = True
+    """Show a live progress bar."""
+    tensorboard: bool = True
+    """Write TensorBoard event files."""
+    threads: int | None = Field(None, ge=1)
+    """torch intra-op threads in the learner (default: torch's choice)."""
+
+
+class Config(_Section):
+    """A whole rmtl run."""
+
+    preset: str = "custom"
+    """Name of the preset the config came from (for run names and plots)."""
+    privileged: bool = False
+    """True for rewards that read simulator state (oracle, dense): labelled everywhere."""
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    render: RenderConfig = Field(default_factory=RenderConfig)
+    vlm: VLMConfig = Field(default_factory=VLMConfig)
+    scorer: ScorerConfig = Field(default_factory=ScorerConfig)
+    shaping: ShapingConfig = Field(default_factory=ShapingConfig)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
+    selector: SelectorConfig = Field(default_factory=SelectorConfig)
+    ppo: PPOConfig = Field(default_factory=PPOConfig)
+    eval: EvalConfig = Field(default_factory=EvalConfig)
+    run: RunConfig = Field(default_factory=RunConfig)
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        known = set(DEFAULT_CAMERAS) | set(self.render.extra_cameras)
+        unknown = [v for v in self.render.views if v not in known]
+        if unknown:
+            raise ValueError(
+                f"render.views: unknown camera(s) {unknown}; there are {len(known)} cameras: "
+                f"{sorted(known)} (add more under render.extra_cameras)"
+            )
+        if self.reward.mode == "vlm" and not self.render.views:
+            raise ValueError("render.views: the vlm reward needs at least one view")
+        if self.scorer.mode == "micro_task" and len(self.scorer.prompts) != 3:
+            raise ValueError(
+                "scorer.prompts: the Fetch lift task has 3 micro-tasks; give 3 prompts"
+            )
+        if self.reward.mode == "oracle" and not self.env.phases:
+            raise ValueError("reward.mode: oracle needs env.phases=true (it is per micro-task)")
+        if self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
+            raise ValueError(
+                "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "
+                f"{self.ppo.n_steps * self.env.n_envs})"
+            )
+        lo, hi = self.selector.bins
+        if not 0 < lo < hi:
+            raise ValueError("selector.bins: need 0 < grasp edge < align edge")
+        for i, s in enumerate(self.curriculum.stages):
+            a, b = s.d_range
+            if not 0 <= a <= b <= 1:
+                raise ValueError(f"curriculum.stages[{i}].d_range: need 0 <= d_min <= d_max <= 1")
+        return self
+
+    @property
+    def needs_vlm(self) -> bool:
+        return self.reward.mode == "vlm"
+
+    @property
+    def needs_frames(self) -> bool:
+        return self.needs_vlm
+
+    def camera_specs(self):
+        """The configured views as :class:`rmtl.envs.cameras.CameraSpec`, in order."""
+        from rmtl.envs.cameras import CameraSpec
+
+        bank = dict(DEFAULT_CAMERAS)
+        for name, c in self.render.extra_cameras.items():
+            bank[name] = CameraSpec(name, c.azimuth, c.elevation, c.distance, tuple(c.lookat))
+        return [bank[v] for v in self.render.views]
+
+    def curriculum_stages(self):
+        from rmtl.envs.curriculum import CurriculumStage
+
+        return [
+            CurriculumStage(s.difficulty, s.d_range[0], s.d_range[1], s.threshold, s.min_episodes)
+            for s in self.curriculum.stages
+        ]

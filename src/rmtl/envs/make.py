@@ -1,0 +1,62 @@
+"""Factories for single and vectorised Fetch lift envs."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+from rmtl.envs.cameras import CameraSpec
+
+
+def make_env(
+    cameras: Sequence[CameraSpec | str] = (),
+    resolution: int = 224,
+    visual_domain: bool = True,
+    phases: bool = True,
+    difficulty_range: tuple[float, float] = (1.0, 1.0),
+    max_episode_steps: int = 40,
+    seed: int | None = None,
+):
+    """One :class:`~rmtl.envs.fetch_lift.FetchLiftEnv`, reset once with ``seed`` if given."""
+    from rmtl.envs.fetch_lift import FetchLiftEnv
+
+    env = FetchLiftEnv(
+        cameras=cameras,
+        width=resolution,
+        visual_domain=visual_domain,
+        phases=phases,
+        difficulty_range=difficulty_range,
+        max_episode_steps=max_episode_steps,
+    )
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def _env_fn(kwargs: dict):
+    # Seeds are applied by VecEnv.seed() at the first reset.
+    return make_env(**kwargs)
+
+
+def make_vec_env(
+    n_envs: int,
+    seed: int,
+    kind: str = "auto",
+    **env_kwargs,
+):
+    """``n_envs`` envs seeded ``seed, seed + 1, ...`` in a SubprocVecEnv (or DummyVecEnv).
+
+    Args:
+        n_envs: Number of envs.
+        seed: Seed of env 0.
+        kind: ``auto`` (subprocesses for more than one env), ``subproc`` or ``dummy``.
+        **env_kwargs: Passed to :func:`make_env`.
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [functools.partial(_env_fn, env_kwargs) for _ in range(n_envs)]
+    use_subproc = kind == "subproc" or (kind == "auto" and n_envs > 1)
+    venv = SubprocVecEnv(fns, start_method="forkserver") if use_subproc else DummyVecEnv(fns)
+    venv.seed(seed)
+    return venv

@@ -1,0 +1,92 @@
+"""``rmtl render``: the six views of one reset, or an animation of one episode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rmtl.envs.cameras import DEFAULT_CAMERAS
+from rmtl.errors import RmtlError
+
+
+def label_views(frames: np.ndarray, names: list[str], title: str | None = None) -> np.ndarray:
+    """Tile ``(V, H, W, 3)`` frames in a row with the camera names drawn on them."""
+    from PIL import Image, ImageDraw
+
+    tiles = []
+    for f, name in zip(frames, names):
+        im = Image.fromarray(f)
+        d = ImageDraw.Draw(im)
+        d.rectangle([0, 0, 8 + 7 * len(name), 14], fill=(0, 0, 0))
+        d.text((4, 2), name, fill=(255, 255, 255))
+        tiles.append(np.asarray(im))
+    row = np.concatenate(tiles, axis=1)
+    if title:
+        im = Image.new("RGB", (row.shape[1], 18), (30, 30, 30))
+        ImageDraw.Draw(im).text((4, 3), title, fill=(255, 255, 255))
+        row = np.concatenate([np.asarray(im), row], axis=0)
+    return row
+
+
+def render_command(args) -> int:
+    import imageio.v2 as imageio
+
+    from rmtl.envs.make import make_env
+    from rmtl.envs.scripted import ScriptedPicker
+
+    if not 0.0 <= args.difficulty <= 1.0:
+        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
+    names = args.views.split(",") if args.views else list(DEFAULT_CAMERAS)
+    unknown = [n for n in names if n not in DEFAULT_CAMERAS]
+    if unknown:
+        raise RmtlError(
+            f"--views: unknown camera(s) {unknown}; known: {', '.join(DEFAULT_CAMERAS)}"
+        )
+    out = Path(args.out)
+    if args.episode is None and out.suffix.lower() != ".png":
+        raise RmtlError(
+            f"--out {out}: a single reset is written as .png (use --episode for .gif/.mp4)"
+        )
+    if args.episode and out.suffix.lower() not in (".gif", ".mp4"):
+        raise RmtlError(f"--out {out}: an episode is written as .gif or .mp4")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    env = make_env(
+        cameras=names,
+        resolution=args.resolution,
+        visual_domain=not args.no_visual_domain,
+        phases=False,
+    )
+    try:
+        obs, info = env.reset(seed=args.seed, options={"difficulty": args.difficulty})
+        title = f"seed {args.seed}  d={args.difficulty:.2f}"
+        if args.episode is None:
+            imageio.imwrite(out, label_views(env.render_views(), names, title))
+            print(f"wrote {out} ({len(names)} views at {args.resolution} px)")
+            return 0
+        picker = ScriptedPicker()
+        rng = np.random.default_rng(args.seed)
+        frames = [label_views(env.render_views(), names, f"{title}  t=0")]
+        for t in range(1, env.max_episode_steps + 1):
+            if args.episode == "scripted":
+                action = picker(obs)
+            else:
+                action = rng.uniform(-1, 1, size=4)
+            obs, _, terminated, truncated, info = env.step(action)
+            tag = "  SUCCESS" if info["rmtl/success"] else ""
+            frames.append(label_views(info["rmtl/frames"], names, f"{title}  t={t}{tag}"))
+            if terminated or truncated:
+                break
+        if out.suffix.lower() == ".mp4":
+            try:
+                imageio.mimwrite(out, frames, fps=8)
+            except Exception as exc:  # noqa: BLE001
+                raise RmtlError(
+                    f"could not write MP4 ({exc}); pip install imageio-ffmpeg or use .gif"
+                ) from exc
+        else:
+            imageio.mimwrite(out, frames, duration=0.125, loop=0)
+        print(f"wrote {out} ({len(frames)} frames, success={bool(info['rmtl/success'])})")
+        return 0
+    finally:
+        env.close()

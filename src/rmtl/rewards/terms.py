@@ -1,0 +1,131 @@
+"""Reward terms on one interface: micro-task VLM, single-prompt VLM, dense, sparse, oracle.
+
+A term maps one step of the whole vec env (:class:`StepBatch`) to a raw reward per env plus named
+diagnostics. :class:`~rmtl.rewards.vec_reward.VecRewardWrapper` then shapes it (VLM terms only)
+and adds the success bonus.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from rmtl.phases.rule import ALIGN, APPROACH, FINGERS, GRASP, OBJECT_POS, OBJECT_REL_POS
+
+
+@dataclass
+class StepBatch:
+    """One vec-env step, as the reward sees it.
+
+    Attributes:
+        states: ``(n, 25)`` raw states *after* the step (terminal states for finished envs).
+        phases: ``(n,)`` active micro-task of the step (chosen on the state before it).
+        frames: ``(n, V, H, W, 3)`` uint8 frames of the resulting states, or None.
+        rest_height: Table height of the cube's centre at rest.
+        grasped: ``(n,)`` both fingers touching the cube.
+    """
+
+    states: np.ndarray
+    phases: np.ndarray
+    frames: np.ndarray | None
+    rest_height: float
+    grasped: np.ndarray
+
+
+class RewardTerm(Protocol):
+    needs_frames: bool
+    shaped: bool
+    privileged: bool
+
+    def __call__(self, batch: StepBatch) -> tuple[np.ndarray, dict[str, np.ndarray]]: ...
+
+
+class SparseTerm:
+    """Zero every step; only the success bonus pays."""
+
+    needs_frames, shaped, privileged = False, False, False
+
+    def __call__(self, batch: StepBatch):
+        return np.zeros(len(batch.states)), {}
+
+
+class DenseTerm:
+    """The paper's dense reference: -||gripper - object|| (privileged state)."""
+
+    needs_frames, shaped, privileged = False, False, True
+
+    def __call__(self, batch: StepBatch):
+        d = np.linalg.norm(batch.states[:, OBJECT_REL_POS], axis=-1)
+        return -d, {"distance": d}
+
+
+# Bands keep the oracle from dropping when the active micro-task advances: every align reward is
+# above every approach reward, and every grasp reward above every align one. Unbanded terms each in
+# [-1, 0] made align pay worse than approach and the agent fled the cube (0% at 150k steps).
+ORACLE_BANDS = {APPROACH: (-1.0, -0.6), ALIGN: (-0.6, -0.3), GRASP: (-0.3, 0.0)}
+APPROACH_HEIGHT = 0.05  # approach aims 5 cm above the cube centre
+APPROACH_SCALE = 0.5  # metres over which approach progress goes from 0 to 1
+ALIGN_SCALE = 0.15
+LIFT_SCALE = 0.05
+FINGER_OPEN = 0.05
+
+
+def oracle_progress(batch: StepBatch) -> tuple[np.ndarray, np.ndarray]:
+    """Per-env progress in [0, 1] within its active micro-task, and the micro-task's terms."""
+    s = batch.states
+    obj = s[:, OBJECT_POS]
+    rel = s[:, OBJECT_REL_POS]  # object - gripper
+    grip = obj - rel
+    above = obj + np.array([0.0, 0.0, APPROACH_HEIGHT])
+    p_approach = 1.0 - np.clip(np.linalg.norm(grip - above, axis=-1) / APPROACH_SCALE, 0, 1)
+    opening = np.clip(s[:, FINGERS].sum(-1) / (2 * FINGER_OPEN), 0, 1)
+    p_align = (
+        0.7 * (1.0 - np.clip(np.linalg.norm(rel, axis=-1) / ALIGN_SCALE, 0, 1)) + 0.3 * opening
+    )
+    lift = np.clip((obj[:, 2] - batch.rest_height) / LIFT_SCALE, 0, 1)
+    p_grasp = 0.5 * batch.grasped.astype(float) + 0.5 * lift
+    progress = np.choose(batch.phases, [p_approach, p_align, p_grasp])
+    return progress, np.stack([p_approach, p_align, p_grasp], axis=1)
+
+
+class OracleTerm:
+    """PRIVILEGED banded per-micro-task geometric reward (reads simulator state).
+
+    approach: progress to a point 5 cm above the cube, in [-1, -0.6]; align: progress to the grasp
+    pose with open fingers, in [-0.6, -0.3]; grasp: fingers closed on the cube and lift height, in
+    [-0.3, 0]. It is the upper bound of what per-micro-task rewards can give, and shows the RL
+    machinery (PPO, curriculum, rule, termination) learns; it is not a VLM method.
+    """
+
+    needs_frames, shaped, privileged = False, False, True
+
+    def __call__(self, batch: StepBatch):
+        progress, _ = oracle_progress(batch)
+        lo = np.array([ORACLE_BANDS[p][0] for p in range(3)])[batch.phases]
+        hi = np.array([ORACLE_BANDS[p][1] for p in range(3)])[batch.phases]
+        return lo + (hi - lo) * progress, {"progress": progress}
+
+
+class VLMTerm:
+    """The VLM reward: per-view projection scores of the active prompt, mean over views.
+
+    Args:
+        reward_model: A :class:`rmtl.rewards.vlm_reward.VLMRewardModel`.
+        single_prompt: Score the global prompt for every env (baseline) instead of the active
+            micro-task's.
+    """
+
+    needs_frames, shaped, privileged = True, True, False
+
+    def __init__(self, reward_model, single_prompt: bool = False):
+        self.model = reward_model
+        self.single_prompt = single_prompt
+
+    def __call__(self, batch: StepBatch):
+        if batch.frames is None:
+            raise RuntimeError("the VLM reward needs frames: the env renders none (render.views)")
+        idx = np.zeros_like(batch.phases) if self.single_prompt else batch.phases
+        per_view = self.model.score(batch.frames, idx)
+        return per_view.mean(axis=1), {"per_view": per_view}

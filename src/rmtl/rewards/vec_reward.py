@@ -1,0 +1,183 @@
+"""The batched reward ``VecEnvWrapper``: selector -> phase one-hot, frames -> VLM -> shaping.
+
+Placement: ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs only) -> PPO``.
+PPO stays vanilla. Because this wrapper sits *under* PPO, the rewards it returns are final before
+SB3 adds ``gamma * V(terminal_observation)`` to truncated steps in ``collect_rollouts``
+(``tests/rewards/test_bootstrap.py`` checks this against a hand-computed return).
+
+Per step (``step_wait``):
+
+1. pop every env's frames from ``info["rmtl/frames"]`` (rendered inside the env's own ``step``,
+   before the auto-reset, so a terminal step's frames show the terminal state);
+2. the resulting state of each env -- for finished envs, ``info["terminal_observation"]``, not the
+   next episode's reset observation;
+3. the reward term scores all envs x views in one batched pass, with the micro-task chosen on the
+   state the worker acted in;
+4. VLM terms are shaped per env; the success bonus is added after shaping;
+5. finished envs get their shaping state reset; the selector picks the next micro-task (on the
+   reset observation for finished envs) and writes the ``"phase"`` one-hot into the observation
+   (the terminal observation gets the selector's choice for the terminal state, so PPO's
+   bootstrap value sees a consistent input).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from rmtl.config.schema import ShapingConfig
+from rmtl.phases.base import Selector
+from rmtl.rewards.shaping import RewardShaper
+from rmtl.rewards.terms import RewardTerm, StepBatch
+
+
+def one_hot(phases: np.ndarray, k: int) -> np.ndarray:
+    out = np.zeros((len(phases), k))
+    out[np.arange(len(phases)), phases] = 1.0
+    return out
+
+
+class VecRewardWrapper(VecEnvWrapper):
+    """Computes the learning reward for a whole vec env in one pass per step.
+
+    Args:
+        venv: Vec env of :class:`rmtl.envs.fetch_lift.FetchLiftEnv`.
+        term: The reward term (VLM, dense, sparse, oracle).
+        selector: Picks the active micro-task per env.
+        shaping: Shaping knobs (used only when ``term.shaped``).
+        success_bonus: Added to the success step's reward, after shaping.
+        rest_height: The cube's resting height (for lift terms).
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        term: RewardTerm,
+        selector: Selector,
+        shaping: ShapingConfig | None = None,
+        success_bonus: float = 1.0,
+        rest_height: float | None = None,
+    ):
+        super().__init__(venv)
+        self.term = term
+        self.selector = selector
+        self.success_bonus = float(success_bonus)
+        self.shaper = (
+            RewardShaper(shaping or ShapingConfig(), self.num_envs) if term.shaped else None
+        )
+        self.has_phase_obs = "phase" in getattr(self.observation_space, "spaces", {})
+        self.n_phases = getattr(selector, "n_phases", 3)
+        if rest_height is None:
+            rest_height = float(venv.get_attr("rest_height", [0])[0])
+        self.rest_height = rest_height
+        self._phase = np.zeros(self.num_envs, dtype=np.int64)
+        self.nonfinite_count = 0
+        self._last_finite = np.full(self.num_envs, np.nan)
+        self.phase_counts = np.zeros(self.n_phases, dtype=np.int64)
+        self.selector.reset(self.num_envs)
+
+    @property
+    def phases(self) -> np.ndarray:
+        """Active micro-task per env (for the observation the worker acts on next)."""
+        return self._phase.copy()
+
+    def _write_phase(self, obs: dict) -> None:
+        if self.has_phase_obs:
+            obs["phase"] = one_hot(self._phase, self.n_phases)
+
+    def reset(self):
+        obs = self.venv.reset()
+        if self.shaper is not None:
+            self.shaper.reset()
+        self._last_finite[:] = np.nan
+        self._phase = self.selector.select(obs["observation"], np.ones(self.num_envs, dtype=bool))
+        self._write_phase(obs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(actions)
+
+    def _clean(self, raw: np.ndarray) -> np.ndarray:
+        """Non-finite scores never reach PPO: replace with the env's last finite one (or 0.5)."""
+        bad = ~np.isfinite(raw)
+        if bad.any():
+            self.nonfinite_count += int(bad.sum())
+            warnings.warn(
+                f"{int(bad.sum())} non-finite reward(s) replaced ({self.nonfinite_count} so far)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            fallback = np.where(np.isfinite(self._last_finite), self._last_finite, 0.5)
+            raw = np.where(bad, fallback, raw)
+        self._last_finite = np.where(np.isfinite(raw), raw, self._last_finite)
+        return raw
+
+    def step_wait(self):
+        obs, _env_reward, dones, infos = self.venv.step_wait()
+        n = self.num_envs
+        states = np.array(obs["observation"], dtype=np.float64, copy=True)
+        for i in np.flatnonzero(dones):
+            states[i] = infos[i]["terminal_observation"]["observation"]
+        frames = None
+        if self.term.needs_frames:
+            frames = np.stack([info.pop("rmtl/frames") for info in infos])
+        else:
+            for info in infos:
+                info.pop("rmtl/frames", None)
+        success = np.array([bool(info.get("rmtl/success", False)) for info in infos])
+        grasped = np.array([bool(info.get("rmtl/grasped", False)) for info in infos])
+        acted_phase = self._phase.copy()
+        batch = StepBatch(states, acted_phase, frames, self.rest_height, grasped)
+        raw, extras = self.term(batch)
+        raw = np.asarray(raw, dtype=np.float64)
+        rewards = np.empty(n, dtype=np.float32)
+        if self.shaper is not None:
+            raw = self._clean(raw)
+            for i in range(n):
+                terms = self.shaper.step(i, float(raw[i]))
+                rewards[i] = terms["shaped"]
+                infos[i]["rmtl/shaping"] = terms
+        else:
+            rewards[:] = raw
+        rewards += self.success_bonus * success
+        np.add.at(self.phase_counts, acted_phase, 1)
+        for i, info in enumerate(infos):
+            info["rmtl/phase"] = int(acted_phase[i])
+            info["rmtl/raw_reward"] = float(raw[i])
+            info["rmtl/reward"] = float(rewards[i])
+            for k, v in extras.items():
+                info[f"rmtl/{k}"] = v[i]
+        done_idx = np.flatnonzero(dones)
+        if len(done_idx):
+            if self.shaper is not None:
+                for i in done_idx:
+                    self.shaper.reset(int(i))
+            self._last_finite[done_idx] = np.nan
+            if self.has_phase_obs:
+                term_states = np.stack(
+                    [infos[i]["terminal_observation"]["observation"] for i in done_idx]
+                )
+                term_phase = self.selector.peek(term_states)
+                for j, i in enumerate(done_idx):
+                    infos[i]["terminal_observation"]["phase"] = one_hot(
+                        term_phase[j : j + 1], self.n_phases
+                    )[0]
+        self._phase = self.selector.select(obs["observation"], dones.astype(bool))
+        self._write_phase(obs)
+        return obs, rewards, dones, infos
+
+    def state_dict(self) -> dict:
+        return {
+            "phase": self._phase.tolist(),
+            "phase_counts": self.phase_counts.tolist(),
+            "nonfinite_count": self.nonfinite_count,
+            "shaper": self.shaper.state_dict() if self.shaper is not None else None,
+            "selector": self.selector.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.phase_counts = np.asarray(state["phase_counts"], dtype=np.int64)
+        self.nonfinite_count = int(state["nonfinite_count"])
+        self.selector.load_state_dict(state["selector"])
