@@ -63,24 +63,35 @@ def preprocess_frames(frames: torch.Tensor, pp: Preprocess) -> torch.Tensor:
     S = pp.size
     mode = "bicubic" if pp.interpolation == "bicubic" else "bilinear"
 
-    def resize(t, size):
-        if tuple(t.shape[-2:]) == tuple(size):
-            return t
+    def interp(t, size):
         out = F.interpolate(t, size=size, mode=mode, antialias=True, align_corners=False)
-        # PIL stores uint8: round like it does so both paths agree to rounding.
+        # PIL keeps uint8 between its passes: round like it does so both paths agree.
         return out.clamp_(0, 1).mul_(255).round_().div_(255)
+
+    def resize(t, size):
+        # PIL resamples separably, horizontal pass first, rounding to uint8 after each pass; a
+        # single 2-D float pass differs by several levels at edges with the bicubic filter.
+        nh, nw = size
+        if t.shape[-1] != nw:
+            t = interp(t, (t.shape[-2], nw))
+        if t.shape[-2] != nh:
+            t = interp(t, (nh, nw))
+        return t
 
     if pp.resize_mode == "squash":
         x = resize(x, (S, S))
     elif pp.resize_mode == "shortest":
-        scale = S / min(h, w)
-        nh, nw = max(S, round(h * scale)), max(S, round(w * scale))
+        # torchvision's Resize(int): the short side becomes S, the long side int(S * long / short).
+        if h <= w:
+            nh, nw = S, int(S * w / h)
+        else:
+            nh, nw = int(S * h / w), S
         x = resize(x, (nh, nw))
         top, left = int(round((nh - S) / 2.0)), int(round((nw - S) / 2.0))
         x = x[..., top : top + S, left : left + S]
     elif pp.resize_mode == "longest":
-        scale = S / max(h, w)
-        nh, nw = round(h * scale), round(w * scale)
+        ratio = max(h / S, w / S)  # open_clip's ResizeKeepRatio(longest=1)
+        nh, nw = round(h / ratio), round(w / ratio)
         x = resize(x, (nh, nw))
         pad_h, pad_w = S - nh, S - nw
         x = F.pad(
@@ -241,9 +252,9 @@ def load_open_clip(
     except WeightsError:
         raise
     except Exception as exc:  # noqa: BLE001 - open_clip raises many kinds; all mean "no weights"
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        reason = " ".join(str(exc).split()) or type(exc).__name__
         raise WeightsError(
-            f"could not load VLM {model_name} (pretrained={pretrained!r}): {first[:200]}; "
+            f"could not load VLM {model_name} (pretrained={pretrained!r}): {reason[:300]}; "
             f"{_how_to_fix(model_name)}"
         ) from exc
     model.eval().requires_grad_(False)

@@ -1,0 +1,5 @@
+# Ablation: one global prompt ("a robot gripper lifting a red cube"), 6 views; all else as the paper.
+extends: ../paper/stage1_rmtl.yaml
+preset: ablations/single_prompt_6views
+scorer:
+  mode: single_prompt

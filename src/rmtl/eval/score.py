@@ -1,0 +1,158 @@
+"""``rmtl score``: the VLM reward along one scripted pick, through the training reward path.
+
+The episode runs in a one-env vec env under the same :class:`VecRewardWrapper` training uses, so
+the plotted scores, shaping terms and micro-task switches are exactly what PPO would receive.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from rmtl.errors import RmtlError
+
+PHASE_COLOURS = ("#dbe9f6", "#fde7c8", "#f6d5d5")
+
+
+def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict:
+    """Roll out the scripted picker once; return per-step series (lists) for plotting/analysis."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rmtl.envs.make import make_env
+    from rmtl.envs.scripted import ScriptedPicker
+    from rmtl.phases.rule import OBJECT_REL_POS
+    from rmtl.rewards.vec_reward import VecRewardWrapper
+    from rmtl.train.build import (
+        env_kwargs,
+        make_embedder,
+        make_reward_model,
+        make_selector,
+        make_term,
+        render_resolution,
+    )
+
+    if cfg.reward.mode != "vlm":
+        raise RmtlError(
+            f"rmtl score plots the VLM reward; this config has reward.mode={cfg.reward.mode}"
+        )
+    embedder = embedder or make_embedder(cfg)
+    term = make_term(cfg, make_reward_model(cfg, embedder))
+    kwargs = env_kwargs(cfg, render_resolution(cfg, embedder), True, (difficulty, difficulty))
+    venv = DummyVecEnv([lambda: make_env(**kwargs)])
+    venv.seed(seed)
+    wrapper = VecRewardWrapper(
+        venv, term, make_selector(cfg), cfg.shaping, cfg.reward.success_bonus
+    )
+    obs = wrapper.reset()
+    picker = ScriptedPicker()
+    series: dict[str, list] = {
+        k: []
+        for k in (
+            "per_view",
+            "raw",
+            "shaped",
+            "reward",
+            "phase",
+            "dense",
+            "script_phase",
+            "success",
+        )
+    }
+    try:
+        for _ in range(cfg.env.max_episode_steps):
+            action = picker({"observation": obs["observation"][0]})
+            obs, rew, dones, infos = wrapper.step(action[None])
+            info = infos[0]
+            state = (
+                info["terminal_observation"]["observation"] if dones[0] else obs["observation"][0]
+            )
+            series["per_view"].append(np.asarray(info["rmtl/per_view"]).tolist())
+            series["raw"].append(info["rmtl/raw_reward"])
+            series["shaped"].append(info["rmtl/shaping"]["shaped"])
+            series["reward"].append(float(rew[0]))
+            series["phase"].append(info["rmtl/phase"])
+            series["dense"].append(-float(np.linalg.norm(state[OBJECT_REL_POS])))
+            series["script_phase"].append(picker.phase)
+            series["success"].append(bool(info["rmtl/success"]))
+            if dones[0]:
+                break
+    finally:
+        wrapper.close()
+    series["views"] = list(cfg.render.views)
+    series["model"] = cfg.vlm.model
+    series["pretrained"] = cfg.vlm.pretrained
+    return series
+
+
+def plot_scored_episode(series: dict, out: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rmtl.envs.fetch_lift import PHASE_NAMES
+
+    t = np.arange(1, len(series["raw"]) + 1)
+    per_view = np.array(series["per_view"])
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+
+    def bands(ax):
+        for i, p in enumerate(series["phase"]):
+            ax.axvspan(t[i] - 0.5, t[i] + 0.5, color=PHASE_COLOURS[p], lw=0)
+
+    ax = axes[0]
+    bands(ax)
+    for v, name in enumerate(series["views"]):
+        ax.plot(t, per_view[:, v], lw=1, alpha=0.8, label=name)
+    ax.plot(t, series["raw"], "k", lw=2.2, label="mean (raw reward)")
+    ax.set_ylabel("per-view VLM score")
+    ax.legend(fontsize=7, ncol=4, loc="lower right")
+    ax = axes[1]
+    bands(ax)
+    ax.plot(t, series["shaped"], "C3", lw=2, label="shaped")
+    ax.plot(t, series["reward"], "C3--", lw=1, label="shaped + success bonus")
+    ax.set_ylabel("reward")
+    ax.legend(fontsize=8, loc="lower right")
+    ax = axes[2]
+    bands(ax)
+    ax.plot(t, series["dense"], "C2", lw=2, label="dense reference -||g - o||")
+    ax.set_ylabel("metres")
+    ax.set_xlabel("env step")
+    handles = [
+        matplotlib.patches.Patch(color=PHASE_COLOURS[i], label=f"active: {n}")
+        for i, n in enumerate(PHASE_NAMES)
+    ]
+    ax.legend(handles=[*ax.get_legend_handles_labels()[0], *handles], fontsize=8, loc="lower right")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def score_command(args) -> int:
+    from rmtl.config.load import load_config
+
+    cfg = load_config(args.config, args.overrides)
+    if not 0.0 <= args.difficulty <= 1.0:
+        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise RmtlError(f"--out {out}: the plot is written as .png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    series = run_scored_episode(cfg, args.seed, args.difficulty)
+    weights = (
+        "RANDOM WEIGHTS: curves are meaningless"
+        if cfg.vlm.pretrained is None
+        else f"weights: {cfg.vlm.pretrained}"
+    )
+    title = (
+        f"{cfg.vlm.model} ({weights})\nscorer={cfg.scorer.mode}, alpha={cfg.scorer.alpha}, "
+        f"{len(cfg.render.views)} views; scripted pick, seed {args.seed}, d={args.difficulty}"
+    )
+    plot_scored_episode(series, out, title)
+    out.with_suffix(".json").write_text(json.dumps(series))
+    ok = any(series["success"])
+    print(f"wrote {out} and {out.with_suffix('.json')} ({len(series['raw'])} steps, success={ok})")
+    return 0

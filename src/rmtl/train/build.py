@@ -1,0 +1,141 @@
+"""Factories from a :class:`~rmtl.config.schema.Config` to the objects of a run.
+
+Order matters in one place: the VLM is built before the envs, because with
+``render.resolution: model`` the envs render at the VLM's input size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rmtl.config.schema import Config
+
+
+def make_embedder(cfg: Config):
+    from rmtl.vlm.embedder import OpenClipEmbedder
+
+    return OpenClipEmbedder(
+        cfg.vlm.model,
+        cfg.vlm.pretrained,
+        device=cfg.vlm.device,
+        precision=cfg.vlm.precision,
+        image_size=cfg.vlm.image_size,
+    )
+
+
+def make_reward_model(cfg: Config, embedder):
+    from rmtl.vlm.reward_model import VLMRewardModel
+
+    sc = cfg.scorer
+    targets = [sc.single_prompt] if sc.mode == "single_prompt" else list(sc.prompts)
+    return VLMRewardModel(
+        embedder,
+        targets,
+        sc.baseline_prompt,
+        sc.alpha,
+        batch_size=cfg.vlm.batch_size,
+        negative_prompt=sc.negative_prompt,
+        negative_weight=sc.negative_weight,
+    )
+
+
+def make_term(cfg: Config, reward_model=None):
+    from rmtl.rewards import terms
+
+    mode = cfg.reward.mode
+    if mode == "vlm":
+        if reward_model is None:
+            raise ValueError("the vlm reward needs a reward model")
+        return terms.VLMTerm(reward_model, single_prompt=cfg.scorer.mode == "single_prompt")
+    return {"dense": terms.DenseTerm, "sparse": terms.SparseTerm, "oracle": terms.OracleTerm}[
+        mode
+    ]()
+
+
+def make_selector(cfg: Config):
+    from rmtl.phases.rule import RuleSelector
+
+    return RuleSelector(cfg.selector.bins)
+
+
+def render_resolution(cfg: Config, embedder=None) -> int:
+    res = cfg.render.resolution
+    if res == "model":
+        if embedder is None:
+            return 224
+        return embedder.input_size
+    return int(res)
+
+
+def env_kwargs(cfg: Config, resolution: int, with_frames: bool, difficulty=(1.0, 1.0)) -> dict:
+    return {
+        "cameras": cfg.camera_specs() if with_frames else [],
+        "resolution": resolution,
+        "visual_domain": cfg.env.visual_domain,
+        "phases": cfg.env.phases,
+        "difficulty_range": tuple(difficulty),
+        "max_episode_steps": cfg.env.max_episode_steps,
+    }
+
+
+@dataclass
+class EnvStack:
+    """The training env and the pieces of it that callbacks and checkpoints need."""
+
+    venv: Any  # outermost (VecNormalize or VecMonitor)
+    reward: Any  # VecRewardWrapper
+    base: Any  # the raw vec env
+    normalize: Any | None  # VecNormalize or None
+
+
+def build_env_stack(
+    cfg: Config,
+    n_envs: int,
+    seed: int,
+    term,
+    resolution: int,
+    difficulty=(1.0, 1.0),
+    training: bool = True,
+    vec_kind: str | None = None,
+) -> EnvStack:
+    """``vec env -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs)``."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from rmtl.envs.make import make_vec_env
+    from rmtl.rewards.vec_reward import VecRewardWrapper
+
+    base = make_vec_env(
+        n_envs,
+        seed,
+        kind=vec_kind or cfg.env.vec_env,
+        **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
+    )
+    reward = VecRewardWrapper(
+        base,
+        term,
+        make_selector(cfg),
+        shaping=cfg.shaping,
+        success_bonus=cfg.reward.success_bonus,
+    )
+    venv = VecMonitor(reward, info_keywords=("rmtl/success",))
+    norm = None
+    if cfg.ppo.normalize_obs:
+        keys = ["observation", "achieved_goal", "desired_goal"]
+        norm = VecNormalize(
+            venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=keys
+        )
+        venv = norm
+    return EnvStack(venv=venv, reward=reward, base=base, normalize=norm)
+
+
+def check_gl(cfg: Config) -> None:
+    """Fail early, in one line, if the configured views cannot be rendered here."""
+    import mujoco
+
+    from rmtl.envs.cameras import MultiViewRenderer
+
+    xml = "<mujoco><worldbody><geom size='1' type='sphere'/></worldbody></mujoco>"
+    model = mujoco.MjModel.from_xml_string(xml)
+    # Raises RenderError (one line, with the fix) when no GL context can be made.
+    MultiViewRenderer(model, mujoco.MjData(model), cfg.camera_specs()[:1], 16, 16).close()

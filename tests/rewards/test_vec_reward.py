@@ -1,0 +1,140 @@
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from rmtl.config.schema import ShapingConfig
+from rmtl.phases.rule import RuleSelector
+from rmtl.rewards.shaping import adaptive_step, initial_state
+from rmtl.rewards.terms import DenseTerm, SparseTerm, VLMTerm
+from rmtl.rewards.vec_reward import VecRewardWrapper
+from rmtl.vlm.reward_model import VLMRewardModel
+from tests.fakes import FakeEmbedder, FakeLiftEnv
+
+PROMPTS = ["approach", "align", "grasp"]
+
+
+def make(n=2, term=None, **kw):
+    venv = DummyVecEnv([lambda: FakeLiftEnv(**kw) for _ in range(n)])
+    emb = FakeEmbedder()
+    rm = VLMRewardModel(emb, PROMPTS, "baseline", 0.9, batch_size=3)
+    term = term or VLMTerm(rm)
+    return (
+        VecRewardWrapper(venv, term, RuleSelector(), ShapingConfig(), 1.0, rest_height=0.0),
+        emb,
+        rm,
+    )
+
+
+def test_vlm_reward_is_shaped_mean_over_views_plus_bonus():
+    w, emb, rm = make(n=2, horizon=6, success_at=4, n_views=2)
+    obs = w.reset()
+    # gripper starts 0.3 m away -> approach (phase 0) for both
+    assert obs["phase"].tolist() == [[1, 0, 0], [1, 0, 0]]
+    states = [initial_state(ShapingConfig()) for _ in range(2)]
+    for t in range(1, 5):
+        calls, seen = emb.calls, emb.images_seen
+        acted = w.phases
+        obs, rew, dones, infos = w.step(np.zeros((2, 4)))
+        # all envs x views in one pass (batch 3 -> 2 chunks for 4 images), one pass per step
+        assert emb.images_seen - seen == 4 and emb.calls - calls == 2
+        for i in range(2):
+            frames = w.venv.envs[i].frames() if not dones[i] else None
+            per_view = infos[i]["rmtl/per_view"]
+            assert per_view.shape == (2,)
+            if frames is not None:
+                want = rm.score(frames[None], acted[i : i + 1])[0]
+                np.testing.assert_allclose(per_view, want, rtol=1e-6)
+            raw = per_view.mean()
+            assert infos[i]["rmtl/raw_reward"] == pytest.approx(raw)
+            shaped = adaptive_step(states[i], raw, ShapingConfig())["shaped"]
+            bonus = 1.0 if t == 4 else 0.0
+            assert rew[i] == pytest.approx(shaped + bonus, abs=1e-6)
+            assert "rmtl/frames" not in infos[i]
+    assert dones.all()  # success at step 4 terminates
+
+
+def test_terminal_step_scores_terminal_frames_and_state():
+    w, emb, rm = make(n=1, horizon=3, n_views=1)
+    w.reset()
+    for _ in range(3):
+        obs, rew, dones, infos = w.step(np.array([[-1.0, 0, 0, 0]]))
+    assert dones[0]
+    env = w.venv.envs[0]
+    # the frame scored at the terminal step shows step 3 of episode 0 (value 30), not the reset
+    terminal_frame = np.full((1, 1, 8, 8, 3), 30, dtype=np.uint8)
+    terminal_frame[:, 0, 0, 0] = 0
+    want = rm.score(terminal_frame, np.array([infos[0]["rmtl/phase"]]))[0, 0]
+    assert infos[0]["rmtl/per_view"][0] == pytest.approx(want, abs=1e-6)
+    assert env.episode == 1 and obs["observation"][0, 24] == 0  # already reset
+    assert infos[0]["terminal_observation"]["observation"][24] == 3
+    assert infos[0]["terminal_observation"]["phase"].shape == (3,)
+
+
+def test_dense_reward_uses_terminal_state_not_reset_state():
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=2, n_views=1)])
+    w = VecRewardWrapper(venv, DenseTerm(), RuleSelector(), rest_height=0.0)
+    w.reset()
+    w.step(np.array([[-1.0, 0, 0, 0]]))
+    _, rew, dones, _ = w.step(np.array([[-1.0, 0, 0, 0]]))
+    assert dones[0]
+    assert rew[0] == pytest.approx(-0.2)  # 0.3 - 2 * 0.05, not -0.3 of the reset state
+
+
+def test_shaping_state_resets_at_episode_start():
+    w, *_ = make(n=1, horizon=2, n_views=1)
+    w.reset()
+    w.step(np.zeros((1, 4)))
+    assert len(w.shaper.states[0].raw) == 1
+    _, _, dones, _ = w.step(np.zeros((1, 4)))
+    assert dones[0] and len(w.shaper.states[0].raw) == 0
+
+
+def test_phase_follows_the_rule_and_is_written_to_obs():
+    w, *_ = make(n=1, horizon=20, n_views=1, start_x=0.32)
+    obs = w.reset()
+    phases = []
+    for _ in range(7):
+        obs, _, _, infos = w.step(np.array([[-1.0, 0, 0, 0]]))  # 5 cm closer each step
+        phases.append(int(np.argmax(obs["phase"][0])))
+    # distances after each step: .27 .22 .17 .12 .07 .02 .03 -> bins (0,.04] (.04,.15] (.15,inf)
+    assert phases == [0, 0, 0, 1, 1, 2, 2]
+    assert w.phase_counts.sum() == 7
+
+
+def test_nonfinite_scores_never_reach_ppo():
+    class NaNTerm:
+        needs_frames, shaped, privileged = False, True, False
+
+        def __init__(self):
+            self.t = 0
+
+        def __call__(self, batch):
+            self.t += 1
+            vals = np.array([0.6, np.nan, np.inf][self.t % 3 :: 3] or [0.6])
+            return np.resize(vals, len(batch.states)), {}
+
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=50, n_views=1)])
+    w = VecRewardWrapper(venv, NaNTerm(), RuleSelector(), ShapingConfig(), rest_height=0.0)
+    w.reset()
+    with pytest.warns(RuntimeWarning, match="non-finite"):
+        for _ in range(6):
+            _, rew, _, _ = w.step(np.zeros((1, 4)))
+            assert np.isfinite(rew).all() and -1 <= rew[0] <= 0
+    assert w.nonfinite_count == 4
+
+
+def test_sparse_reward_is_bonus_only():
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=5, success_at=3, n_views=1)])
+    w = VecRewardWrapper(venv, SparseTerm(), RuleSelector(), rest_height=0.0, success_bonus=2.5)
+    w.reset()
+    rewards = [w.step(np.zeros((1, 4)))[1][0] for _ in range(3)]
+    assert rewards == [0.0, 0.0, 2.5]
+
+
+def test_phase_free_env_has_no_phase_key():
+    venv = DummyVecEnv([lambda: FakeLiftEnv(phases=False, n_views=1)])
+    w = VecRewardWrapper(venv, SparseTerm(), RuleSelector(), rest_height=0.0)
+    obs = w.reset()
+    assert "phase" not in obs
+    obs, *_ = w.step(np.zeros((1, 4)))
+    assert "phase" not in obs
