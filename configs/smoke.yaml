@@ -12,6 +12,7 @@ vlm:
   image_size: 64
 ppo:
   device: cpu
+  batch_size: 32          # a factor of n_steps x n_envs = 160
 eval:
   every_steps: 2000
   episodes: 8

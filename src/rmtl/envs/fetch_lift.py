@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -339,7 +340,9 @@ class FetchLiftEnv(gym.Env):
         }
         if self._renderer is not None:
             # Inside step, before any auto-reset: these frames show this step's resulting state.
+            t0 = time.perf_counter()
             info["rmtl/frames"] = self._renderer.render()
+            info["rmtl/render_s"] = time.perf_counter() - t0
         return obs, reward, terminated, truncated, info
 
     def render_views(self) -> np.ndarray:

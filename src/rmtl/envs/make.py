@@ -34,7 +34,13 @@ def make_env(
     return env
 
 
-def _env_fn(kwargs: dict):
+def _env_fn(kwargs: dict, worker: bool):
+    if worker:
+        # Ctrl-C goes to the whole process group; the learner handles it (checkpoint, then close
+        # the workers). A worker dying on it first would break that.
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Seeds are applied by VecEnv.seed() at the first reset.
     return make_env(**kwargs)
 
@@ -55,8 +61,8 @@ def make_vec_env(
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [functools.partial(_env_fn, env_kwargs) for _ in range(n_envs)]
     use_subproc = kind == "subproc" or (kind == "auto" and n_envs > 1)
+    fns = [functools.partial(_env_fn, env_kwargs, use_subproc) for _ in range(n_envs)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if use_subproc else DummyVecEnv(fns)
     venv.seed(seed)
     return venv

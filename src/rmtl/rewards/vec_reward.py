@@ -22,6 +22,7 @@ Per step (``step_wait``):
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -76,6 +77,7 @@ class VecRewardWrapper(VecEnvWrapper):
         self.nonfinite_count = 0
         self._last_finite = np.full(self.num_envs, np.nan)
         self.phase_counts = np.zeros(self.n_phases, dtype=np.int64)
+        self.reward_seconds = 0.0  # learner-side time in the reward term (the VLM), for profiling
         self.selector.reset(self.num_envs)
 
     @property
@@ -130,7 +132,9 @@ class VecRewardWrapper(VecEnvWrapper):
         grasped = np.array([bool(info.get("rmtl/grasped", False)) for info in infos])
         acted_phase = self._phase.copy()
         batch = StepBatch(states, acted_phase, frames, self.rest_height, grasped)
+        t0 = time.perf_counter()
         raw, extras = self.term(batch)
+        self.reward_seconds += time.perf_counter() - t0
         raw = np.asarray(raw, dtype=np.float64)
         rewards = np.empty(n, dtype=np.float32)
         if self.shaper is not None:
@@ -169,11 +173,11 @@ class VecRewardWrapper(VecEnvWrapper):
         return obs, rewards, dones, infos
 
     def state_dict(self) -> dict:
+        """Run-level counters and the selector. Shaping state is per episode and a resume starts
+        new episodes, so it is not part of this."""
         return {
-            "phase": self._phase.tolist(),
             "phase_counts": self.phase_counts.tolist(),
             "nonfinite_count": self.nonfinite_count,
-            "shaper": self.shaper.state_dict() if self.shaper is not None else None,
             "selector": self.selector.state_dict(),
         }
 

@@ -1,0 +1,80 @@
+"""Plots of a run directory: eval success vs env steps, curriculum progression, rolling success."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> Path:
+    """Write ``success_curve.png``: eval success (with 95% CI) and training success/stage."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    ev = _rows(run_dir / "eval.jsonl")
+    mt = _rows(run_dir / "metrics.jsonl")
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax = axes[0]
+    if ev:
+        x = [r["env_steps"] for r in ev]
+        y = [r["success_rate"] for r in ev]
+        lo = [r["ci95"][0] for r in ev]
+        hi = [r["ci95"][1] for r in ev]
+        ax.fill_between(x, lo, hi, alpha=0.25, color="C0")
+        ax.plot(
+            x,
+            y,
+            "o-",
+            color="C0",
+            label=f"eval success, d={ev[-1]['difficulty']} ({ev[-1]['episodes']} ep)",
+        )
+    else:
+        ax.text(0.5, 0.5, "no evaluation yet", ha="center", transform=ax.transAxes)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("success rate")
+    if ev:
+        ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[1]
+    if mt:
+        x = [r["env_steps"] for r in mt]
+        ax.plot(
+            x,
+            [
+                r["rolling_success_100"] if r["rolling_success_100"] is not None else float("nan")
+                for r in mt
+            ],
+            color="C1",
+            label="training success (last 100 episodes)",
+        )
+        ax2 = ax.twinx()
+        ax2.step(
+            x,
+            [r["curriculum_stage"] + 1 for r in mt],
+            where="post",
+            color="C2",
+            label="curriculum stage",
+        )
+        ax2.set_ylabel("curriculum stage", color="C2")
+        ax2.set_ylim(0.5, 5.5)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("success rate")
+    ax.set_xlabel("env steps")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    label = " [PRIVILEGED reward]" if privileged else ""
+    fig.suptitle(f"{title}{label}", fontsize=10)
+    fig.tight_layout()
+    out = run_dir / "success_curve.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,252 @@
+"""SB3 callbacks of an rmtl run: curriculum, metrics, evaluation, checkpoints, progress.
+
+All of them read episode ends from ``locals["infos"]``/``["dones"]`` of PPO's rollout loop, so PPO
+itself stays vanilla. They share one :class:`RunState` (counters that go into checkpoints).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from rmtl.envs.curriculum import Curriculum, sync_envs
+
+
+def _plain(v):
+    """JSON-safe scalar: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+@dataclass
+class RunState:
+    """Trainer counters saved in every checkpoint."""
+
+    episodes: int = 0
+    successes: int = 0
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    resumes: int = 0
+    recent_success: list = field(default_factory=list)  # last 100 episodes, any stage
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class CurriculumCallback(BaseCallback):
+    """Feeds finished episodes to the shared curriculum; tells the envs when the stage changes."""
+
+    def __init__(self, curriculum: Curriculum, run_state: RunState, on_advance=None):
+        super().__init__()
+        self.curriculum = curriculum
+        self.run_state = run_state
+        self.on_advance = on_advance
+        self._recent = deque(run_state.recent_success, maxlen=100)
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if not done:
+                continue
+            ok = bool(info.get("rmtl/success", False))
+            self.run_state.episodes += 1
+            self.run_state.successes += ok
+            self._recent.append(ok)
+            stage = int(info.get("rmtl/curriculum_stage", self.curriculum.stage_index))
+            if self.curriculum.record(ok, stage, env_steps=self.num_timesteps):
+                sync_envs(self.training_env, self.curriculum)
+                if self.on_advance is not None:
+                    self.on_advance(self.curriculum, self.num_timesteps)
+        self.run_state.recent_success = list(self._recent)
+        return True
+
+    @property
+    def rolling_success(self) -> float:
+        return float(np.mean(self._recent)) if self._recent else float("nan")
+
+
+class MetricsCallback(BaseCallback):
+    """One row per PPO rollout to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
+
+    Where the time goes: ``rollout_s`` (env stepping incl. rendering, plus reward), of which
+    ``reward_s`` is the learner-side reward (VLM) time; ``update_s`` is the PPO update;
+    ``render_cpu_s`` is the rendering time summed over env workers (they run in parallel).
+    """
+
+    def __init__(self, run_dir: Path, reward_wrapper, curriculum_cb: CurriculumCallback, run_state):
+        super().__init__()
+        self.run_dir = Path(run_dir)
+        self.reward = reward_wrapper
+        self.curriculum_cb = curriculum_cb
+        self.run_state = run_state
+        self._csv_fields: list[str] | None = None
+        self._t_start = time.perf_counter()
+        self._reset_window()
+
+    def _reset_window(self):
+        self._t_rollout = time.perf_counter()
+        self._steps0 = None
+        self._phase0 = self.reward.phase_counts.copy()
+        self._reward_s0 = self.reward.reward_seconds
+        self._render_s = 0.0
+        self._raw, self._rew, self._shaped, self._norm = [], [], [], []
+        self._ep_success = []
+
+    def _on_rollout_start(self) -> None:
+        now = time.perf_counter()
+        if hasattr(self, "_t_update"):
+            self._update_s = now - self._t_update
+        self._reset_window()
+        self._steps0 = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            self._raw.append(info.get("rmtl/raw_reward", np.nan))
+            self._rew.append(info.get("rmtl/reward", np.nan))
+            self._render_s += info.get("rmtl/render_s", 0.0)
+            sh = info.get("rmtl/shaping")
+            if sh:
+                self._shaped.append(sh["shaped"])
+                self._norm.append(sh["normalised"])
+            if done:
+                self._ep_success.append(bool(info.get("rmtl/success", False)))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        now = time.perf_counter()
+        steps = self.num_timesteps - (self._steps0 or 0)
+        rollout_s = now - self._t_rollout
+        phases = self.reward.phase_counts - self._phase0
+        share = phases / max(phases.sum(), 1)
+        cur = self.curriculum_cb.curriculum
+        last = self.model.logger.name_to_value  # values of the previous update
+        row = {
+            "env_steps": int(self.num_timesteps),
+            "time_s": round(now - self._t_start, 2),
+            "steps_per_s": round(steps / rollout_s, 1) if rollout_s > 0 else None,
+            "rollout_s": round(rollout_s, 3),
+            "reward_s": round(self.reward.reward_seconds - self._reward_s0, 3),
+            "render_cpu_s": round(self._render_s, 3),
+            "update_s": round(getattr(self, "_update_s", float("nan")), 3),
+            "episodes": self.run_state.episodes,
+            "rollout_success": float(np.mean(self._ep_success)) if self._ep_success else None,
+            "rolling_success_100": self.curriculum_cb.rolling_success,
+            "curriculum_stage": cur.stage_index,
+            "curriculum_rolling_success": cur.rolling_success,
+            "share_approach": float(share[0]),
+            "share_align": float(share[1]),
+            "share_grasp": float(share[2]),
+            "raw_reward_mean": float(np.nanmean(self._raw)) if self._raw else None,
+            "reward_mean": float(np.nanmean(self._rew)) if self._rew else None,
+            "shaped_mean": float(np.mean(self._shaped)) if self._shaped else None,
+            "normalised_mean": float(np.mean(self._norm)) if self._norm else None,
+            "nonfinite_rewards": int(self.reward.nonfinite_count),
+            "approx_kl": last.get("train/approx_kl"),
+            "clip_fraction": last.get("train/clip_fraction"),
+            "entropy_loss": last.get("train/entropy_loss"),
+            "value_loss": last.get("train/value_loss"),
+            "learning_rate": last.get("train/learning_rate"),
+        }
+        row = {k: _plain(v) for k, v in row.items()}
+        self.write_row(row)
+        for k, v in row.items():
+            if isinstance(v, (int, float)) and k != "env_steps":
+                self.logger.record(f"rmtl/{k}", v)
+        self._t_update = time.perf_counter()
+        self.last_row = row
+
+    def write_row(self, row: dict) -> None:
+        with open(self.run_dir / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        path = self.run_dir / "metrics.csv"
+        new = not path.exists()
+        if self._csv_fields is None:
+            self._csv_fields = list(row)
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self._csv_fields, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+
+class PeriodicCallback(BaseCallback):
+    """Calls ``fn(num_timesteps)`` at rollout ends once ``run_state.<attr>`` steps are reached."""
+
+    def __init__(self, every: int, run_state: RunState, attr: str, fn):
+        super().__init__()
+        self.every, self.run_state, self.attr, self.fn = every, run_state, attr, fn
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.every <= 0:
+            return
+        if self.num_timesteps >= getattr(self.run_state, self.attr):
+            self.fn(self.num_timesteps)
+            nxt = (self.num_timesteps // self.every + 1) * self.every
+            setattr(self.run_state, self.attr, nxt)
+
+
+class StopCallback(BaseCallback):
+    """Ends ``learn`` cleanly after the current step when ``flag()`` becomes true (signals)."""
+
+    def __init__(self, flag):
+        super().__init__()
+        self.flag = flag
+
+    def _on_step(self) -> bool:
+        return not self.flag()
+
+
+class ProgressCallback(BaseCallback):
+    """A live bar: env steps of total, steps/s, curriculum stage, rolling success, ETA."""
+
+    def __init__(self, total: int, curriculum_cb: CurriculumCallback, desc: str = "train"):
+        super().__init__()
+        self.total, self.curriculum_cb, self.desc = total, curriculum_cb, desc
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        import sys
+
+        from tqdm import tqdm
+
+        self.bar = tqdm(
+            total=self.total,
+            initial=self.num_timesteps,
+            desc=self.desc,
+            unit="step",
+            dynamic_ncols=True,
+            smoothing=0.05,
+            # in a log file (no TTY) a line every 30 s, not every few steps
+            mininterval=0.5 if sys.stderr.isatty() else 30.0,
+        )
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.num_timesteps - self.bar.n)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.bar is None:
+            return
+        cur = self.curriculum_cb.curriculum
+        rs = self.curriculum_cb.rolling_success
+        self.bar.set_postfix_str(
+            f"stage {cur.stage_index + 1}/{len(cur.stages)} success {rs:.2f}", refresh=False
+        )
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None

@@ -1,0 +1,387 @@
+"""Stage 1: a PPO worker trained on the (VLM) reward with the distance-rule selector.
+
+``rmtl train PRESET`` builds ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize``
+and a vanilla SB3 PPO with the SPEC hyperparameters, then runs with the curriculum, metrics,
+periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on Ctrl-C/SIGTERM).
+``rmtl train --resume RUN_DIR`` continues from the latest checkpoint with the policy, optimizer,
+normaliser statistics, curriculum, counters and RNG states restored.
+
+A run directory holds ``config.yaml`` (resolved), ``meta.json`` (package version, git commit,
+command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.jsonl``,
+``tb/`` (TensorBoard), ``checkpoints/`` and ``success_curve.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
+from rmtl.config.schema import Config
+from rmtl.errors import RmtlError
+from rmtl.train import checkpoint as ck
+from rmtl.train.callbacks import (
+    CurriculumCallback,
+    MetricsCallback,
+    PeriodicCallback,
+    ProgressCallback,
+    RunState,
+    StopCallback,
+)
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def new_run_dir(cfg: Config) -> Path:
+    name = cfg.run.name or f"{cfg.preset.replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    d = Path(cfg.run.out_dir) / name
+    if d.exists() and any(d.iterdir()):
+        raise RmtlError(
+            f"run directory {d} exists and is not empty; pick another run.name or --resume it"
+        )
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+class Stage1Trainer:
+    """One Stage-1 run.
+
+    Args:
+        cfg: The run's config.
+        run_dir: Its directory (created by :func:`new_run_dir`, or an existing one to resume).
+        resume: Continue from the latest checkpoint in ``run_dir``.
+    """
+
+    def __init__(self, cfg: Config, run_dir: Path, resume: bool = False):
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.resume = resume
+        self._stop = False
+        self.model = None
+        self.stack = None
+        self.resumed_from: Path | None = None
+
+    # -- construction ---------------------------------------------------------------------------
+    def setup(self) -> None:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.logger import configure
+
+        from rmtl.envs.curriculum import Curriculum, sync_envs
+        from rmtl.train.build import (
+            build_env_stack,
+            check_gl,
+            make_embedder,
+            make_reward_model,
+            make_term,
+            render_resolution,
+        )
+
+        cfg = self.cfg
+        if cfg.run.threads:
+            torch.set_num_threads(cfg.run.threads)
+        ckpt = ck.latest_checkpoint(self.run_dir) if self.resume else None
+        if self.resume and ckpt is None:
+            raise RmtlError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
+        state = ck.read_state(ckpt) if ckpt else {}
+        self.run_state = RunState(**state.get("run_state", {}))
+        self.curriculum = Curriculum(
+            cfg.curriculum_stages(), cfg.curriculum.window, cfg.curriculum.enabled
+        )
+        if ckpt:
+            self.curriculum.load_state_dict(state["curriculum"])
+
+        embedder = reward_model = None
+        if cfg.needs_vlm:
+            # The VLM first: torch's compiler stack (triton) loads its own LLVM, and loading it
+            # after Mesa's llvmpipe (any GL context) crashes the process.
+            embedder = make_embedder(cfg)
+            reward_model = make_reward_model(cfg, embedder)
+            check_gl(cfg)
+        term = make_term(cfg, reward_model)
+        self.resolution = render_resolution(cfg, embedder)
+        # A resumed run draws new episodes: shift the env seeds so it does not replay old ones.
+        seed = cfg.run.seed + 100_003 * (self.run_state.resumes + (1 if ckpt else 0))
+        self.stack = build_env_stack(
+            cfg, cfg.env.n_envs, seed, term, self.resolution, difficulty=self.curriculum.d_range
+        )
+        if ckpt and self.stack.normalize is not None:
+            obs_rms, _ = ck.load_obs_rms(ckpt)
+            if obs_rms is None:
+                raise RmtlError(f"{ckpt}: no vecnormalize.pkl although ppo.normalize_obs is on")
+            self.stack.normalize.obs_rms = obs_rms
+        sync_envs(self.stack.venv, self.curriculum)
+
+        if ckpt:
+            self.stack.reward.load_state_dict(state["reward"])
+            self.model = PPO.load(
+                ckpt / "model.zip", env=self.stack.venv, device=cfg.ppo.device, **self._schedules()
+            )
+            ck.set_rng_state(ck.read_rng(ckpt))
+            self.run_state.resumes += 1
+            self.resumed_from = ckpt
+        else:
+            p = cfg.ppo
+            self.model = PPO(
+                "MultiInputPolicy",
+                self.stack.venv,
+                n_steps=p.n_steps,
+                batch_size=p.batch_size,
+                n_epochs=p.n_epochs,
+                gamma=p.gamma,
+                gae_lambda=p.gae_lambda,
+                clip_range=p.clip_range,
+                ent_coef=p.ent_coef,
+                vf_coef=p.vf_coef,
+                max_grad_norm=p.max_grad_norm,
+                target_kl=p.target_kl,
+                policy_kwargs={"net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)}},
+                seed=cfg.run.seed,
+                device=p.device,
+                verbose=0,
+                **self._schedules(),
+            )
+            self.run_state.next_eval = cfg.eval.every_steps if cfg.eval.every_steps else 0
+            self.run_state.next_checkpoint = cfg.run.checkpoint_every
+        fmt = ["csv"] + (["tensorboard"] if cfg.run.tensorboard else [])
+        self.model.set_logger(configure(str(self.run_dir / "tb"), fmt))
+
+    def _schedules(self) -> dict:
+        lr = self.cfg.ppo.learning_rate
+        if self.cfg.ppo.lr_schedule == "linear":
+            return {"learning_rate": lambda progress: lr * progress}
+        return {"learning_rate": lr}
+
+    # -- pieces the callbacks call ----------------------------------------------------------------
+    def checkpoint_state(self) -> dict:
+        return {
+            "env_steps": int(self.model.num_timesteps),
+            "run_state": self.run_state.to_dict(),
+            "curriculum": self.curriculum.state_dict(),
+            "reward": self.stack.reward.state_dict(),
+            "config_preset": self.cfg.preset,
+        }
+
+    def save_checkpoint(self, step: int | None = None) -> Path:
+        step = int(self.model.num_timesteps if step is None else step)
+        return ck.save_checkpoint(
+            self.run_dir,
+            step,
+            self.model,
+            self.stack.normalize,
+            self.checkpoint_state(),
+            keep=self.cfg.run.keep_checkpoints,
+        )
+
+    def evaluate(self, step: int) -> dict:
+        from rmtl.eval.evaluate import evaluate
+
+        e = self.cfg.eval
+        obs_rms = None
+        if self.stack.normalize is not None:
+            obs_rms = {k: v for k, v in self.stack.normalize.obs_rms.items()}
+        result, _ = evaluate(
+            self.model,
+            self.cfg,
+            obs_rms,
+            episodes=e.episodes,
+            seed=e.seed,
+            difficulty=e.difficulty,
+            n_envs=e.n_envs,
+            clip_obs=self.stack.normalize.clip_obs if self.stack.normalize else 10.0,
+        )
+        row = {"env_steps": int(step), **result.to_dict()}
+        with open(self.run_dir / "eval.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        self.model.logger.record("eval/success_rate", result.success_rate)
+        self.model.logger.record("eval/lifted_rate", result.lifted_rate)
+        self.last_eval = row
+        return row
+
+    def truncate_logs_after(self, step: int) -> None:
+        """After a crash, drop metric/eval rows written after the checkpoint we resume from."""
+        for name in ("metrics.jsonl", "eval.jsonl"):
+            path = self.run_dir / name
+            if not path.exists():
+                continue
+            rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            keep = [r for r in rows if r["env_steps"] <= step]
+            path.write_text("".join(json.dumps(r) + "\n" for r in keep))
+        csv_path = self.run_dir / "metrics.csv"
+        if csv_path.exists():
+            import csv
+
+            with open(csv_path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            if rows:
+                with open(csv_path, "w", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                    w.writeheader()
+                    w.writerows(r for r in rows if int(r["env_steps"]) <= step)
+
+    # -- the run ---------------------------------------------------------------------------------
+    def _handle_signal(self, signum, frame):
+        if self._stop:  # second signal: give up at once
+            raise KeyboardInterrupt
+        self._stop = True
+        print(
+            f"\nrmtl train: {signal.Signals(signum).name} received; saving a checkpoint",
+            file=sys.stderr,
+        )
+
+    def train(self) -> dict:
+        cfg = self.cfg
+        if self.resumed_from is not None:
+            self.truncate_logs_after(int(self.model.num_timesteps))
+        cur_cb = CurriculumCallback(self.curriculum, self.run_state, on_advance=self._on_advance)
+        metrics_cb = MetricsCallback(self.run_dir, self.stack.reward, cur_cb, self.run_state)
+        callbacks = [
+            cur_cb,
+            metrics_cb,
+            StopCallback(lambda: self._stop),
+            PeriodicCallback(cfg.eval.every_steps, self.run_state, "next_eval", self.evaluate),
+            PeriodicCallback(
+                cfg.run.checkpoint_every, self.run_state, "next_checkpoint", self.save_checkpoint
+            ),
+        ]
+        if cfg.run.progress:
+            callbacks.append(ProgressCallback(cfg.run.total_steps, cur_cb, desc=cfg.preset))
+        remaining = cfg.run.total_steps - self.model.num_timesteps
+        old = {s: signal.signal(s, self._handle_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        t0 = time.perf_counter()
+        steps0 = self.model.num_timesteps
+        try:
+            if remaining > 0:
+                self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        wall = time.perf_counter() - t0
+        interrupted = self._stop
+        if (
+            not interrupted
+            and cfg.eval.every_steps
+            and (
+                not hasattr(self, "last_eval")
+                or self.last_eval["env_steps"] != self.model.num_timesteps
+            )
+        ):
+            self.evaluate(self.model.num_timesteps)
+        final = self.save_checkpoint()
+        self.plot()
+        steps = self.model.num_timesteps - steps0
+        return {
+            "run_dir": str(self.run_dir),
+            "checkpoint": str(final),
+            "env_steps": int(self.model.num_timesteps),
+            "interrupted": interrupted,
+            "wall_s": wall,
+            "steps_per_s": steps / wall if wall > 0 else float("nan"),
+            "curriculum_stage": self.curriculum.stage_index,
+            "last_eval": getattr(self, "last_eval", None),
+        }
+
+    def _on_advance(self, curriculum, step):
+        with open(self.run_dir / "curriculum.jsonl", "a") as f:
+            f.write(json.dumps({"env_steps": int(step), "stage": curriculum.stage_index}) + "\n")
+
+    def plot(self) -> Path | None:
+        from rmtl.eval.plots import plot_training
+
+        try:
+            return plot_training(
+                self.run_dir, title=self.cfg.preset, privileged=self.cfg.privileged
+            )
+        except Exception as exc:  # noqa: BLE001 - a plot must never lose a finished run
+            print(f"rmtl train: could not plot ({exc})", file=sys.stderr)
+            return None
+
+    def close(self) -> None:
+        if self.stack is not None:
+            self.stack.venv.close()
+            self.stack = None
+
+
+def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
+    from rmtl import __version__
+
+    (run_dir / "config.yaml").write_text(dump_config(cfg))
+    meta = {
+        "rmtl_version": __version__,
+        "git_commit": git_commit(),
+        "command": " ".join(argv),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "python": sys.version.split()[0],
+    }
+    (run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
+
+
+def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv=None) -> dict:
+    """Train (or resume) one run and return a summary dict."""
+    if resume_dir is not None:
+        resume_dir = Path(resume_dir)
+        if not (resume_dir / "config.yaml").is_file():
+            raise RmtlError(f"--resume {resume_dir}: not a run directory (no config.yaml)")
+        cfg = config_from_dict(read_yaml_with_extends(resume_dir / "config.yaml"))
+        run_dir = resume_dir
+    else:
+        run_dir = new_run_dir(cfg)
+        write_run_files(cfg, run_dir, argv or sys.argv)
+    trainer = Stage1Trainer(cfg, run_dir, resume=resume_dir is not None)
+    try:
+        trainer.setup()
+        if trainer.resumed_from is not None:
+            print(
+                f"resuming {run_dir} from {trainer.resumed_from.name} "
+                f"(env step {trainer.model.num_timesteps}, curriculum stage "
+                f"{trainer.curriculum.stage_index + 1})"
+            )
+        return trainer.train()
+    finally:
+        trainer.close()
+
+
+def train_command(args) -> int:
+    if args.resume:
+        if args.overrides or args.config != "smoke":
+            raise RmtlError("--resume continues a run with its saved config; drop CONFIG and --set")
+        summary = run_training(resume_dir=Path(args.resume))
+    else:
+        cfg = load_config(args.config, args.overrides)
+        if cfg.needs_vlm and cfg.vlm.pretrained is None:
+            print(
+                "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
+                "(fine for a smoke test; the paper run is `rmtl train paper/stage1_rmtl`)",
+                file=sys.stderr,
+            )
+        summary = run_training(cfg, argv=sys.argv)
+    run_dir = Path(summary["run_dir"])
+    ev = summary["last_eval"]
+    state = "interrupted at" if summary["interrupted"] else "finished at"
+    print(f"run {state} {summary['env_steps']} env steps ({summary['steps_per_s']:.1f} steps/s)")
+    if ev:
+        print(
+            f"eval success at d={ev['difficulty']}: {ev['success_rate']:.3f} over {ev['episodes']} episodes"
+        )
+    print(f"  logs:        {run_dir / 'metrics.csv'}  (TensorBoard: {run_dir / 'tb'})")
+    print(f"  checkpoint:  {summary['checkpoint']}")
+    if (run_dir / "success_curve.png").exists():
+        print(f"  plot:        {run_dir / 'success_curve.png'}")
+    print(f"  evaluate:    rmtl eval {run_dir} --episodes 1000")
+    return 130 if summary["interrupted"] else 0
