@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,21 @@ def ensure_gl_backend() -> None:
     Must run before ``mujoco`` creates a context; osmesa is not usable as installed here.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _load_triton_before_gl() -> None:
+    """Import triton (if installed) before the first GL context of this process.
+
+    triton links its own LLVM. Mesa's llvmpipe (software GL) loads the system LLVM into the
+    process with global symbols; importing triton after that -- which any later ``import
+    torchvision``/``open_clip`` does, through torch's compiler stack -- segfaults. In the other
+    order both coexist. Costs ~0.3 s once per rendering process.
+    """
+    import importlib.util
+
+    if "triton" not in sys.modules and importlib.util.find_spec("triton") is not None:
+        with contextlib.suppress(Exception):
+            import triton  # noqa: F401
 
 
 def grid_shape(n_views: int) -> tuple[int, int]:
@@ -125,6 +141,7 @@ class MultiViewRenderer:
         if not cameras:
             raise ValueError("MultiViewRenderer needs at least one camera")
         ensure_gl_backend()
+        _load_triton_before_gl()
         import mujoco
 
         self._mujoco = mujoco

@@ -25,7 +25,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rmtl.envs.cameras import DEFAULT_CAMERAS, CameraSpec, MultiViewRenderer, ensure_gl_backend
+from rmtl.envs.cameras import (
+    DEFAULT_CAMERAS,
+    CameraSpec,
+    MultiViewRenderer,
+    _load_triton_before_gl,
+    ensure_gl_backend,
+)
 
 # SPEC workspace box (x, y, z), metres.
 WORKSPACE_LOW = np.array([1.00, 0.35, 0.43])
@@ -174,6 +180,8 @@ class FetchLiftEnv(gym.Env):
         fast_render: bool = True,
     ):
         ensure_gl_backend()
+        if render_mode is not None:
+            _load_triton_before_gl()  # gymnasium's viewer makes a GL context too
         self.cameras = [DEFAULT_CAMERAS[c] if isinstance(c, str) else c for c in cameras]
         self.width = int(width)
         self.height = int(height or width)

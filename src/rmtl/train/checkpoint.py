@@ -53,14 +53,14 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 def rng_state() -> dict:
     return {
         "python": random.getstate(),
-        "numpy": np.random.get_state(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 and user code use the global RNG
         "torch": torch.get_rng_state(),
     }
 
 
 def set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
     torch.set_rng_state(state["torch"])
 
 

@@ -109,8 +109,6 @@ class Stage1Trainer:
 
         embedder = reward_model = None
         if cfg.needs_vlm:
-            # The VLM first: torch's compiler stack (triton) loads its own LLVM, and loading it
-            # after Mesa's llvmpipe (any GL context) crashes the process.
             embedder = make_embedder(cfg)
             reward_model = make_reward_model(cfg, embedder)
             check_gl(cfg)

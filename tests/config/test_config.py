@@ -1,0 +1,112 @@
+import subprocess
+import sys
+
+import pytest
+
+from rmtl.config.load import CONFIG_DIR, load_config, parse_override
+from rmtl.errors import ConfigError
+
+PRESETS = sorted(str(p.relative_to(CONFIG_DIR).with_suffix("")) for p in CONFIG_DIR.rglob("*.yaml"))
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_preset_loads(preset):
+    cfg = load_config(preset)
+    assert cfg.preset == preset
+
+
+def test_paper_preset_is_the_paper_table():
+    c = load_config("paper/stage1_rmtl")
+    assert (c.vlm.model, c.vlm.pretrained, c.vlm.batch_size) == ("PE-Core-bigG-14-448", "meta", 64)
+    assert c.render.views == ["wide_view", "front", "front_side", "isometric", "side", "close_up"]
+    assert c.scorer.alpha == 0.9 and c.scorer.mode == "micro_task"
+    assert c.scorer.baseline_prompt == "a robot gripper and a red cube on a table"
+    assert c.scorer.prompts[1] == "a robot gripper pinching a red cube between two fingers"
+    assert (c.shaping.init_lo, c.shaping.init_hi, c.shaping.rate, c.shaping.window) == (
+        0.45,
+        0.70,
+        0.01,
+        3,
+    )
+    assert (c.shaping.trend_weight, c.shaping.momentum_weight, c.shaping.drop_penalty) == (
+        0.3,
+        0.3,
+        2.0,
+    )
+    p = c.ppo
+    assert (p.n_steps, p.batch_size, p.n_epochs, p.learning_rate) == (40, 64, 10, 3e-4)
+    assert (p.gamma, p.gae_lambda, p.clip_range, p.ent_coef, p.vf_coef, p.max_grad_norm) == (
+        0.95,
+        0.95,
+        0.2,
+        0.01,
+        0.5,
+        0.5,
+    )
+    assert p.net_arch == [256, 256] and p.normalize_obs
+    assert c.env.n_envs == 16 and c.env.max_episode_steps == 40
+    assert [s.threshold for s in c.curriculum.stages] == [0.5, 0.5, 0.45, 0.4, None]
+    assert c.selector.bins == (0.04, 0.15)
+    assert c.run.total_steps == 600_000
+
+
+def test_ablations_change_only_what_they_name():
+    base = load_config("paper/stage1_rmtl").model_dump()
+    single = load_config("ablations/single_prompt_wide_view").model_dump()
+    diff = {k for k in base if base[k] != single[k]}
+    assert diff == {"preset", "scorer", "render"}
+    assert single["render"]["views"] == ["wide_view"]
+    assert load_config("ablations/no_curriculum").curriculum.enabled is False
+    assert load_config("ablations/plain_ppo").env.phases is False
+    assert load_config("oracle").privileged and load_config("dense").privileged
+
+
+def test_overrides():
+    c = load_config("smoke", ["ppo.learning_rate=1e-4", "render.views=[front]", "run.name=x"])
+    assert c.ppo.learning_rate == 1e-4 and c.render.views == ["front"] and c.run.name == "x"
+    assert parse_override("a.b=[1, 2]") == (["a", "b"], [1, 2])
+
+
+@pytest.mark.parametrize(
+    "override, fragment",
+    [
+        ("ppo.lerning_rate=1", "unknown config key 'ppo.lerning_rate'; allowed: batch_size"),
+        (
+            "scorer.mode=foo",
+            "config key 'scorer.mode': Input should be 'micro_task' or 'single_prompt'",
+        ),
+        (
+            "render.views=[front,nope]",
+            "render.views: unknown camera(s) ['nope']; there are 6 cameras",
+        ),
+        ("scorer.alpha=1.5", "config key 'scorer.alpha'"),
+        ("ppo.batch_size=100000", "ppo.batch_size: larger than one rollout"),
+        ("noequals", "expected KEY=VALUE"),
+        ("selector.bins=[0.2,0.1]", "selector.bins"),
+    ],
+)
+def test_bad_values_are_one_line_errors_naming_the_key(override, fragment):
+    with pytest.raises(ConfigError) as e:
+        load_config("smoke", [override])
+    assert fragment in str(e.value) and "\n" not in str(e.value)
+
+
+def test_cli_config_error_exit_code_and_one_line():
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "smoke", "--set", "ppo.gama=0.9"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert lines == [lines[-1]] and "ppo.gama" in lines[0] and "Traceback" not in r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "no/such"], capture_output=True, text=True
+    )
+    assert r.returncode == 2 and "presets:" in r.stderr
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="not found"):
+        load_config("nope")

@@ -1,0 +1,88 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from rmtl.cli import build_parser, main
+
+
+def test_help_for_every_subcommand(capsys):
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in sub.choices:
+        with pytest.raises(SystemExit) as e:
+            main([name, "--help"])
+        assert e.value.code == 0
+        assert "usage: rmtl" in capsys.readouterr().out
+
+
+def test_bad_argument_is_one_line_exit_2():
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "render", "--difficulty", "x"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "render", "--difficulty", "2"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "--difficulty must be in [0, 1]" in r.stderr
+
+
+def test_render_png_and_gif(tmp_path):
+    out = tmp_path / "views.png"
+    assert (
+        main(
+            ["render", "--difficulty", "0", "--seed", "1", "--out", str(out), "--resolution", "48"]
+        )
+        == 0
+    )
+    im = np.asarray(Image.open(out))
+    assert im.shape[1] == 6 * 48 and im.std() > 10
+    gif = tmp_path / "ep.gif"
+    assert (
+        main(
+            [
+                "render",
+                "--episode",
+                "scripted",
+                "--out",
+                str(gif),
+                "--resolution",
+                "32",
+                "--views",
+                "front,side",
+            ]
+        )
+        == 0
+    )
+    assert Image.open(gif).n_frames > 5
+
+
+def test_score_plot(tmp_path, capsys):
+    out = tmp_path / "reward.png"
+    rc = main(
+        [
+            "score",
+            "smoke",
+            "--set",
+            "render.views=[front,side]",
+            "--set",
+            "vlm.image_size=32",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0 and out.exists()
+    series = json.loads(out.with_suffix(".json").read_text())
+    n = len(series["raw"])
+    assert n > 5 and np.array(series["per_view"]).shape == (n, 2)
+    assert set(series["phase"]) == {0, 1, 2}  # the scripted pick passes through all micro-tasks
+    assert series["success"][-1] and series["pretrained"] is None
+    np.testing.assert_allclose(np.array(series["per_view"]).mean(axis=1), series["raw"], atol=1e-6)
+    assert all(-1 <= s <= 0 for s in series["shaped"])

@@ -1,0 +1,313 @@
+"""End-to-end training with tiny budgets, checkpoints, resume, interruption, eval pairing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from rmtl.cli import main as cli_main
+from rmtl.config.load import load_config
+from rmtl.train import checkpoint as ck
+from rmtl.train.stage1 import Stage1Trainer, run_training
+
+TINY = [
+    "env.n_envs=2",
+    "env.vec_env=dummy",
+    "ppo.n_steps=40",
+    "ppo.batch_size=40",
+    "ppo.n_epochs=2",
+    "ppo.net_arch=[32,32]",
+    "run.total_steps=160",
+    "run.checkpoint_every=80",
+    "run.progress=false",
+    "run.tensorboard=false",
+    "eval.every_steps=80",
+    "eval.episodes=2",
+    "eval.n_envs=2",
+]
+TINY_VLM = ["render.views=[front,close_up]", "vlm.image_size=32"]
+
+
+def tiny(preset, tmp_path, *extra):
+    over = [*TINY, f"run.out_dir={tmp_path}", "run.name=run", *extra]
+    if preset in ("smoke",) or preset.startswith("ablations/"):
+        over += TINY_VLM if "wide_view" not in preset else ["vlm.image_size=32"]
+    if preset.startswith("ablations/") or preset.startswith("paper/"):
+        over += ["vlm.model=PE-Core-T-16-384", "vlm.pretrained=null", "vlm.device=cpu"]
+    return load_config(preset, over)
+
+
+def rows(path):
+    return [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
+
+
+def test_smoke_preset_through_the_cli(tmp_path, capsys):
+    over = [*TINY, *TINY_VLM, f"run.out_dir={tmp_path}", "run.name=run", "env.vec_env=subproc"]
+    rc = cli_main(["train", "smoke", *sum((["--set", o] for o in over), [])])
+    assert rc == 0
+    out = capsys.readouterr().out
+    run = tmp_path / "run"
+    assert "checkpoint:" in out and str(run) in out
+    for name in (
+        "config.yaml",
+        "meta.json",
+        "metrics.jsonl",
+        "metrics.csv",
+        "eval.jsonl",
+        "success_curve.png",
+    ):
+        assert (run / name).exists(), name
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["rmtl_version"] and "command" in meta
+    m = rows(run / "metrics.jsonl")
+    assert [r["env_steps"] for r in m] == [80, 160]
+    for key in (
+        "steps_per_s",
+        "curriculum_stage",
+        "share_approach",
+        "raw_reward_mean",
+        "shaped_mean",
+        "approx_kl",
+        "reward_s",
+        "render_cpu_s",
+    ):
+        assert key in m[-1]
+    assert m[-1]["render_cpu_s"] > 0 and m[-1]["reward_s"] > 0
+    assert 0.0 <= m[-1]["shaped_mean"] + 1 <= 1.0
+    ev = rows(run / "eval.jsonl")
+    assert ev and ev[-1]["difficulty"] == 1.0 and ev[-1]["episodes"] == 2
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["env"]["n_envs"] == 2 and saved["vlm"]["pretrained"] is None
+
+
+@pytest.mark.parametrize(
+    "preset",
+    [
+        "oracle",
+        "dense",
+        "ablations/single_prompt_wide_view",
+        "ablations/plain_ppo",
+        "ablations/no_curriculum",
+    ],
+)
+def test_preset_families_train(preset, tmp_path):
+    cfg = tiny(preset, tmp_path)
+    summary = run_training(cfg, argv=["test"])
+    assert summary["env_steps"] == 160 and not summary["interrupted"]
+    m = rows(tmp_path / "run" / "metrics.jsonl")
+    assert len(m) == 2
+    if preset == "ablations/no_curriculum":
+        assert m[-1]["curriculum_stage"] == 4
+    if preset in ("oracle", "dense"):
+        assert m[-1]["render_cpu_s"] == 0  # no rendering for state rewards
+        assert -1.0 <= m[-1]["raw_reward_mean"] <= 0.0
+    state = ck.read_state(ck.latest_checkpoint(tmp_path / "run"))
+    assert state["env_steps"] == 160
+
+
+def test_resume_restores_everything(tmp_path):
+    cfg = tiny("oracle", tmp_path, "eval.every_steps=0", "run.keep_checkpoints=5")
+    run_training(cfg, argv=["test"])
+    run = tmp_path / "run"
+    ckpt = ck.latest_checkpoint(run)
+    saved = ck.read_state(ckpt)
+    from stable_baselines3 import PPO
+
+    ref = PPO.load(ckpt / "model.zip", device="cpu")
+    trainer = Stage1Trainer(cfg, run, resume=True)
+    try:
+        trainer.setup()
+        assert trainer.model.num_timesteps == saved["env_steps"] == 160
+        assert trainer.curriculum.state_dict() == saved["curriculum"]
+        assert trainer.run_state.episodes == saved["run_state"]["episodes"]
+        assert trainer.run_state.resumes == 1
+        np.testing.assert_array_equal(
+            trainer.stack.reward.phase_counts, saved["reward"]["phase_counts"]
+        )
+        opt_a = trainer.model.policy.optimizer.state_dict()
+        opt_b = ref.policy.optimizer.state_dict()
+        assert opt_a["state"].keys() == opt_b["state"].keys() and opt_a["state"]
+        for k in opt_a["state"]:
+            for name in ("exp_avg", "exp_avg_sq", "step"):
+                torch.testing.assert_close(opt_a["state"][k][name], opt_b["state"][k][name])
+        for pa, pb in zip(trainer.model.policy.parameters(), ref.policy.parameters()):
+            torch.testing.assert_close(pa, pb)
+        obs_rms, _ = ck.load_obs_rms(ckpt)
+        for key, rms in obs_rms.items():
+            np.testing.assert_array_equal(trainer.stack.normalize.obs_rms[key].mean, rms.mean)
+            assert trainer.stack.normalize.obs_rms[key].count == rms.count
+        # and it keeps training from there
+        trainer.cfg.run.total_steps = 240
+        summary = trainer.train()
+        assert summary["env_steps"] == 240
+    finally:
+        trainer.close()
+    assert [r["env_steps"] for r in rows(run / "metrics.jsonl")] == [80, 160, 240]
+
+
+def _spawn(tmp_path, *extra):
+    over = [
+        "env.n_envs=2",
+        "ppo.n_steps=40",
+        "ppo.batch_size=40",
+        "ppo.n_epochs=1",
+        "ppo.net_arch=[32,32]",
+        "run.total_steps=1000000",
+        "run.progress=false",
+        "run.tensorboard=false",
+        "eval.every_steps=0",
+        f"run.out_dir={tmp_path}",
+        "run.name=run",
+        *extra,
+    ]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rmtl.cli",
+        "train",
+        "oracle",
+        *sum((["--set", o] for o in over), []),
+    ]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(pred, timeout=120):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def _set_total(run, total):
+    p = run / "config.yaml"
+    cfg = yaml.safe_load(p.read_text())
+    cfg["run"]["total_steps"] = total
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+
+
+@pytest.mark.slow
+def test_sigterm_saves_a_checkpoint_and_resume_continues(tmp_path):
+    proc = _spawn(tmp_path, "run.checkpoint_every=0")
+    run = tmp_path / "run"
+    assert _wait_for(
+        lambda: (run / "metrics.jsonl").exists() and len(rows(run / "metrics.jsonl")) >= 3
+    )
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "SIGTERM received" in err and "interrupted at" in out
+    ckpt = ck.latest_checkpoint(run)
+    state = ck.read_state(ckpt)
+    assert state["env_steps"] >= 240  # it stops within a rollout, at whatever step it was
+    _set_total(run, state["env_steps"] + 80)
+    res = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert f"env step {state['env_steps']}" in res.stdout
+    assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] > state["env_steps"]
+
+
+@pytest.mark.slow
+def test_sigkill_resumes_from_last_periodic_checkpoint(tmp_path):
+    proc = _spawn(tmp_path, "run.checkpoint_every=160")
+    run = tmp_path / "run"
+
+    def past_checkpoint():
+        c = ck.latest_checkpoint(run)
+        m = run / "metrics.jsonl"
+        return (
+            c is not None
+            and m.exists()
+            and rows(m)[-1]["env_steps"] > ck.read_state(c)["env_steps"]
+        )
+
+    assert _wait_for(past_checkpoint)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    ckpt = ck.latest_checkpoint(run)
+    step = ck.read_state(ckpt)["env_steps"]
+    before = [r for r in rows(run / "metrics.jsonl") if r["env_steps"] <= step]
+    assert rows(run / "metrics.jsonl")[-1]["env_steps"] > step  # work after the checkpoint is lost
+    _set_total(run, step + 80)
+    res = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert f"from {ckpt.name} (env step {step}" in res.stdout
+    after = rows(run / "metrics.jsonl")
+    assert after[: len(before)] == before  # nothing before the checkpoint is lost
+    assert [r["env_steps"] for r in after[len(before) :]] == [step + 80]
+
+
+class RecordingPolicy:
+    def __init__(self, kind):
+        self.kind, self.seen = kind, []
+        self.rng = np.random.default_rng(0)
+
+    def predict(self, obs, deterministic=True):
+        self.seen.append(obs["observation"].copy())
+        n = len(obs["observation"])
+        a = np.zeros((n, 4)) if self.kind == "zeros" else self.rng.uniform(-1, 1, (n, 4))
+        return a, None
+
+
+def test_eval_pairs_initial_states_across_policies():
+    from rmtl.eval.evaluate import evaluate
+
+    cfg = load_config("oracle")
+    starts = []
+    for kind in ("zeros", "random"):
+        pol = RecordingPolicy(kind)
+        res, _ = evaluate(pol, cfg, None, episodes=3, seed=7, difficulty=1.0, n_envs=1)
+        assert res.episodes == 3 and res.success_rate == 0.0
+        starts.append(np.array([pol.seen[i][0] for i in (0, 40, 80)]))  # 40-step episodes
+    np.testing.assert_array_equal(starts[0], starts[1])
+    assert not np.allclose(starts[0][0], starts[0][1])
+
+
+def test_wilson_interval():
+    from rmtl.eval.evaluate import wilson_interval
+
+    lo, hi = wilson_interval(94, 100)
+    assert lo == pytest.approx(0.875, abs=2e-3) and hi == pytest.approx(0.972, abs=2e-3)
+    assert wilson_interval(0, 10)[0] == 0.0
+
+
+def test_eval_cli_on_a_run(tmp_path, capsys):
+    cfg = tiny("oracle", tmp_path, "eval.every_steps=0")
+    run_training(cfg, argv=["test"])
+    out_json = tmp_path / "ev.json"
+    rc = cli_main(["eval", str(tmp_path / "run"), "--episodes", "4", "--json", str(out_json)])
+    assert rc == 0
+    d = json.loads(out_json.read_text())
+    assert d["episodes"] == 4 and d["privileged_reward"] is True
+    assert "PRIVILEGED" in capsys.readouterr().out
+
+
+def test_train_refuses_to_overwrite_a_run(tmp_path):
+    cfg = tiny("oracle", tmp_path)
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "x").write_text("")
+    from rmtl.errors import RmtlError
+
+    with pytest.raises(RmtlError, match="exists"):
+        run_training(cfg, argv=["test"])
