@@ -86,3 +86,43 @@ def test_score_plot(tmp_path, capsys):
     assert series["success"][-1] and series["pretrained"] is None
     np.testing.assert_allclose(np.array(series["per_view"]).mean(axis=1), series["raw"], atol=1e-6)
     assert all(-1 <= s <= 0 for s in series["shaped"])
+
+
+@pytest.mark.parametrize(
+    "argv", [["render", "--out", "x.png"], ["train", "oracle", "--set", "run.total_steps=10"]]
+)
+def test_unusable_gl_backend_is_one_line(argv, tmp_path):
+    import os
+
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "MUJOCO_GL=egl" in lines[0]
+
+
+def test_missing_weights_offline_stops_training_in_one_line(monkeypatch, tmp_path, capsys):
+    from rmtl.vlm import embedder
+
+    monkeypatch.setattr(embedder, "_cached_hub_file", lambda repo: None)
+    monkeypatch.setattr(embedder, "_hub_reachable", lambda timeout=3.0: False)
+    rc = main(
+        [
+            "train",
+            "paper/stage1_rmtl",
+            "--set",
+            "vlm.model=PE-Core-T-16-384",
+            "--set",
+            f"run.out_dir={tmp_path}",
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "cannot fetch VLM weights PE-Core-T-16-384" in err[0] and "vlm.pretrained=" in err[0]
+    assert not any(tmp_path.iterdir())  # no half-made run directory left behind

@@ -138,3 +138,15 @@ def test_phase_free_env_has_no_phase_key():
     assert "phase" not in obs
     obs, *_ = w.step(np.zeros((1, 4)))
     assert "phase" not in obs
+
+
+def test_reward_change_at_micro_task_switches_is_recorded():
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
+    w = VecRewardWrapper(venv, DenseTerm(), RuleSelector(), rest_height=0.0)
+    w.reset()
+    rewards = [w.step(np.array([[-1.0, 0, 0, 0]]))[1][0] for _ in range(7)]
+    sw = w.pop_switches()
+    # acted phases per step: 0 0 0 0 1 1 2 (chosen on the state before each step)
+    assert [(a, b) for a, b, *_ in sw] == [(0, 1), (1, 2)]
+    assert sw[0][3] == pytest.approx(rewards[4] - rewards[3])
+    assert w.pop_switches() == []

@@ -57,11 +57,24 @@ DEFAULT_CAMERAS: dict[str, CameraSpec] = {
 
 
 def ensure_gl_backend() -> None:
-    """Default ``MUJOCO_GL`` to EGL (headless) unless the user chose a backend.
+    """Default ``MUJOCO_GL`` to EGL (headless) unless the user chose one; import mujoco.
 
-    Must run before ``mujoco`` creates a context; osmesa is not usable as installed here.
+    MuJoCo loads its GL backend on import, so a bad or unusable ``MUJOCO_GL`` fails there, deep
+    inside gymnasium-robotics' imports; this turns that into one line with the fix.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if "mujoco" in sys.modules:
+        return
+    try:
+        import mujoco  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - any failure here is the GL backend
+        backend = os.environ.get("MUJOCO_GL")
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise RenderError(
+            f"MuJoCo could not load its GL backend (MUJOCO_GL={backend}): {reason[:200]}; "
+            "use MUJOCO_GL=egl (headless; osmesa does not work as installed here) and make sure "
+            "EGL is installed (apt-get install libegl1 libgl1-mesa-dri)"
+        ) from exc
 
 
 def _load_triton_before_gl() -> None:

@@ -78,6 +78,12 @@ class VecRewardWrapper(VecEnvWrapper):
         self._last_finite = np.full(self.num_envs, np.nan)
         self.phase_counts = np.zeros(self.n_phases, dtype=np.int64)
         self.reward_seconds = 0.0  # learner-side time in the reward term (the VLM), for profiling
+        # Reward change at micro-task switches (the "cliff" when the active prompt changes):
+        # (from_phase, to_phase, d_raw, d_reward) tuples, drained by the metrics callback.
+        self.switches: list[tuple[int, int, float, float]] = []
+        self._prev_phase = np.full(self.num_envs, -1, dtype=np.int64)
+        self._prev_raw = np.zeros(self.num_envs)
+        self._prev_reward = np.zeros(self.num_envs)
         self.selector.reset(self.num_envs)
 
     @property
@@ -94,6 +100,7 @@ class VecRewardWrapper(VecEnvWrapper):
         if self.shaper is not None:
             self.shaper.reset()
         self._last_finite[:] = np.nan
+        self._prev_phase[:] = -1
         self._phase = self.selector.select(obs["observation"], np.ones(self.num_envs, dtype=bool))
         self._write_phase(obs)
         return obs
@@ -147,6 +154,7 @@ class VecRewardWrapper(VecEnvWrapper):
             rewards[:] = raw
         rewards += self.success_bonus * success
         np.add.at(self.phase_counts, acted_phase, 1)
+        self._record_switches(acted_phase, raw, rewards)
         for i, info in enumerate(infos):
             info["rmtl/phase"] = int(acted_phase[i])
             info["rmtl/raw_reward"] = float(raw[i])
@@ -159,6 +167,7 @@ class VecRewardWrapper(VecEnvWrapper):
                 for i in done_idx:
                     self.shaper.reset(int(i))
             self._last_finite[done_idx] = np.nan
+            self._prev_phase[done_idx] = -1
             if self.has_phase_obs:
                 term_states = np.stack(
                     [infos[i]["terminal_observation"]["observation"] for i in done_idx]
@@ -171,6 +180,24 @@ class VecRewardWrapper(VecEnvWrapper):
         self._phase = self.selector.select(obs["observation"], dones.astype(bool))
         self._write_phase(obs)
         return obs, rewards, dones, infos
+
+    def _record_switches(self, phase: np.ndarray, raw: np.ndarray, rewards: np.ndarray) -> None:
+        for i in np.flatnonzero((self._prev_phase >= 0) & (phase != self._prev_phase)):
+            self.switches.append(
+                (
+                    int(self._prev_phase[i]),
+                    int(phase[i]),
+                    float(raw[i] - self._prev_raw[i]),
+                    float(rewards[i] - self._prev_reward[i]),
+                )
+            )
+        self._prev_phase[:] = phase
+        self._prev_raw[:] = raw
+        self._prev_reward[:] = rewards
+
+    def pop_switches(self) -> list[tuple[int, int, float, float]]:
+        out, self.switches = self.switches, []
+        return out
 
     def state_dict(self) -> dict:
         """Run-level counters and the selector. Shaping state is per episode and a resume starts

@@ -131,9 +131,10 @@ def build_env_stack(
 
 def check_gl(cfg: Config) -> None:
     """Fail early, in one line, if the configured views cannot be rendered here."""
-    import mujoco
+    from rmtl.envs.cameras import MultiViewRenderer, ensure_gl_backend
 
-    from rmtl.envs.cameras import MultiViewRenderer
+    ensure_gl_backend()
+    import mujoco
 
     xml = "<mujoco><worldbody><geom size='1' type='sphere'/></worldbody></mujoco>"
     model = mujoco.MjModel.from_xml_string(xml)

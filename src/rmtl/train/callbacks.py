@@ -129,6 +129,7 @@ class MetricsCallback(BaseCallback):
         share = phases / max(phases.sum(), 1)
         cur = self.curriculum_cb.curriculum
         last = self.model.logger.name_to_value  # values of the previous update
+        fwd = [s for s in self.reward.pop_switches() if s[1] > s[0]]
         row = {
             "env_steps": int(self.num_timesteps),
             "time_s": round(now - self._t_start, 2),
@@ -150,6 +151,11 @@ class MetricsCallback(BaseCallback):
             "shaped_mean": float(np.mean(self._shaped)) if self._shaped else None,
             "normalised_mean": float(np.mean(self._norm)) if self._norm else None,
             "nonfinite_rewards": int(self.reward.nonfinite_count),
+            # reward change on the step the active micro-task advances (a negative value is the
+            # cliff that makes a worker flee the next micro-task)
+            "forward_switches": len(fwd),
+            "switch_raw_delta": float(np.mean([s[2] for s in fwd])) if fwd else None,
+            "switch_reward_delta": float(np.mean([s[3] for s in fwd])) if fwd else None,
             "approx_kl": last.get("train/approx_kl"),
             "clip_fraction": last.get("train/clip_fraction"),
             "entropy_loss": last.get("train/entropy_loss"),

@@ -14,6 +14,7 @@ command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.js
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -83,6 +84,7 @@ class Stage1Trainer:
         from stable_baselines3 import PPO
         from stable_baselines3.common.logger import configure
 
+        from rmtl.envs.cameras import ensure_gl_backend
         from rmtl.envs.curriculum import Curriculum, sync_envs
         from rmtl.train.build import (
             build_env_stack,
@@ -94,6 +96,7 @@ class Stage1Trainer:
         )
 
         cfg = self.cfg
+        ensure_gl_backend()  # a bad MUJOCO_GL is one line here, not a worker-process traceback
         if cfg.run.threads:
             torch.set_num_threads(cfg.run.threads)
         ckpt = ck.latest_checkpoint(self.run_dir) if self.resume else None
@@ -343,7 +346,12 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         write_run_files(cfg, run_dir, argv or sys.argv)
     trainer = Stage1Trainer(cfg, run_dir, resume=resume_dir is not None)
     try:
-        trainer.setup()
+        try:
+            trainer.setup()
+        except BaseException:
+            if resume_dir is None:  # nothing ran: do not leave an empty run directory behind
+                shutil.rmtree(run_dir, ignore_errors=True)
+            raise
         if trainer.resumed_from is not None:
             print(
                 f"resuming {run_dir} from {trainer.resumed_from.name} "
