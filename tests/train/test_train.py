@@ -190,11 +190,20 @@ def _wait_for(pred, timeout=120):
     return False
 
 
-def _set_total(run, total):
+def _resume(run, total):
+    """Raise the saved budget to ``total`` and resume through the CLI in a new process."""
     p = run / "config.yaml"
     cfg = yaml.safe_load(p.read_text())
     cfg["run"]["total_steps"] = total
     p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    res = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    return res
 
 
 @pytest.mark.slow
@@ -211,14 +220,7 @@ def test_sigterm_saves_a_checkpoint_and_resume_continues(tmp_path):
     ckpt = ck.latest_checkpoint(run)
     state = ck.read_state(ckpt)
     assert state["env_steps"] >= 240  # it stops within a rollout, at whatever step it was
-    _set_total(run, state["env_steps"] + 80)
-    res = subprocess.run(
-        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
+    res = _resume(run, state["env_steps"] + 80)
     assert f"env step {state['env_steps']}" in res.stdout
     assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] > state["env_steps"]
 
@@ -244,14 +246,7 @@ def test_sigkill_resumes_from_last_periodic_checkpoint(tmp_path):
     step = ck.read_state(ckpt)["env_steps"]
     before = [r for r in rows(run / "metrics.jsonl") if r["env_steps"] <= step]
     assert rows(run / "metrics.jsonl")[-1]["env_steps"] > step  # work after the checkpoint is lost
-    _set_total(run, step + 80)
-    res = subprocess.run(
-        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
+    res = _resume(run, step + 80)
     assert f"from {ckpt.name} (env step {step}" in res.stdout
     after = rows(run / "metrics.jsonl")
     assert after[: len(before)] == before  # nothing before the checkpoint is lost
