@@ -76,4 +76,8 @@ def test_oracle_progress_increases_towards_the_goal_of_each_micro_task():
     assert r[1] > r[0]
     low, high = state(obj, obj), state(obj + [0, 0, 0.04], obj + [0, 0, 0.04], (0.025, 0.025))
     r, _ = OracleTerm()(batch([low, high], [GRASP, GRASP], [True, True]))
-    assert r[1] > r[0] and r[1] == pytest.approx(-0.3 + 0.3 * (0.5 + 0.5 * 0.8))
+    assert r[1] > r[0] and r[1] == pytest.approx(-0.3 + 0.3 * (0.3 + 0.2 + 0.5 * 0.8))
+    # lifting a cube held 4 cm off-centre pays far less than lifting it centred
+    off = state(obj + [0.04, 0, 0.04], obj + [0, 0, 0.04], (0.025, 0.025))
+    r_off, _ = OracleTerm()(batch([off], [GRASP], [True]))
+    assert r_off[0] < r[1] - 0.1

@@ -69,6 +69,7 @@ APPROACH_HEIGHT = 0.05  # approach aims 5 cm above the cube centre
 APPROACH_SCALE = 0.5  # metres over which approach progress goes from 0 to 1
 ALIGN_SCALE = 0.15
 LIFT_SCALE = 0.05
+CENTRE_TOL = 0.025  # the success distance
 FINGER_OPEN = 0.05
 
 
@@ -85,7 +86,10 @@ def oracle_progress(batch: StepBatch) -> tuple[np.ndarray, np.ndarray]:
         0.7 * (1.0 - np.clip(np.linalg.norm(rel, axis=-1) / ALIGN_SCALE, 0, 1)) + 0.3 * opening
     )
     lift = np.clip((obj[:, 2] - batch.rest_height) / LIFT_SCALE, 0, 1)
-    p_grasp = 0.5 * batch.grasped.astype(float) + 0.5 * lift
+    # Success needs the grip site within 2.5 cm of the cube centre while lifted; an ungated lift
+    # term let the worker lift cubes pinched at an edge (3-4 cm off) forever without succeeding.
+    centred = np.clip((2 * CENTRE_TOL - np.linalg.norm(rel, axis=-1)) / CENTRE_TOL, 0, 1)
+    p_grasp = 0.3 * batch.grasped.astype(float) + 0.2 * centred + 0.5 * lift * centred
     progress = np.choose(batch.phases, [p_approach, p_align, p_grasp])
     return progress, np.stack([p_approach, p_align, p_grasp], axis=1)
 
@@ -94,8 +98,8 @@ class OracleTerm:
     """PRIVILEGED banded per-micro-task geometric reward (reads simulator state).
 
     approach: progress to a point 5 cm above the cube, in [-1, -0.6]; align: progress to the grasp
-    pose with open fingers, in [-0.6, -0.3]; grasp: fingers closed on the cube and lift height, in
-    [-0.3, 0]. It is the upper bound of what per-micro-task rewards can give, and shows the RL
+    pose with open fingers, in [-0.6, -0.3]; grasp: fingers closed on the cube, the grip centred on
+    it, and lift height (counted only while centred), in [-0.3, 0]. It is the upper bound of what per-micro-task rewards can give, and shows the RL
     machinery (PPO, curriculum, rule, termination) learns; it is not a VLM method.
     """
 
