@@ -219,6 +219,7 @@ class FetchLiftEnv(gym.Env):
         self._steps = 0
         self._streak = 0
         self._difficulty = 0.0
+        self.render_seconds = 0.0
         self._last_obs: dict[str, np.ndarray] | None = None
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
@@ -350,7 +351,8 @@ class FetchLiftEnv(gym.Env):
             # Inside step, before any auto-reset: these frames show this step's resulting state.
             t0 = time.perf_counter()
             info["rmtl/frames"] = self._renderer.render()
-            info["rmtl/render_s"] = time.perf_counter() - t0
+            # cumulative, read by the metrics callback (not in info: info must stay deterministic)
+            self.render_seconds += time.perf_counter() - t0
         return obs, reward, terminated, truncated, info
 
     def render_views(self) -> np.ndarray:

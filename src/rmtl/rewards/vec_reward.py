@@ -142,10 +142,9 @@ class VecRewardWrapper(VecEnvWrapper):
         t0 = time.perf_counter()
         raw, extras = self.term(batch)
         self.reward_seconds += time.perf_counter() - t0
-        raw = np.asarray(raw, dtype=np.float64)
+        raw = self._clean(np.asarray(raw, dtype=np.float64))
         rewards = np.empty(n, dtype=np.float32)
         if self.shaper is not None:
-            raw = self._clean(raw)
             for i in range(n):
                 terms = self.shaper.step(i, float(raw[i]))
                 rewards[i] = terms["shaped"]

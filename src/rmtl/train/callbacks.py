@@ -92,12 +92,16 @@ class MetricsCallback(BaseCallback):
         self._t_start = time.perf_counter()
         self._reset_window()
 
+    def _render_seconds(self) -> float:
+        # one call per rollout into each env worker
+        return float(sum(self.reward.venv.get_attr("render_seconds")))
+
     def _reset_window(self):
         self._t_rollout = time.perf_counter()
         self._steps0 = None
         self._phase0 = self.reward.phase_counts.copy()
         self._reward_s0 = self.reward.reward_seconds
-        self._render_s = 0.0
+        self._render_s0 = self._render_seconds()
         self._raw, self._rew, self._shaped, self._norm = [], [], [], []
         self._ep_success = []
 
@@ -112,7 +116,6 @@ class MetricsCallback(BaseCallback):
         for done, info in zip(self.locals["dones"], self.locals["infos"]):
             self._raw.append(info.get("rmtl/raw_reward", np.nan))
             self._rew.append(info.get("rmtl/reward", np.nan))
-            self._render_s += info.get("rmtl/render_s", 0.0)
             sh = info.get("rmtl/shaping")
             if sh:
                 self._shaped.append(sh["shaped"])
@@ -136,7 +139,7 @@ class MetricsCallback(BaseCallback):
             "steps_per_s": round(steps / rollout_s, 1) if rollout_s > 0 else None,
             "rollout_s": round(rollout_s, 3),
             "reward_s": round(self.reward.reward_seconds - self._reward_s0, 3),
-            "render_cpu_s": round(self._render_s, 3),
+            "render_cpu_s": round(self._render_seconds() - self._render_s0, 3),
             "update_s": round(getattr(self, "_update_s", float("nan")), 3),
             "episodes": self.run_state.episodes,
             "rollout_success": float(np.mean(self._ep_success)) if self._ep_success else None,
