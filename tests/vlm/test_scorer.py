@@ -63,9 +63,9 @@ def test_alpha_limits():
     x = np.array([unit(rng.standard_normal(D)) for _ in range(10)])
     xt = torch.tensor(x, dtype=torch.float32)
     zero = torch.zeros(10, dtype=torch.long)
-    cos = ProjectionScorer(torch.tensor([t]), torch.tensor(b), 0.0)(xt, zero).numpy()
+    cos = ProjectionScorer(torch.tensor(t[None]), torch.tensor(b), 0.0)(xt, zero).numpy()
     np.testing.assert_allclose(cos, x @ t, atol=1e-5)  # alpha = 0: cosine similarity
-    proj = ProjectionScorer(torch.tensor([t]), torch.tensor(b), 1.0)(xt, zero).numpy()
+    proj = ProjectionScorer(torch.tensor(t[None]), torch.tensor(b), 1.0)(xt, zero).numpy()
     h = (t - b) / np.linalg.norm(t - b)
     np.testing.assert_allclose(proj, 1 - 0.5 * ((x - t) @ h) ** 2, atol=1e-5)  # pure projection
 
@@ -86,10 +86,10 @@ def test_only_the_active_prompt_is_scored():
 
 def test_negative_prompt_term():
     t, b, neg = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    x = torch.tensor([unit([0.0, 0.6, 0.8])], dtype=torch.float32)
-    plain = ProjectionScorer(torch.tensor([t]), torch.tensor(b), 0.9)(x, torch.tensor([0]))
+    x = torch.tensor(unit([0.0, 0.6, 0.8])[None], dtype=torch.float32)
+    plain = ProjectionScorer(torch.tensor(t[None]), torch.tensor(b), 0.9)(x, torch.tensor([0]))
     with_neg = ProjectionScorer(
-        torch.tensor([t]), torch.tensor(b), 0.9, negative=torch.tensor(neg), negative_weight=0.5
+        torch.tensor(t[None]), torch.tensor(b), 0.9, negative=torch.tensor(neg), negative_weight=0.5
     )(x, torch.tensor([0]))
     assert (plain - with_neg).item() == pytest.approx(0.5 * 0.8, abs=1e-6)
 
