@@ -10,10 +10,12 @@ and multisample resolving dominate, so anti-aliasing is off and the readback is 
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
 import os
 import sys
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +23,17 @@ import numpy as np
 from rmtl.errors import RenderError
 
 LOOKAT = (1.3, 0.75, 0.42)
+
+# Renderers still open at interpreter exit are closed before module teardown: freed later by the
+# garbage collector, their EGL contexts raise noisy errors once the EGL bindings are gone.
+_LIVE_RENDERERS: weakref.WeakSet = weakref.WeakSet()
+_ATEXIT_REGISTERED = False
+
+
+def _close_live_renderers() -> None:
+    for r in list(_LIVE_RENDERERS):
+        with contextlib.suppress(Exception):
+            r.close()
 
 
 @dataclass(frozen=True)
@@ -199,6 +212,13 @@ class MultiViewRenderer:
         self._full = mujoco.MjrRect(0, 0, buf_w, buf_h)
         self._buf = np.empty((buf_h, buf_w, 3), dtype=np.uint8)
         self._closed = False
+        _LIVE_RENDERERS.add(self)
+        global _ATEXIT_REGISTERED
+        if not _ATEXIT_REGISTERED:
+            # after mujoco's own eglTerminate hook (registered with the first context), so that
+            # this runs first (atexit is last-in, first-out)
+            atexit.register(_close_live_renderers)
+            _ATEXIT_REGISTERED = True
 
     @property
     def n_views(self) -> int:
