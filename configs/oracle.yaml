@@ -6,6 +6,11 @@ preset: oracle
 privileged: true
 reward:
   mode: oracle
+ppo:
+  # Not the paper's constant rate: with it this preset peaked at 95% success (200k steps) and slid
+  # to 81% by 300k as approx-KL rose to 0.34 and the clip fraction to 0.67; annealing held 98%
+  # (docs/results.md). The paper presets keep the constant rate.
+  lr_schedule: linear
 render:
   resolution: 224
 run:
