@@ -189,8 +189,8 @@ class FetchLiftEnv(gym.Env):
         self.max_episode_steps = int(max_episode_steps)
         self.render_mode = render_mode
         self._base = _make_base_env(visual_domain, self.width, self.height, render_mode)
-        self._u = self._base  # gymnasium-robotics env (kept as the single source of sim state)
-        self.model, self.data = self._u.model, self._u.data
+        # the gymnasium-robotics env holds the simulation; model/data are its (visual) ones
+        self.model, self.data = self._base.model, self._base.data
         self.action_space = self._base.action_space
         spaces = dict(self._base.observation_space.spaces)
         if phases:
@@ -204,8 +204,8 @@ class FetchLiftEnv(gym.Env):
             self._renderer = MultiViewRenderer(
                 self.model, self.data, self.cameras, self.width, self.height
             )
-        self._mj = self._u._mujoco
-        self._utils = self._u._utils
+        self._mj = self._base._mujoco
+        self._utils = self._base._utils
         self._obj_joint = "object0:joint"
         self._finger_joints = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
         self._finger_geoms = {
@@ -220,7 +220,6 @@ class FetchLiftEnv(gym.Env):
         self._streak = 0
         self._difficulty = 0.0
         self.render_seconds = 0.0
-        self._last_obs: dict[str, np.ndarray] | None = None
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
     def set_phase(self, phase: int) -> None:
@@ -239,12 +238,9 @@ class FetchLiftEnv(gym.Env):
         if stage is not None:
             self.curriculum_stage = int(stage)
 
-    def get_curriculum(self) -> tuple[int, tuple[float, float]]:
-        return self.curriculum_stage, self.difficulty_range
-
     @property
     def rest_height(self) -> float:
-        return float(self._u.height_offset)
+        return float(self._base.height_offset)
 
     # -- gym API --------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -265,7 +261,7 @@ class FetchLiftEnv(gym.Env):
         return obs, info
 
     def _place_start(self, rng: np.random.Generator, d: float) -> None:
-        u, model, data, mj = self._u, self.model, self.data, self._mj
+        u, model, data, mj = self._base, self.model, self.data, self._mj
         olo, ohi = object_region()
         obj_xy = rng.uniform(olo, ohi)
         rest = self.rest_height
@@ -305,12 +301,11 @@ class FetchLiftEnv(gym.Env):
         self._start_gripper_target = target
 
     def _obs(self) -> dict[str, np.ndarray]:
-        obs = self._u._get_obs()
+        obs = self._base._get_obs()
         if self.phases:
             onehot = np.zeros(N_PHASES)
             onehot[self._phase] = 1.0
             obs["phase"] = onehot
-        self._last_obs = obs
         return obs
 
     def _grasped(self) -> bool:
