@@ -68,7 +68,7 @@ class RenderConfig(_Section):
 
     @field_validator("views")
     @classmethod
-    def _views_nonempty(cls, v: list[str]) -> list[str]:
+    def _views_unique(cls, v: list[str]) -> list[str]:
         if len(set(v)) != len(v):
             raise ValueError("views must not repeat")
         return v
@@ -335,10 +335,6 @@ class Config(_Section):
     @property
     def needs_vlm(self) -> bool:
         return self.reward.mode == "vlm"
-
-    @property
-    def needs_frames(self) -> bool:
-        return self.needs_vlm
 
     def camera_specs(self):
         """The configured views as :class:`rmtl.envs.cameras.CameraSpec`, in order."""
