@@ -188,7 +188,12 @@ class MetricsCallback(BaseCallback):
 
 
 class PeriodicCallback(BaseCallback):
-    """Calls ``fn(num_timesteps)`` at rollout ends once ``run_state.<attr>`` steps are reached."""
+    """Calls ``fn(num_timesteps)`` once ``run_state.<attr>`` env steps are reached.
+
+    It fires at the *start* of a rollout, i.e. after PPO has trained on everything counted in
+    ``num_timesteps``: a checkpoint then holds weights that match its step count, and an
+    evaluation sees the updated policy.
+    """
 
     def __init__(self, every: int, run_state: RunState, attr: str, fn):
         super().__init__()
@@ -197,13 +202,11 @@ class PeriodicCallback(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
-    def _on_rollout_end(self) -> None:
-        if self.every <= 0:
+    def _on_rollout_start(self) -> None:
+        if self.every <= 0 or self.num_timesteps < getattr(self.run_state, self.attr):
             return
-        if self.num_timesteps >= getattr(self.run_state, self.attr):
-            self.fn(self.num_timesteps)
-            nxt = (self.num_timesteps // self.every + 1) * self.every
-            setattr(self.run_state, self.attr, nxt)
+        self.fn(self.num_timesteps)
+        setattr(self.run_state, self.attr, (self.num_timesteps // self.every + 1) * self.every)
 
 
 class StopCallback(BaseCallback):
