@@ -137,6 +137,8 @@ def evaluate(
         while any(e >= 0 for e in slot_ep):
             active = [j for j in range(n_envs) if slot_ep[j] >= 0]
             states = np.stack([obs_list[j]["observation"] for j in active])
+            # the rule is stateless; a stateful selector must key its state by position in this
+            # batch, which stays fixed while all envs run (only the last wave shrinks it)
             phases = selector.select(states, new_ep[active])
             new_ep[active] = False
             batch = {k: np.stack([obs_list[j][k] for j in active]) for k in obs_list[active[0]]}
