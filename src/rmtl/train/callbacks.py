@@ -203,10 +203,11 @@ class PeriodicCallback(BaseCallback):
         return True
 
     def _on_rollout_start(self) -> None:
-        if self.every <= 0 or self.num_timesteps < getattr(self.run_state, self.attr):
+        step = self.model.num_timesteps  # on_step's copy is only refreshed on steps
+        if self.every <= 0 or step < getattr(self.run_state, self.attr):
             return
-        self.fn(self.num_timesteps)
-        setattr(self.run_state, self.attr, (self.num_timesteps // self.every + 1) * self.every)
+        self.fn(step)
+        setattr(self.run_state, self.attr, (step // self.every + 1) * self.every)
 
 
 class StopCallback(BaseCallback):
