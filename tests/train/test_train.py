@@ -306,3 +306,41 @@ def test_train_refuses_to_overwrite_a_run(tmp_path):
 
     with pytest.raises(RmtlError, match="exists"):
         run_training(cfg, argv=["test"])
+
+
+@pytest.mark.parametrize("preset", ["oracle", "smoke"])
+def test_resume_is_the_same_as_training_straight_through(preset, tmp_path):
+    """Stopped at 160 env steps with episodes in flight (episode lengths do not divide the
+    rollouts) and resumed, training continues exactly as if it had never stopped."""
+    # (a linear schedule would differ: it anneals over each run's own budget)
+    common = ["eval.every_steps=0", "run.checkpoint_every=0", "ppo.lr_schedule=constant"]
+    if preset == "smoke":
+        common += ["env.max_episode_steps=30"]  # episodes straddle the rollout boundaries
+    else:
+        common += ["env.max_episode_steps=35"]
+    straight = tiny(preset, tmp_path / "a", *common, "run.total_steps=240")
+    run_training(straight, argv=["test"])
+    part = tiny(preset, tmp_path / "b", *common, "run.total_steps=160")
+    run_training(part, argv=["test"])
+    ep = ck.read_episodes(ck.latest_checkpoint(tmp_path / "b" / "run"))
+    assert any(s["steps"] > 0 for s in ep["reward"]["envs"])  # it stopped mid-episode
+    _set_budget(tmp_path / "b" / "run", 240)
+    run_training(resume_dir=tmp_path / "b" / "run")
+    from stable_baselines3 import PPO
+
+    a = PPO.load(ck.latest_checkpoint(tmp_path / "a" / "run") / "model.zip", device="cpu")
+    b = PPO.load(ck.latest_checkpoint(tmp_path / "b" / "run") / "model.zip", device="cpu")
+    assert a.num_timesteps == b.num_timesteps == 240
+    for pa, pb in zip(a.policy.parameters(), b.policy.parameters()):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+    ma = rows(tmp_path / "a" / "run" / "metrics.jsonl")
+    mb = rows(tmp_path / "b" / "run" / "metrics.jsonl")
+    for key in ("raw_reward_mean", "reward_mean", "episodes", "share_approach"):
+        assert [r[key] for r in ma] == [r[key] for r in mb], key
+
+
+def _set_budget(run, total):
+    p = run / "config.yaml"
+    cfg = yaml.safe_load(p.read_text())
+    cfg["run"]["total_steps"] = total
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False))

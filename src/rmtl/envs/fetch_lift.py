@@ -350,6 +350,53 @@ class FetchLiftEnv(gym.Env):
             self.render_seconds += time.perf_counter() - t0
         return obs, reward, terminated, truncated, info
 
+    # -- exact mid-episode checkpointing --------------------------------------------------------
+    def _state_spec(self) -> int:
+        mj = self._mj
+        return int(mj.mjtState.mjSTATE_INTEGRATION) | int(mj.mjtState.mjSTATE_WARMSTART)
+
+    def get_state(self) -> dict:
+        """Everything needed to continue the current episode exactly (simulation, counters, RNG)."""
+        mj = self._mj
+        sim = np.empty(mj.mj_stateSize(self.model, self._state_spec()))
+        mj.mj_getState(self.model, self.data, sim, self._state_spec())
+        return {
+            "sim": sim,
+            "goal": np.array(self._base.goal, copy=True),
+            "steps": self._steps,
+            "streak": self._streak,
+            "difficulty": self._difficulty,
+            "phase": self._phase,
+            "curriculum_stage": self.curriculum_stage,
+            "difficulty_range": self.difficulty_range,
+            "rng": self.np_random.bit_generator.state,
+            # After mj_step, MuJoCo's kinematics (site positions, velocities) are those computed
+            # at the start of the last substep; the observation the policy saw was built from
+            # them. A fresh mj_forward after restoring would give a slightly different one.
+            "obs": self._obs(),
+            # ... and the next step's mocap update starts from those body poses
+            # (gymnasium-robotics' reset_mocap2body_xpos reads data.xpos / data.xquat)
+            "xpos": self.data.xpos.copy(),
+            "xquat": self.data.xquat.copy(),
+        }
+
+    def set_state(self, state: dict) -> dict[str, np.ndarray]:
+        """Restore :meth:`get_state`; returns the observation of the restored state."""
+        mj = self._mj
+        sim = np.asarray(state["sim"])
+        mj.mj_setState(self.model, self.data, sim, self._state_spec())
+        mj.mj_forward(self.model, self.data)  # derived quantities for render/contacts
+        # mj_forward rewrote the solver warm start; put it back so the next step is bit-identical
+        mj.mj_setState(self.model, self.data, sim, self._state_spec())
+        self.data.xpos[:] = state["xpos"]
+        self.data.xquat[:] = state["xquat"]
+        self._base.goal = np.array(state["goal"], copy=True)
+        self._steps, self._streak = int(state["steps"]), int(state["streak"])
+        self._difficulty, self._phase = float(state["difficulty"]), int(state["phase"])
+        self.set_difficulty_range(*state["difficulty_range"], stage=state["curriculum_stage"])
+        self.np_random.bit_generator.state = state["rng"]
+        return {k: np.array(v, copy=True) for k, v in state["obs"].items()}
+
     def render_views(self) -> np.ndarray:
         """Frames of the current state from every configured camera (fast path)."""
         if self._renderer is None:

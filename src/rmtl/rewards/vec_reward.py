@@ -198,9 +198,41 @@ class VecRewardWrapper(VecEnvWrapper):
         out, self.switches = self.switches, []
         return out
 
+    def get_episode_state(self) -> dict:
+        """The episodes in flight: every env's simulation and this wrapper's per-env state."""
+        return {
+            "envs": self.venv.env_method("get_state"),
+            "phase": self._phase.copy(),
+            "shaper": self.shaper.state_dict() if self.shaper is not None else None,
+            "last_finite": self._last_finite.copy(),
+            "prev_phase": self._prev_phase.copy(),
+            "prev_raw": self._prev_raw.copy(),
+            "prev_reward": self._prev_reward.copy(),
+        }
+
+    def set_episode_state(self, state: dict) -> dict[str, np.ndarray]:
+        """Restore :meth:`get_episode_state`; returns the batched raw observation."""
+        if len(state["envs"]) != self.num_envs:
+            raise ValueError(
+                f"episode state has {len(state['envs'])} envs, expected {self.num_envs}"
+            )
+        per_env = [
+            self.venv.env_method("set_state", s, indices=[i])[0]
+            for i, s in enumerate(state["envs"])
+        ]
+        obs = {k: np.stack([o[k] for o in per_env]) for k in per_env[0]}
+        self._phase = np.asarray(state["phase"], dtype=np.int64)
+        if self.shaper is not None and state["shaper"] is not None:
+            self.shaper.load_state_dict(state["shaper"])
+        self._last_finite = np.asarray(state["last_finite"], dtype=np.float64)
+        self._prev_phase = np.asarray(state["prev_phase"], dtype=np.int64)
+        self._prev_raw = np.asarray(state["prev_raw"], dtype=np.float64)
+        self._prev_reward = np.asarray(state["prev_reward"], dtype=np.float64)
+        self._write_phase(obs)
+        return obs
+
     def state_dict(self) -> dict:
-        """Run-level counters and the selector. Shaping state is per episode and a resume starts
-        new episodes, so it is not part of this."""
+        """Run-level counters and the selector (per-episode state: :meth:`get_episode_state`)."""
         return {
             "phase_counts": self.phase_counts.tolist(),
             "nonfinite_count": self.nonfinite_count,

@@ -13,15 +13,21 @@ from rmtl.config.schema import Config
 
 
 def make_embedder(cfg: Config):
+    import torch
+
     from rmtl.vlm.embedder import OpenClipEmbedder
 
-    return OpenClipEmbedder(
-        cfg.vlm.model,
-        cfg.vlm.pretrained,
-        device=cfg.vlm.device,
-        precision=cfg.vlm.precision,
-        image_size=cfg.vlm.image_size,
-    )
+    # Random weights (smoke runs) are drawn from run.seed, in a forked RNG: the same run -- and
+    # its resume -- always scores with the same random VLM, and the global RNG is untouched.
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.run.seed)
+        return OpenClipEmbedder(
+            cfg.vlm.model,
+            cfg.vlm.pretrained,
+            device=cfg.vlm.device,
+            precision=cfg.vlm.precision,
+            image_size=cfg.vlm.image_size,
+        )
 
 
 def make_reward_model(cfg: Config, embedder):
@@ -87,6 +93,7 @@ class EnvStack:
     reward: Any  # VecRewardWrapper
     base: Any  # the raw vec env
     normalize: Any | None  # VecNormalize or None
+    monitor: Any = None  # VecMonitor
 
 
 def build_env_stack(
@@ -118,7 +125,7 @@ def build_env_stack(
         shaping=cfg.shaping,
         success_bonus=cfg.reward.success_bonus,
     )
-    venv = VecMonitor(reward, info_keywords=("rmtl/success",))
+    venv = monitor = VecMonitor(reward, info_keywords=("rmtl/success",))
     norm = None
     if cfg.ppo.normalize_obs:
         keys = ["observation", "achieved_goal", "desired_goal"]
@@ -126,7 +133,7 @@ def build_env_stack(
             venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=keys
         )
         venv = norm
-    return EnvStack(venv=venv, reward=reward, base=base, normalize=norm)
+    return EnvStack(venv=venv, reward=reward, base=base, normalize=norm, monitor=monitor)
 
 
 def check_gl(cfg: Config) -> None:

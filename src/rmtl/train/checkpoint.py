@@ -7,13 +7,16 @@
 * ``state.json`` -- curriculum state, reward-wrapper counters (per-micro-task step counts,
   non-finite count), selector state, trainer counters (episodes, next eval/checkpoint step,
   resumes);
-* ``rng.pkl`` -- python, numpy and torch RNG states of the learner.
+* ``rng.pkl`` -- python, numpy and torch RNG states of the learner;
+* ``episodes.pkl`` -- the episodes in flight: every env's simulation state, step counter and RNG,
+  the reward wrapper's per-env state (active micro-task, shaping state), VecMonitor's running
+  episode returns, and PPO's last observation / episode-start flags.
 
 A checkpoint is written into ``.tmp-step_...`` and renamed when complete, so a run killed while
 saving leaves the previous checkpoint as the latest one.
 
-Per-episode state (the shaping bounds, the env simulations) is not carried: a resume starts fresh
-episodes in every env, and shaping state is defined per episode (SPEC), so it starts fresh too.
+A resume therefore continues the very episodes that were running: training after a resume is the
+same as training straight through (tested to the last policy parameter).
 """
 
 from __future__ import annotations
@@ -64,8 +67,13 @@ def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
 
 
-def save_checkpoint(run_dir: Path, step: int, model, normalize, state: dict, keep: int) -> Path:
-    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``)."""
+def save_checkpoint(
+    run_dir: Path, step: int, model, normalize, state: dict, keep: int, episodes=None
+) -> Path:
+    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``).
+
+    ``episodes`` (pickled to ``episodes.pkl``) is the state of the episodes in flight.
+    """
     root = Path(run_dir) / CKPT_DIR
     root.mkdir(parents=True, exist_ok=True)
     final = root / checkpoint_name(step)
@@ -77,6 +85,9 @@ def save_checkpoint(run_dir: Path, step: int, model, normalize, state: dict, kee
         normalize.save(str(tmp / "vecnormalize.pkl"))
     with open(tmp / "rng.pkl", "wb") as f:
         pickle.dump(rng_state(), f)
+    if episodes is not None:
+        with open(tmp / "episodes.pkl", "wb") as f:
+            pickle.dump(episodes, f)
     (tmp / "state.json").write_text(json.dumps(state, indent=1))
     if final.exists():
         shutil.rmtree(final)
@@ -92,6 +103,14 @@ def read_state(ckpt: Path) -> dict:
 
 def read_rng(ckpt: Path) -> dict:
     with open(Path(ckpt) / "rng.pkl", "rb") as f:
+        return pickle.load(f)
+
+
+def read_episodes(ckpt: Path):
+    path = Path(ckpt) / "episodes.pkl"
+    if not path.is_file():
+        return None
+    with open(path, "rb") as f:
         return pickle.load(f)
 
 

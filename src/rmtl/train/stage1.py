@@ -4,7 +4,7 @@
 and a vanilla SB3 PPO with the SPEC hyperparameters, then runs with the curriculum, metrics,
 periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on Ctrl-C/SIGTERM).
 ``rmtl train --resume RUN_DIR`` continues from the latest checkpoint with the policy, optimizer,
-normaliser statistics, curriculum, counters and RNG states restored.
+normaliser statistics, curriculum, counters, RNG states and the episodes in flight restored.
 
 A run directory holds ``config.yaml`` (resolved), ``meta.json`` (package version, git commit,
 command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.jsonl``,
@@ -20,6 +20,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
 from rmtl.config.schema import Config
@@ -117,10 +119,14 @@ class Stage1Trainer:
             check_gl(cfg)
         term = make_term(cfg, reward_model)
         self.resolution = render_resolution(cfg, embedder)
-        # A resumed run draws new episodes: shift the env seeds so it does not replay old ones.
-        seed = cfg.run.seed + 100_003 * (self.run_state.resumes + (1 if ckpt else 0))
+        # On resume the envs are not reset: the checkpoint's episodes (and env RNGs) are restored.
         self.stack = build_env_stack(
-            cfg, cfg.env.n_envs, seed, term, self.resolution, difficulty=self.curriculum.d_range
+            cfg,
+            cfg.env.n_envs,
+            cfg.run.seed,
+            term,
+            self.resolution,
+            difficulty=self.curriculum.d_range,
         )
         if ckpt and self.stack.normalize is not None:
             obs_rms, _ = ck.load_obs_rms(ckpt)
@@ -135,6 +141,9 @@ class Stage1Trainer:
                 ckpt / "model.zip", env=self.stack.venv, device=cfg.ppo.device, **self._schedules()
             )
             ck.set_rng_state(ck.read_rng(ckpt))
+            episodes = ck.read_episodes(ckpt)
+            if episodes is not None:
+                self._restore_episodes(episodes)
             self.run_state.resumes += 1
             self.resumed_from = ckpt
         else:
@@ -163,6 +172,32 @@ class Stage1Trainer:
         fmt = ["csv"] + (["tensorboard"] if cfg.run.tensorboard else [])
         self.model.set_logger(configure(str(self.run_dir / "tb"), fmt))
 
+    def _episode_state(self) -> dict:
+        mon = self.stack.monitor
+        return {
+            "reward": self.stack.reward.get_episode_state(),
+            "monitor": {
+                "returns": mon.episode_returns.copy(),
+                "lengths": mon.episode_lengths.copy(),
+                "count": mon.episode_count,
+            },
+            "episode_starts": np.array(self.model._last_episode_starts, copy=True),
+        }
+
+    def _restore_episodes(self, ep: dict) -> None:
+        """Continue the episodes that were running at the checkpoint, where they were."""
+        obs = self.stack.reward.set_episode_state(ep["reward"])
+        mon = self.stack.monitor
+        mon.episode_returns = ep["monitor"]["returns"].copy()
+        mon.episode_lengths = ep["monitor"]["lengths"].copy()
+        mon.episode_count = ep["monitor"]["count"]
+        if self.stack.normalize is not None:
+            self.stack.normalize.old_obs = obs
+            self.model._last_original_obs = obs
+            obs = self.stack.normalize.normalize_obs(obs)
+        self.model._last_obs = obs  # so learn() continues instead of resetting the envs
+        self.model._last_episode_starts = np.array(ep["episode_starts"], copy=True)
+
     def _schedules(self) -> dict:
         lr = self.cfg.ppo.learning_rate
         if self.cfg.ppo.lr_schedule == "linear":
@@ -188,6 +223,7 @@ class Stage1Trainer:
             self.stack.normalize,
             self.checkpoint_state(),
             keep=self.cfg.run.keep_checkpoints,
+            episodes=self._episode_state(),
         )
 
     def evaluate(self, step: int) -> dict:
