@@ -166,3 +166,23 @@ def test_difficulty_drawn_from_range(env):
     with pytest.raises(ValueError):
         env.set_difficulty_range(0.6, 0.5)
     env.set_difficulty_range(1.0, 1.0, stage=0)
+
+
+def test_get_set_state_continues_bit_identically():
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, size=(30, 4))
+    a = FetchLiftEnv(cameras=[])
+    a.set_difficulty_range(0.2, 0.6, stage=2)
+    a.reset(seed=11)
+    for act in actions[:12]:
+        a.step(act)
+    state = a.get_state()
+    ref = [a.step(act)[0]["observation"].copy() for act in actions[12:]]
+    # a fresh env, never reset, restored from the state, then resets through its own RNG
+    b = FetchLiftEnv(cameras=[])
+    obs = b.set_state(state)
+    np.testing.assert_array_equal(obs["observation"], state["obs"]["observation"])
+    assert b.curriculum_stage == 2 and b.difficulty_range == (0.2, 0.6)
+    got = [b.step(act)[0]["observation"].copy() for act in actions[12:]]
+    np.testing.assert_array_equal(np.array(ref), np.array(got))
+    np.testing.assert_array_equal(a.reset()[0]["observation"], b.reset()[0]["observation"])
