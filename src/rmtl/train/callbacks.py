@@ -38,6 +38,7 @@ class RunState:
     next_checkpoint: int = 0
     resumes: int = 0
     recent_success: list = field(default_factory=list)  # last 100 episodes, any stage
+    elapsed_s: float = 0.0  # training wall time over all sessions of the run
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -89,7 +90,7 @@ class MetricsCallback(BaseCallback):
         self.curriculum_cb = curriculum_cb
         self.run_state = run_state
         self._csv_fields: list[str] | None = None
-        self._t_start = time.perf_counter()
+        self._t_start = time.perf_counter() - run_state.elapsed_s  # time_s spans resumes
         self._reset_window()
 
     def _render_seconds(self) -> float:
@@ -135,7 +136,7 @@ class MetricsCallback(BaseCallback):
         fwd = [s for s in self.reward.pop_switches() if s[1] > s[0]]
         row = {
             "env_steps": int(self.num_timesteps),
-            "time_s": round(now - self._t_start, 2),
+            "time_s": round(now - self._t_start, 2),  # incl. earlier sessions of a resumed run
             "steps_per_s": round(steps / rollout_s, 1) if rollout_s > 0 else None,
             "rollout_s": round(rollout_s, 3),
             "reward_s": round(self.reward.reward_seconds - self._reward_s0, 3),
@@ -166,6 +167,7 @@ class MetricsCallback(BaseCallback):
             "learning_rate": last.get("train/learning_rate"),
         }
         row = {k: _plain(v) for k, v in row.items()}
+        self.run_state.elapsed_s = now - self._t_start
         self.write_row(row)
         for k, v in row.items():
             if isinstance(v, (int, float)) and k != "env_steps":
