@@ -44,7 +44,9 @@ def test_curriculum_callback_advances_and_syncs_envs():
     step([True, False], [True, False], t=4)  # 2 episodes at stage 0, last 2 = F, T -> advance
     assert cur.stage_index == 1 and advanced == [(1, 4)]
     assert venv.calls == [("set_difficulty_range", (0.9, 1.0, 1))]
-    assert rs.episodes == 2 and rs.successes == 1 and rs.recent_success == [False, True]
+    assert rs.episodes == 2 and rs.successes == 1
+    assert rs.to_dict()["recent_success"] == [False, True]
+    assert RunState(**rs.to_dict()).recent_success.maxlen == 100  # round trip through a checkpoint
 
 
 def test_periodic_callback_fires_once_per_period_after_the_update():

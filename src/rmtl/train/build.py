@@ -91,7 +91,6 @@ class EnvStack:
 
     venv: Any  # outermost (VecNormalize or VecMonitor)
     reward: Any  # VecRewardWrapper
-    base: Any  # the raw vec env
     normalize: Any | None  # VecNormalize or None
     monitor: Any = None  # VecMonitor
 
@@ -133,7 +132,7 @@ def build_env_stack(
             venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=keys
         )
         venv = norm
-    return EnvStack(venv=venv, reward=reward, base=base, normalize=norm, monitor=monitor)
+    return EnvStack(venv=venv, reward=reward, normalize=norm, monitor=monitor)
 
 
 def check_gl(cfg: Config) -> None:

@@ -37,11 +37,17 @@ class RunState:
     next_eval: int = 0
     next_checkpoint: int = 0
     resumes: int = 0
-    recent_success: list = field(default_factory=list)  # last 100 episodes, any stage
+    # outcomes of the last 100 episodes, any stage (a deque here, a list in checkpoints)
+    recent_success: deque = field(default_factory=lambda: deque(maxlen=100))
     elapsed_s: float = 0.0  # training wall time over all sessions of the run
 
+    def __post_init__(self):
+        self.recent_success = deque(self.recent_success, maxlen=100)
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["recent_success"] = list(self.recent_success)
+        return d
 
 
 class CurriculumCallback(BaseCallback):
@@ -52,7 +58,6 @@ class CurriculumCallback(BaseCallback):
         self.curriculum = curriculum
         self.run_state = run_state
         self.on_advance = on_advance
-        self._recent = deque(run_state.recent_success, maxlen=100)
 
     def _on_step(self) -> bool:
         for done, info in zip(self.locals["dones"], self.locals["infos"]):
@@ -61,18 +66,18 @@ class CurriculumCallback(BaseCallback):
             ok = bool(info.get("rmtl/success", False))
             self.run_state.episodes += 1
             self.run_state.successes += ok
-            self._recent.append(ok)
+            self.run_state.recent_success.append(ok)
             stage = int(info.get("rmtl/curriculum_stage", self.curriculum.stage_index))
             if self.curriculum.record(ok, stage, env_steps=self.num_timesteps):
                 sync_envs(self.training_env, self.curriculum)
                 if self.on_advance is not None:
                     self.on_advance(self.curriculum, self.num_timesteps)
-        self.run_state.recent_success = list(self._recent)
         return True
 
     @property
     def rolling_success(self) -> float:
-        return float(np.mean(self._recent)) if self._recent else float("nan")
+        recent = self.run_state.recent_success
+        return float(np.mean(recent)) if recent else float("nan")
 
 
 class MetricsCallback(BaseCallback):
