@@ -1,5 +1,5 @@
 # The paper's Stage-1 run (Table "Stage-1 training setup"): PE-Core-bigG-14-448, 6 views, alpha 0.9,
-# adaptive shaping, reverse curriculum, distance rule, SB3 PPO, 16 envs.
+# calibrated shaping (docs/method.md), reverse curriculum, distance rule, SB3 PPO, 16 envs.
 # Needs the real weights (fetched from the model hub on first use, or vlm.pretrained=/path) and a GPU.
 preset: paper/stage1_rmtl
 env:
@@ -25,7 +25,10 @@ scorer:
     - "a robot gripper pinching a red cube between two fingers"
     - "a robot gripper lifting a red cube between its fingers"
 shaping:
-  mode: adaptive
+  # calibrated: the first formula (`literal`, per-episode bounds from 0.45/0.70) outputs 0 on
+  # every step at real score scales (unit embeddings at alpha 0.9 score ~0.94-0.98); calibrated
+  # bounds carry the score's variation whatever its scale (docs/method.md, "Reward shaping").
+  mode: calibrated
   init_lo: 0.45
   init_hi: 0.70
   rate: 0.01

@@ -82,6 +82,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reward.png", help="output plot (PNG); a .json sits beside it")
 
     p = sub.add_parser(
+        "reward-report",
+        help="measure whether a VLM reward is learnable (VOC, AUROC, ranking, clipping)",
+        description="Roll out scripted expert, failed and time-reversed episodes through the "
+        "training reward path, embed their frames once, and report per micro-task reward-quality "
+        "metrics with 95%% bootstrap intervals for the config and for one-factor variants "
+        "(single prompt, wide_view only, alpha 0..1, each shaping mode). Writes report.json, "
+        "report.md and the alpha / multi-view figures.",
+    )
+    _add_config_args(p)
+    p.add_argument("--episodes", type=int, default=20, help="expert episodes (as many failed)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i: seed+i)")
+    p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
+    p.add_argument(
+        "--variants",
+        default=None,
+        help="comma-separated variant names (default: all; e.g. base,single_prompt,alpha=0.5)",
+    )
+    p.add_argument("--alphas", default=None, help="alphas of the sweep (default 0,0.1,...,1)")
+    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (0: none)")
+
+    p = sub.add_parser(
         "train",
         help="train a Stage-1 PPO worker (rule selector) from a preset",
         description="Stage 1: PPO worker with the distance-rule selector, VLM (or baseline) "
@@ -142,6 +164,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.score import score_command
 
             return score_command(args)
+        if args.command == "reward-report":
+            from rmtl.eval.report import report_command
+
+            return report_command(args)
         if args.command == "train":
             from rmtl.train.stage1 import train_command
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from rmtl.config.schema import ShapingConfig
 from rmtl.rewards.shaping import RewardShaper, adaptive_step, initial_state, minmax_step
 
-CFG = ShapingConfig()
+CFG = ShapingConfig(mode="literal")
 
 
 def run(seq, cfg=CFG):
@@ -99,3 +99,124 @@ def test_none_mode_always_in_range(seq):
     for r in seq:
         v = minmax_step(state, r)["shaped"]
         assert -1.0 <= v <= 0.0 and np.isfinite(v)
+
+
+# -- calibrated / banded ------------------------------------------------------------------------
+from rmtl.rewards.shaping import Calibration, calibrated_step  # noqa: E402
+
+CAL = ShapingConfig(mode="calibrated", calib_z=1.0)
+
+
+def test_calibrated_hand_worked_sequence():
+    calib, st = Calibration(CAL, 3), initial_state(CAL)
+
+    def step(r, k):
+        return calibrated_step(st, calib, r, k, CAL)
+
+    # t1: first score of approach: mean 0.5, no spread -> progress 0.5, level 0.5, no trend
+    o = step(0.5, 0)
+    assert (o["progress"], o["level"], o["trend"], o["momentum"]) == (0.5, 0.5, 0.0, 0.0)
+    assert o["shaped"] == pytest.approx(-0.5)
+    # t2: mean 0.6, var 0.5 * (0.5 * 0.2^2) = 0.01 -> bounds 0.5 / 0.7 (z = 1); p = 1
+    o = step(0.7, 0)
+    assert (o["lo"], o["hi"]) == (pytest.approx(0.5), pytest.approx(0.7))
+    assert o["progress"] == 1.0 and o["trend"] == pytest.approx(0.5)  # (1 - 0.5) / 1
+    assert o["momentum"] == pytest.approx(0.15) and o["shaped"] == 0.0  # 1 + .15 + .045 clipped
+    # t3: mean 0.6 + 0.1 / 3, var (2/3)(0.01 + 0.01 / 3)
+    o = step(0.7, 0)
+    mean, sd = 0.6 + 0.1 / 3, np.sqrt(2 / 3 * (0.01 + 0.01 / 3))
+    p3 = (0.7 - (mean - sd)) / (2 * sd)
+    assert o["progress"] == pytest.approx(p3) and p3 == pytest.approx(0.853553, abs=1e-6)
+    trend3 = (p3 - 0.5) / 2  # slope over the window (0.5, 1.0) -> (p3 - 0.5) / 2
+    mom3 = 0.7 * 0.15 + 0.3 * trend3
+    assert o["trend"] == pytest.approx(trend3) and o["momentum"] == pytest.approx(mom3)
+    s3 = p3 + 0.3 * trend3 + 0.3 * mom3 - 1
+    assert o["shaped"] == pytest.approx(s3)
+    # t4: switch to align; its first score has no spread -> p 0.5; the carry keeps the level
+    # (0.853553) and trend/momentum are held: the reward is exactly the previous step's
+    o = step(0.8, 1)
+    assert o["progress"] == 0.5 and o["carry"] == pytest.approx(p3 - 0.5)
+    assert o["level"] == pytest.approx(p3) and o["shaped"] == pytest.approx(s3)
+    # the switch is recorded: align's offset = p_end - p_start, for the next episodes
+    assert calib.offsets() == pytest.approx([0.0, p3 - 0.5, p3 - 0.5])
+    # t5: align mean 0.85, sd 0.05 -> p = 1; this episode keeps its offsets (all 0) and carry
+    o = step(0.9, 1)
+    assert o["progress"] == pytest.approx(1.0) and o["level"] == pytest.approx(1 + (p3 - 0.5))
+    assert o["normalised"] == 1.0  # above the top of the range [0, 1]: clipped
+    # a new episode starts from the calibrated offsets: align at p = 1 sits at a1 + 1 = top
+    st2 = initial_state(CAL)
+    o = calibrated_step(st2, calib, 0.9, 1, CAL)
+    a1 = p3 - 0.5
+    assert o["level"] == pytest.approx(a1 + o["progress"]) and o["carry"] == 0.0
+    assert o["normalised"] == pytest.approx((a1 + o["progress"]) / (a1 + 1))
+
+
+def _run(seq, phases, cfg=CAL, calib=None):
+    calib = calib or Calibration(cfg, 3)
+    st = initial_state(cfg)
+    return [
+        calibrated_step(st, calib, r, k, cfg, banded=cfg.mode == "banded")
+        for r, k in zip(seq, phases)
+    ], calib
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(0.9, 1.0), min_size=8, max_size=40),
+    st.lists(st.integers(0, 2), min_size=8, max_size=40),
+)
+def test_calibrated_switch_never_lowers_the_reward(seq, phases):
+    n = min(len(seq), len(phases))
+    phases = sorted(phases[:n])  # the micro-task only moves on
+    out, _ = _run(seq[:n], phases)
+    for t in range(1, n):
+        if phases[t] != phases[t - 1]:
+            assert out[t]["shaped"] == out[t - 1]["shaped"]
+        assert -1.0 <= out[t]["shaped"] <= 0.0
+
+
+def test_banded_switch_raises_the_reward():
+    seq = [0.95, 0.96, 0.97, 0.95, 0.96, 0.97, 0.95]
+    out, _ = _run(seq, [0, 0, 0, 1, 1, 1, 2], ShapingConfig(mode="banded", calib_z=1.0))
+    assert out[3]["shaped"] > out[2]["shaped"] and out[6]["shaped"] > out[5]["shaped"]
+
+
+def test_calibrated_is_scale_invariant():
+    rng = np.random.default_rng(0)
+    warm = rng.normal(0.95, 0.004, 300)
+    warm_ph = rng.integers(0, 3, 300)
+    test = rng.normal(0.95, 0.004, 40)
+    test_ph = np.repeat([0, 1, 2], [14, 13, 13])
+    base, _ = _run(np.concatenate([warm, test]), np.concatenate([warm_ph, test_ph]))
+    for a, b in ((1.0, 5.0), (100.0, -3.0), (0.25, 0.0)):
+        other, _ = _run(a * np.concatenate([warm, test]) + b, np.concatenate([warm_ph, test_ph]))
+        for x, y in zip(base[300:], other[300:]):
+            assert y["shaped"] == pytest.approx(x["shaped"], abs=1e-7)
+            assert y["progress"] == pytest.approx(x["progress"], abs=1e-7)
+
+
+def test_calibration_follows_the_scores_both_ways_and_round_trips():
+    import json
+
+    cfg = ShapingConfig(mode="calibrated")
+    calib = Calibration(cfg, 3)
+    for r in np.linspace(0.94, 0.96, 500):
+        calib.update(0, float(r))
+    lo1, hi1 = calib.bounds(0)
+    for _ in range(1000):  # the scores move up and narrow: the bounds follow
+        calib.update(0, 0.97)
+    lo2, hi2 = calib.bounds(0)
+    assert lo2 > lo1 and hi2 - lo2 < hi1 - lo1
+    assert calib.bounds(1) == (cfg.init_lo, cfg.init_hi)  # nothing seen yet
+    calib.record_switch(0, 0.9, 0.2)
+    saved = json.loads(json.dumps(calib.state_dict()))
+    other = Calibration(cfg, 3)
+    other.load_state_dict(saved)
+    assert other.state_dict() == calib.state_dict()
+    a, _ = _run([0.97, 0.96, 0.98], [0, 0, 1], cfg, calib)
+    b, _ = _run([0.97, 0.96, 0.98], [0, 0, 1], cfg, other)
+    assert a == b
+
+
+def test_old_mode_name_means_literal():
+    assert ShapingConfig(mode="adaptive").mode == "literal"

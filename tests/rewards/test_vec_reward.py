@@ -11,6 +11,7 @@ from rmtl.vlm.reward_model import VLMRewardModel
 from tests.fakes import FakeEmbedder, FakeLiftEnv
 
 PROMPTS = ["approach", "align", "grasp"]
+LITERAL = ShapingConfig(mode="literal")
 
 
 def make(n=2, term=None, **kw):
@@ -19,7 +20,7 @@ def make(n=2, term=None, **kw):
     rm = VLMRewardModel(emb, PROMPTS, "baseline", 0.9, batch_size=3)
     term = term or VLMTerm(rm)
     return (
-        VecRewardWrapper(venv, term, RuleSelector(), ShapingConfig(), 1.0, rest_height=0.0),
+        VecRewardWrapper(venv, term, RuleSelector(), LITERAL, 1.0, rest_height=0.0),
         emb,
         rm,
     )
@@ -30,7 +31,7 @@ def test_vlm_reward_is_shaped_mean_over_views_plus_bonus():
     obs = w.reset()
     # gripper starts 0.3 m away -> approach (phase 0) for both
     assert obs["phase"].tolist() == [[1, 0, 0], [1, 0, 0]]
-    states = [initial_state(ShapingConfig()) for _ in range(2)]
+    states = [initial_state(LITERAL) for _ in range(2)]
     for t in range(1, 5):
         calls, seen = emb.calls, emb.images_seen
         acted = w.phases
@@ -46,7 +47,7 @@ def test_vlm_reward_is_shaped_mean_over_views_plus_bonus():
                 np.testing.assert_allclose(per_view, want, rtol=1e-6)
             raw = per_view.mean()
             assert infos[i]["rmtl/raw_reward"] == pytest.approx(raw)
-            shaped = adaptive_step(states[i], raw, ShapingConfig())["shaped"]
+            shaped = adaptive_step(states[i], raw, LITERAL)["shaped"]
             bonus = 1.0 if t == 4 else 0.0
             assert rew[i] == pytest.approx(shaped + bonus, abs=1e-6)
             assert "rmtl/frames" not in infos[i]
@@ -150,3 +151,31 @@ def test_reward_change_at_micro_task_switches_is_recorded():
     assert [(a, b) for a, b, *_ in sw] == [(0, 1), (1, 2)]
     assert sw[0][3] == pytest.approx(rewards[4] - rewards[3])
     assert w.pop_switches() == []
+
+
+def test_calibrated_shaping_in_the_wrapper_is_the_shaper_with_the_acted_phase():
+    from rmtl.rewards.shaping import RewardShaper
+
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
+    rm = VLMRewardModel(FakeEmbedder(), PROMPTS, "baseline", 0.9)
+    cfg = ShapingConfig(mode="calibrated")
+    w = VecRewardWrapper(venv, VLMTerm(rm), RuleSelector(), cfg, rest_height=0.0)
+    ref = RewardShaper(cfg, 1, 3)
+    w.reset()
+    for _ in range(8):
+        acted = int(w.phases[0])
+        _, rew, _, infos = w.step(np.array([[-1.0, 0, 0, 0]]))
+        want = ref.step(0, infos[0]["rmtl/raw_reward"], acted)["shaped"]
+        assert infos[0]["rmtl/phase"] == acted and rew[0] == pytest.approx(want, abs=1e-6)
+    assert w.state_dict()["shaping_calibration"] == ref.calibration.state_dict()
+
+
+def test_nonfinite_bonus_never_reaches_ppo():
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=5, success_at=2, n_views=1)])
+    w = VecRewardWrapper(
+        venv, SparseTerm(), RuleSelector(), rest_height=0.0, success_bonus=float("nan")
+    )
+    w.reset()
+    with pytest.warns(RuntimeWarning, match="non-finite"):  # nan * 0 is nan: every step
+        rewards = [w.step(np.zeros((1, 4)))[1][0] for _ in range(2)]
+    assert rewards == [0.0, 0.0] and w.nonfinite_count == 2

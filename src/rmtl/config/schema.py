@@ -13,6 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from rmtl.envs.cameras import DEFAULT_CAMERAS, LOOKAT
 
+SURROGATE = "surrogate"
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
@@ -74,11 +76,42 @@ class RenderConfig(_Section):
         return v
 
 
+class SurrogateConfig(_Section):
+    """Knobs of the PRIVILEGED surrogate VLM (``vlm.model: surrogate``).
+
+    The defaults are no more generous than a real CLIP-style model (see ``docs/method.md``,
+    "Surrogate VLM"); ``configs/surrogate/{easy,hard,zero_signal}.yaml`` name other settings.
+    """
+
+    signal: float = Field(0.02, ge=0.0, le=0.5)
+    """Rise of a prompt's image-text cosine over its whole micro-task (progress 0 -> 1)."""
+    noise: float = Field(0.01, ge=0.0, le=0.5)
+    """Std of the per-view, per-frame noise on every image-text cosine."""
+    bias: float = Field(0.01, ge=0.0, le=0.5)
+    """Std of the fixed per-view, per-prompt offset of the image-text cosine."""
+    crosstalk: float = Field(0.5, ge=0.0, le=1.0)
+    """How strongly a prompt also responds to the other micro-tasks' progress (their mean)."""
+    prompt_baseline_cos: float = Field(0.8, gt=0.0, lt=1.0)
+    """Cosine between each target prompt's text embedding and the baseline prompt's."""
+    prompt_prompt_cos: float = Field(0.8, gt=0.0, lt=1.0)
+    """Cosine between two different target prompts' text embeddings."""
+    image_text_cos: float = Field(0.25, gt=0.0, lt=0.9)
+    """Image-text cosine at zero progress (CLIP-like: 0.1-0.35)."""
+    dim: int = Field(256, ge=16, le=4096)
+    """Embedding dimension."""
+    seed: int | None = None
+    """Seed of prompt embeddings, view biases and noise (null: ``run.seed``)."""
+    render: bool = False
+    """Also render the configured views every step (timing only: the embeddings still come from
+    the simulator state)."""
+
+
 class VLMConfig(_Section):
-    """The frozen open_clip backbone."""
+    """The frozen open_clip backbone (or the privileged surrogate)."""
 
     model: str = "PE-Core-bigG-14-448"
-    """open_clip architecture name, or ``hf-hub:org/repo``."""
+    """open_clip architecture name, ``hf-hub:org/repo``, or ``surrogate`` (PRIVILEGED stand-in:
+    embeddings computed from simulator state, no weights, no rendering)."""
     pretrained: str | None = "meta"
     """Weights: a pretrained tag (``meta`` for PE-Core), a local file or directory path, or null for
     random weights (smoke tests only: the reward is then meaningless)."""
@@ -90,6 +123,12 @@ class VLMConfig(_Section):
     """Images per VLM forward pass (paper: 64)."""
     image_size: int | None = Field(None, ge=16)
     """Override the model's input size (smoke runs shrink it; positional embeddings are resized)."""
+    surrogate: SurrogateConfig = Field(default_factory=SurrogateConfig)
+    """Knobs of ``model: surrogate`` (ignored otherwise)."""
+
+    @property
+    def is_surrogate(self) -> bool:
+        return self.model == SURROGATE
 
 
 class ScorerConfig(_Section):
@@ -117,20 +156,30 @@ class ScorerConfig(_Section):
     """Weight of the negative-prompt term (off by default, as in the paper)."""
 
 
-class ShapingConfig(_Section):
-    """Reward shaping of the raw aggregated VLM score (SPEC "Reward shaping")."""
+SHAPING_MODES = ("calibrated", "banded", "literal", "none")
 
-    mode: Literal["adaptive", "none"] = "adaptive"
-    """``adaptive``: the paper's running-bounds + trend + momentum shaping; ``none``: running
-    per-episode min-max to [-1, 0] (ablation)."""
+
+class ShapingConfig(_Section):
+    """Reward shaping of the raw aggregated VLM score (``docs/method.md``, "Reward shaping")."""
+
+    mode: Literal["calibrated", "banded", "literal", "none"] = "calibrated"
+    """``calibrated`` (default): per-micro-task bounds calibrated from the scores seen, carried
+    across episodes, with the level continuous at micro-task switches (the VLM's own progress,
+    no staircase from the rule); ``banded``: the same calibrated progress in fixed bands in
+    micro-task order (leans on the rule's distance staircase: privileged structure);
+    ``literal``: the first formula (per-episode bounds from 0.45/0.70 that only widen; outputs 0
+    at real score scales); ``none``: per-episode running min-max to [-1, 0]."""
     init_lo: float = 0.45
-    """Initial lower bound of the running range."""
+    """Initial lower bound (``literal``: of each episode; ``calibrated``/``banded``: of each
+    micro-task until its first score)."""
     init_hi: float = 0.70
-    """Initial upper bound of the running range."""
+    """Initial upper bound (as ``init_lo``)."""
     rate: float = Field(0.01, gt=0.0, le=1.0)
-    """Adaptation rate of the bounds."""
+    """Adaptation rate of the bounds (``calibrated``/``banded``: the running mean/variance use
+    rate max(1/n, rate), so the first 1/rate scores of a micro-task calibrate it as a plain
+    average)."""
     window: int = Field(3, ge=1)
-    """Window (steps) of raw rewards for the bounds and of normalised rewards for the trend."""
+    """Window (steps) of the trend (and, for ``literal``, of the raw scores moving the bounds)."""
     trend_weight: float = 0.3
     """Weight of the trend term."""
     momentum_weight: float = 0.3
@@ -140,7 +189,18 @@ class ShapingConfig(_Section):
     drop_penalty: float = Field(2.0, ge=1.0)
     """Multiplier on a negative trend."""
     min_range: float = Field(1e-3, gt=0.0)
-    """Smallest allowed hi - lo."""
+    """Smallest allowed hi - lo (``literal``). ``calibrated``/``banded`` have no absolute floor (it
+    would break their scale invariance): while a micro-task's scores have zero spread, its
+    progress is 0.5."""
+    calib_z: float = Field(3.0, gt=0.0, le=10.0)
+    """``calibrated``/``banded``: bounds at running mean -/+ calib_z running std of the micro-task's
+    scores (3: few steps clipped, measured 2-5% on the surrogate's expert/failed/reversed picks)."""
+
+    @field_validator("mode", mode="before")
+    @classmethod
+    def _old_names(cls, v):
+        # run directories written before the shaping redesign say "adaptive" for the first formula
+        return "literal" if v == "adaptive" else v
 
     @model_validator(mode="after")
     def _bounds(self):
@@ -208,7 +268,7 @@ class SelectorConfig(_Section):
 
 
 class PPOConfig(_Section):
-    """stable-baselines3 PPO (SPEC "Stage 1")."""
+    """stable-baselines3 PPO (docs/method.md, "Stage 1")."""
 
     learning_rate: float = Field(3e-4, gt=0)
     """Adam step size."""
@@ -316,6 +376,11 @@ class Config(_Section):
             raise ValueError(
                 "scorer.prompts: the Fetch lift task has 3 micro-tasks; give 3 prompts"
             )
+        if self.vlm.is_surrogate and not self.privileged:
+            raise ValueError(
+                "privileged: the surrogate VLM reads simulator state; set privileged: true "
+                "(the surrogate preset does) so every table and plot labels it"
+            )
         if self.reward.mode == "oracle" and not self.env.phases:
             raise ValueError("reward.mode: oracle needs env.phases=true (it is per micro-task)")
         if self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
@@ -335,6 +400,11 @@ class Config(_Section):
     @property
     def needs_vlm(self) -> bool:
         return self.reward.mode == "vlm"
+
+    @property
+    def n_phases(self) -> int:
+        """Number of micro-tasks (one target prompt each)."""
+        return len(self.scorer.prompts)
 
     def camera_specs(self):
         """The configured views as :class:`rmtl.envs.cameras.CameraSpec`, in order."""

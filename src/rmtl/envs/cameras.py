@@ -55,7 +55,7 @@ class CameraSpec:
     lookat: tuple[float, float, float] = field(default=LOOKAT)
 
 
-# The paper's six views (SPEC "Camera bank"), in the paper's order.
+# The paper's six views (docs/method.md, "Environment"), in the paper's order.
 DEFAULT_CAMERAS: dict[str, CameraSpec] = {
     c.name: c
     for c in (

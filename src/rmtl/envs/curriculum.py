@@ -1,4 +1,4 @@
-"""The scalar reverse curriculum (SPEC "Reverse curriculum").
+"""The scalar reverse curriculum (docs/method.md, "Reverse curriculum").
 
 Difficulty ``d`` in [0, 1] interpolates the gripper's start between just above the cube (0) and a
 full random workspace draw (1). The learner owns one :class:`Curriculum` for all parallel envs; the

@@ -33,7 +33,7 @@ from rmtl.envs.cameras import (
     ensure_gl_backend,
 )
 
-# SPEC workspace box (x, y, z), metres.
+# The workspace box (docs/method.md) (x, y, z), metres.
 WORKSPACE_LOW = np.array([1.00, 0.35, 0.43])
 WORKSPACE_HIGH = np.array([1.60, 1.15, 0.90])
 # The arm misses gripper targets beyond x ~= 1.55 by 2.5-3.6 cm, so random gripper draws are clipped.
@@ -155,7 +155,7 @@ class FetchLiftEnv(gym.Env):
             (state-only rewards and evaluation).
         width: Per-view render width.
         height: Per-view render height.
-        visual_domain: Apply the RMTL appearance (SPEC "Visual domain").
+        visual_domain: Apply the RMTL appearance (docs/method.md, "Environment").
         phases: Add the ``"phase"`` one-hot observation entry (False: plain PPO baseline).
         difficulty_range: Initial ``[d_min, d_max]`` the start difficulty is drawn from.
         max_episode_steps: Truncation horizon.

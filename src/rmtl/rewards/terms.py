@@ -116,20 +116,22 @@ class VLMTerm:
     """The VLM reward: per-view projection scores of the active prompt, mean over views.
 
     Args:
-        reward_model: A :class:`rmtl.rewards.vlm_reward.VLMRewardModel`.
+        reward_model: A :class:`rmtl.vlm.reward_model.VLMRewardModel`.
         single_prompt: Score the global prompt for every env (baseline) instead of the active
             micro-task's.
+        render: Whether the envs render frames (the surrogate embeds state; it renders only when
+            asked to, for timing).
     """
 
-    needs_frames, shaped, privileged = True, True, False
+    shaped = True
 
-    def __init__(self, reward_model, single_prompt: bool = False):
+    def __init__(self, reward_model, single_prompt: bool = False, render: bool | None = None):
         self.model = reward_model
         self.single_prompt = single_prompt
+        self.privileged = bool(getattr(reward_model.embedder, "privileged", False))
+        self.needs_frames = (not reward_model.from_states) if render is None else bool(render)
 
     def __call__(self, batch: StepBatch):
-        if batch.frames is None:
-            raise RuntimeError("the VLM reward needs frames: the env renders none (render.views)")
         idx = np.zeros_like(batch.phases) if self.single_prompt else batch.phases
-        per_view = self.model.score(batch.frames, idx)
+        per_view = self.model.score_embeddings(self.model.embed_batch(batch), idx)
         return per_view.mean(axis=1), {"per_view": per_view}

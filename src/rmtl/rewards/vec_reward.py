@@ -65,11 +65,13 @@ class VecRewardWrapper(VecEnvWrapper):
         self.term = term
         self.selector = selector
         self.success_bonus = float(success_bonus)
-        self.shaper = (
-            RewardShaper(shaping or ShapingConfig(), self.num_envs) if term.shaped else None
-        )
         self.has_phase_obs = "phase" in getattr(self.observation_space, "spaces", {})
         self.n_phases = getattr(selector, "n_phases", 3)
+        self.shaper = (
+            RewardShaper(shaping or ShapingConfig(), self.num_envs, self.n_phases)
+            if term.shaped
+            else None
+        )
         if rest_height is None:
             rest_height = float(venv.get_attr("rest_height", [0])[0])
         self.rest_height = rest_height
@@ -123,6 +125,19 @@ class VecRewardWrapper(VecEnvWrapper):
         self._last_finite = np.where(np.isfinite(raw), raw, self._last_finite)
         return raw
 
+    def _guard_final(self, rewards: np.ndarray) -> np.ndarray:
+        """Nothing non-finite reaches PPO from any term (shaping, bonus): such a reward becomes 0."""
+        bad = ~np.isfinite(rewards)
+        if bad.any():
+            self.nonfinite_count += int(bad.sum())
+            warnings.warn(
+                f"{int(bad.sum())} non-finite shaped reward(s) set to 0",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            rewards = np.where(bad, 0.0, rewards).astype(np.float32)
+        return rewards
+
     def step_wait(self):
         obs, _env_reward, dones, infos = self.venv.step_wait()
         n = self.num_envs
@@ -146,12 +161,13 @@ class VecRewardWrapper(VecEnvWrapper):
         rewards = np.empty(n, dtype=np.float32)
         if self.shaper is not None:
             for i in range(n):
-                terms = self.shaper.step(i, float(raw[i]))
+                terms = self.shaper.step(i, float(raw[i]), int(acted_phase[i]))
                 rewards[i] = terms["shaped"]
                 infos[i]["rmtl/shaping"] = terms
         else:
             rewards[:] = raw
         rewards += self.success_bonus * success
+        rewards = self._guard_final(rewards)
         np.add.at(self.phase_counts, acted_phase, 1)
         self._record_switches(acted_phase, raw, rewards)
         for i, info in enumerate(infos):
@@ -233,13 +249,22 @@ class VecRewardWrapper(VecEnvWrapper):
 
     def state_dict(self) -> dict:
         """Run-level counters and the selector (per-episode state: :meth:`get_episode_state`)."""
+        calib = None if self.shaper is None else self.shaper.calibration
         return {
             "phase_counts": self.phase_counts.tolist(),
             "nonfinite_count": self.nonfinite_count,
             "selector": self.selector.state_dict(),
+            # run state of the calibrated shaping: per-micro-task bounds and switch offsets
+            "shaping_calibration": None if calib is None else calib.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         self.phase_counts = np.asarray(state["phase_counts"], dtype=np.int64)
         self.nonfinite_count = int(state["nonfinite_count"])
         self.selector.load_state_dict(state["selector"])
+        calib = None if self.shaper is None else self.shaper.calibration
+        if calib is not None:
+            saved = state.get("shaping_calibration")
+            if saved is None:
+                raise ValueError("the checkpoint has no shaping calibration for this shaping mode")
+            calib.load_state_dict(saved)

@@ -15,6 +15,11 @@ from rmtl.config.schema import Config
 def make_embedder(cfg: Config):
     import torch
 
+    if cfg.vlm.is_surrogate:
+        from rmtl.vlm.surrogate import SurrogateVLM
+
+        return SurrogateVLM(cfg.vlm.surrogate, cfg.scorer, cfg.run.seed, cfg.n_phases)
+
     from rmtl.vlm.embedder import OpenClipEmbedder
 
     # Random weights (smoke runs) are drawn from run.seed, in a forked RNG: the same run -- and
@@ -43,6 +48,7 @@ def make_reward_model(cfg: Config, embedder):
         batch_size=cfg.vlm.batch_size,
         negative_prompt=sc.negative_prompt,
         negative_weight=sc.negative_weight,
+        views=list(cfg.render.views),
     )
 
 
@@ -53,7 +59,10 @@ def make_term(cfg: Config, reward_model=None):
     if mode == "vlm":
         if reward_model is None:
             raise ValueError("the vlm reward needs a reward model")
-        return terms.VLMTerm(reward_model, single_prompt=cfg.scorer.mode == "single_prompt")
+        render = cfg.vlm.surrogate.render if cfg.vlm.is_surrogate else True
+        return terms.VLMTerm(
+            reward_model, single_prompt=cfg.scorer.mode == "single_prompt", render=render
+        )
     return {"dense": terms.DenseTerm, "sparse": terms.SparseTerm, "oracle": terms.OracleTerm}[
         mode
     ]()

@@ -171,6 +171,12 @@ class MetricsCallback(BaseCallback):
             "value_loss": last.get("train/value_loss"),
             "learning_rate": last.get("train/learning_rate"),
         }
+        calib = getattr(self.reward.shaper, "calibration", None)
+        if calib is not None:  # per-micro-task bounds and offsets of the calibrated shaping
+            from rmtl.envs.fetch_lift import PHASE_NAMES
+
+            names = PHASE_NAMES if len(PHASE_NAMES) == calib.n_phases else None
+            row.update(calib.summary(names))
         row = {k: _plain(v) for k, v in row.items()}
         self.run_state.elapsed_s = now - self._t_start
         self.write_row(row)

@@ -1,7 +1,7 @@
 """Stage 1: a PPO worker trained on the (VLM) reward with the distance-rule selector.
 
 ``rmtl train PRESET`` builds ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize``
-and a vanilla SB3 PPO with the SPEC hyperparameters, then runs with the curriculum, metrics,
+and a vanilla SB3 PPO with the paper's hyperparameters (docs/method.md), then runs with the curriculum, metrics,
 periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on Ctrl-C/SIGTERM).
 ``rmtl train --resume RUN_DIR`` continues from the latest checkpoint with the policy, optimizer,
 normaliser statistics, curriculum, counters, RNG states and the episodes in flight restored.
@@ -52,7 +52,8 @@ def git_commit() -> str | None:
 
 
 def new_run_dir(cfg: Config) -> Path:
-    name = cfg.run.name or f"{cfg.preset.replace('/', '-')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    tag = "-PRIVILEGED" if cfg.privileged else ""
+    name = cfg.run.name or (f"{cfg.preset.replace('/', '-')}{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
     d = Path(cfg.run.out_dir) / name
     if d.exists() and any(d.iterdir()):
         raise RmtlError(
@@ -116,8 +117,9 @@ class Stage1Trainer:
         if cfg.needs_vlm:
             embedder = make_embedder(cfg)
             reward_model = make_reward_model(cfg, embedder)
-            check_gl(cfg)
         term = make_term(cfg, reward_model)
+        if term.needs_frames:
+            check_gl(cfg)
         self.resolution = render_resolution(cfg, embedder)
         # On resume the envs are not reset: the checkpoint's episodes (and env RNGs) are restored.
         self.stack = build_env_stack(
@@ -388,6 +390,12 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
             if resume_dir is None:  # nothing ran: do not leave an empty run directory behind
                 shutil.rmtree(run_dir, ignore_errors=True)
             raise
+        if cfg.privileged:  # after setup: a failed setup stays a one-line error
+            print(
+                f"note: preset {cfg.preset} is PRIVILEGED (its reward reads simulator state); its "
+                "numbers measure the machinery, not a VLM method",
+                file=sys.stderr,
+            )
         if trainer.resumed_from is not None:
             print(
                 f"resuming {run_dir} from {trainer.resumed_from.name} "
@@ -406,7 +414,7 @@ def train_command(args) -> int:
         summary = run_training(resume_dir=Path(args.resume))
     else:
         cfg = load_config(args.config, args.overrides)
-        if cfg.needs_vlm and cfg.vlm.pretrained is None:
+        if cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
             print(
                 "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
                 "(fine for a smoke test; the paper run is `rmtl train paper/stage1_rmtl`)",

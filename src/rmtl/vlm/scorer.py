@@ -1,4 +1,4 @@
-"""The VLM-RM projection scorer, one target prompt per micro-task (SPEC "VLM scorer").
+"""The VLM-RM projection scorer, one target prompt per micro-task (docs/method.md, "VLM scorer").
 
 For micro-task i with target embedding ``e_i`` and baseline ``e_b`` (all l2-normalised):
 

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# The learnability frontier (PRIVILEGED surrogate VLM): surrogate settings x shaping modes, each
+# trained 300k env steps with 16 envs, then 200 paired-seed episodes at d = 1; each setting's VOC
+# from `rmtl reward-report`. Prints one table (bench/learnability_table.py).
+#
+#   bash bench/learnability.sh                       # every cell: 4 settings x 3 shapings
+#   CELLS="easy:calibrated default:calibrated zero_signal:calibrated" bash bench/learnability.sh
+#   STEPS=150000 bash bench/learnability.sh          # a shorter budget
+#
+# Settings: easy, default, hard, zero_signal (configs/surrogate*.yaml); shapings: calibrated
+# (default), banded (leans on the rule's staircase), literal (the first formula: bonus only).
+# One cell takes ~20 min on 2 CPU cores. Results land in runs/learnability/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+STEPS=${STEPS:-300000}
+OUT=${OUT:-runs/learnability}
+CELLS=${CELLS:-$(for s in easy default hard zero_signal; do for m in calibrated banded literal; do printf '%s:%s ' "$s" "$m"; done; done)}
+mkdir -p "$OUT"
+preset() { if [ "$1" = default ]; then echo surrogate; else echo "surrogate/$1"; fi; }
+for cell in $CELLS; do
+  setting=${cell%%:*}
+  if [ ! -f "$OUT/voc-$setting/report.json" ]; then
+    .venv/bin/rmtl reward-report "$(preset "$setting")" --episodes 20 --variants base \
+      --out "$OUT/voc-$setting" > /dev/null
+  fi
+done
+for cell in $CELLS; do
+  setting=${cell%%:*}
+  shaping=${cell##*:}
+  name="$setting-$shaping"
+  if [ -f "$OUT/$name/final_eval.json" ]; then
+    echo "skip $name (done)"
+    continue
+  fi
+  start=$(date +%s)
+  if [ -d "$OUT/$name/checkpoints" ]; then
+    .venv/bin/rmtl train --resume "$OUT/$name"
+  else
+    .venv/bin/rmtl train "$(preset "$setting")" --set run.name="$name" --set run.out_dir="$OUT" \
+      --set shaping.mode="$shaping" --set run.total_steps="$STEPS" --set eval.every_steps=50000 \
+      --set run.progress=false
+  fi
+  .venv/bin/rmtl eval "$OUT/$name" --episodes 200 --seed 0 --difficulty 1 \
+    --json "$OUT/$name/final_eval.json" > /dev/null
+  echo "$name: $(( $(date +%s) - start )) s"
+done
+.venv/bin/python bench/learnability_table.py "$OUT"

@@ -1,0 +1,634 @@
+"""``rmtl reward-report``: is this VLM reward learnable? Measured before any training.
+
+Scripted expert picks (known phases), failed picks (closing beside the cube, or dropping it, from
+the same start states) and the expert picks played backwards go through the training reward path:
+the same env and renderer, the rule choosing the active micro-task on the state acted in, the
+same embedder (frames rendered inside ``step``; the surrogate embeds state), the projection scorer,
+the multi-view mean and the shaping (:class:`~rmtl.rewards.shaping.RewardShaper`). Frames are
+rendered and embedded once; every variant (prompt set, views, alpha, shaping mode) re-scores the
+stored embeddings. Metrics: ``docs/reward_report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rmtl.errors import RmtlError
+from rmtl.eval import quality as q
+
+ALPHAS = tuple(round(0.1 * i, 1) for i in range(11))
+FAILURE_KINDS = ("miss", "drop")
+
+
+@dataclass
+class Episode:
+    """One recorded episode: per step ``t`` (1..T), the state after it and what scored it."""
+
+    kind: str  # expert | failed | reversed
+    seed: int
+    states: np.ndarray  # (T, 25) resulting states
+    phases: np.ndarray  # (T,) active micro-task (rule on the state acted in)
+    progress: np.ndarray  # (T, K) privileged progress of every micro-task, resulting state
+    embeddings: np.ndarray  # (T, V, D)
+    success: bool
+    distance: np.ndarray  # (T,) gripper-object distance
+    lift: np.ndarray  # (T,) cube height above rest
+
+    @property
+    def active_progress(self) -> np.ndarray:
+        return self.progress[np.arange(len(self.phases)), self.phases]
+
+    def reversed(self, selector) -> Episode:
+        """The same frames in reverse order; the rule re-picks the micro-task on each previous
+        (reversed) state, exactly as it would for an episode played backwards."""
+        states = self.states[::-1].copy()
+        before = np.concatenate([states[:1], states[:-1]])
+        return Episode(
+            "reversed",
+            self.seed,
+            states,
+            selector.peek(before),
+            self.progress[::-1].copy(),
+            self.embeddings[::-1].copy(),
+            False,
+            self.distance[::-1].copy(),
+            self.lift[::-1].copy(),
+        )
+
+
+def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, progress_bar=True):
+    """Roll out ``n`` expert and ``n`` failed scripted episodes and embed them (once)."""
+    from tqdm import tqdm
+
+    from rmtl.envs.make import make_env
+    from rmtl.envs.scripted import make_picker
+    from rmtl.phases.rule import OBJECT_POS, OBJECT_REL_POS
+    from rmtl.rewards.terms import StepBatch, oracle_progress
+    from rmtl.train.build import env_kwargs, make_selector, render_resolution
+
+    needs_frames = not reward_model.from_states
+    kwargs = env_kwargs(
+        cfg,
+        render_resolution(cfg, reward_model.embedder),
+        needs_frames,
+        (difficulty, difficulty),
+    )
+    env = make_env(**kwargs)
+    selector = make_selector(cfg)
+    selector.reset(1)
+    rest = env.rest_height
+    out: list[Episode] = []
+    jobs = [("expert", "expert", seed + i) for i in range(n)]
+    jobs += [("failed", FAILURE_KINDS[i % len(FAILURE_KINDS)], seed + i) for i in range(n)]
+    import sys
+
+    bar = tqdm(
+        jobs,
+        desc="reward-report",
+        unit="ep",
+        disable=not progress_bar,
+        leave=False,
+        mininterval=0.5 if sys.stderr.isatty() else 30.0,  # a log file gets a line per 30 s
+    )
+    try:
+        for kind, picker_kind, s in bar:
+            obs, _ = env.reset(seed=s)
+            picker = make_picker(picker_kind)
+            states, phases, grasped, frames = [], [], [], []
+            success = False
+            for _ in range(cfg.env.max_episode_steps):
+                phase = int(selector.select(obs["observation"][None], np.ones(1, bool))[0])
+                env.set_phase(phase)
+                obs, _, term, trunc, info = env.step(picker(obs))
+                states.append(np.array(obs["observation"], dtype=np.float64))
+                phases.append(phase)
+                grasped.append(bool(info["rmtl/grasped"]))
+                if needs_frames:
+                    frames.append(info["rmtl/frames"])
+                success = success or bool(info["rmtl/success"])
+                if term or trunc:
+                    break
+            S = np.stack(states)
+            P = np.asarray(phases, dtype=np.int64)
+            batch = StepBatch(S, P, np.stack(frames) if frames else None, rest, np.asarray(grasped))
+            _, prog = oracle_progress(batch)
+            x = reward_model.embed_batch(batch).cpu().numpy()
+            out.append(
+                Episode(
+                    kind,
+                    s,
+                    S,
+                    P,
+                    prog,
+                    x,
+                    success,
+                    np.linalg.norm(S[:, OBJECT_REL_POS], axis=-1),
+                    S[:, OBJECT_POS][:, 2] - rest,
+                )
+            )
+    finally:
+        env.close()
+    out += [e.reversed(selector) for e in out if e.kind == "expert"]
+    return out
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    single_prompt: bool
+    views: tuple[str, ...]
+    alpha: float
+    shaping: str
+
+
+def variants_for(cfg, alphas=ALPHAS) -> list[Variant]:
+    """The config's own variant (``base``) and one-factor changes of it."""
+    from rmtl.config.schema import SHAPING_MODES
+
+    single = cfg.scorer.mode == "single_prompt"
+    views = tuple(cfg.render.views)
+    base = Variant("base", single, views, cfg.scorer.alpha, cfg.shaping.mode)
+    out = [base]
+    out.append(
+        Variant(
+            "micro_task" if single else "single_prompt", not single, views, base.alpha, base.shaping
+        )
+    )
+    if views != ("wide_view",):
+        out.append(Variant("wide_view", single, ("wide_view",), base.alpha, base.shaping))
+    for a in alphas:
+        out.append(Variant(f"alpha={a:g}", single, views, float(a), base.shaping))
+    for m in SHAPING_MODES:
+        if m != base.shaping:
+            out.append(Variant(f"shaping={m}", single, views, base.alpha, m))
+    return out
+
+
+def pick_variants(all_variants: list[Variant], names: list[str] | None) -> list[Variant]:
+    if not names:
+        return all_variants
+    known = {v.name: v for v in all_variants}
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise RmtlError(f"--variants: unknown variant(s) {bad}; known: {', '.join(known)}")
+    chosen = [known[n] for n in names]
+    return chosen if "base" in names else [known["base"], *chosen]
+
+
+class Rescorer:
+    """Scores stored embeddings under any prompt set / alpha / view subset."""
+
+    def __init__(self, cfg, embedder):
+        import torch
+
+        from rmtl.vlm.scorer import ProjectionScorer
+
+        sc = cfg.scorer
+        texts = [*sc.prompts, sc.single_prompt, sc.baseline_prompt]
+        emb = embedder.embed_text(texts).float().cpu()
+        self.K = len(sc.prompts)
+        self._targets, self._single, self._base = emb[: self.K], emb[self.K], emb[self.K + 1]
+        self._cls = ProjectionScorer
+        self._torch = torch
+        self.views = list(cfg.render.views)
+        self._cache: dict = {}
+
+    def scorer(self, single: bool, alpha: float):
+        key = (single, alpha)
+        if key not in self._cache:
+            t = self._single[None] if single else self._targets
+            self._cache[key] = self._cls(t, self._base, alpha)
+        return self._cache[key]
+
+    def per_view(self, ep: Episode, single: bool, alpha: float, prompt=None) -> np.ndarray:
+        """``(T, V)`` scores of ``ep``; ``prompt`` forces one micro-task's prompt for every step."""
+        T, V, D = ep.embeddings.shape
+        if single:
+            idx = np.zeros(T, dtype=np.int64)
+        else:
+            idx = ep.phases if prompt is None else np.full(T, prompt, dtype=np.int64)
+        x = self._torch.as_tensor(ep.embeddings.reshape(T * V, D), dtype=self._torch.float32)
+        ix = self._torch.as_tensor(np.repeat(idx, V))
+        return self.scorer(single, alpha)(x, ix).reshape(T, V).numpy().astype(np.float64)
+
+    def view_index(self, views) -> list[int]:
+        return [self.views.index(v) for v in views]
+
+
+def _mean_or_nan(vals) -> float:
+    vals = [v for v in vals if v is not None and np.isfinite(v)]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
+    """Every metric of one variant (``docs/reward_report.md``)."""
+    from rmtl.envs.fetch_lift import PHASE_NAMES
+    from rmtl.rewards.shaping import RewardShaper
+
+    K = rs.K
+    names = PHASE_NAMES if len(PHASE_NAMES) == K else tuple(str(k) for k in range(K))
+    vix = rs.view_index(var.views)
+    shaping_cfg = cfg.shaping.model_copy(update={"mode": var.shaping})
+    shaper = RewardShaper(shaping_cfg, 1, K)
+    raw = {id(e): rs.per_view(e, var.single_prompt, var.alpha)[:, vix].mean(1) for e in episodes}
+    # Bounds live across episodes: one pass over everything calibrates them, as a run would have
+    # by the time it meets such episodes; the measured pass follows with the calibration carried.
+    for e in episodes:
+        shaper.shape_episode(raw[id(e)], e.phases)
+    shaped = {
+        id(e): np.array([t["shaped"] for t in shaper.shape_episode(raw[id(e)], e.phases)])
+        for e in episodes
+    }
+    expert = [e for e in episodes if e.kind == "expert"]
+    failed = {e.seed: e for e in episodes if e.kind == "failed"}
+    rev = {e.seed: e for e in episodes if e.kind == "reversed"}
+
+    def voc_block(series):
+        # per episode: sum and count of its stretches' rho, per micro-task (pooled ratio)
+        segs = [q.voc_segments(series[id(e)], e.active_progress, e.phases) for e in expert]
+        out = {}
+        for k in [*range(K), None]:
+            num = [sum(r for kk, r in sg if k is None or kk == k) for sg in segs]
+            den = [sum(1 for kk, _ in sg if k is None or kk == k) for sg in segs]
+            out["overall" if k is None else names[k]] = q.bootstrap_ratio(num, den, n_boot, seed)
+        return out
+
+    def episode_progress(e):
+        return (e.phases + e.active_progress) / K
+
+    def voc_episode(series):
+        vals = [q.spearman(series[id(e)], episode_progress(e)) for e in expert]
+        return q.bootstrap_ratio(vals, np.ones(len(vals)), n_boot, seed)
+
+    res: dict = {
+        "variant": {
+            "prompt": "single_prompt" if var.single_prompt else "micro_task",
+            "views": list(var.views),
+            "alpha": var.alpha,
+            "shaping": var.shaping,
+        },
+        "voc": voc_block(raw),
+        "voc_shaped": voc_block(shaped),
+        "voc_episode_raw": voc_episode(raw),
+        "voc_episode_shaped": voc_episode(shaped),
+    }
+    # Phase AUROC: does prompt k score its own micro-task's frames above the others'?
+    if not var.single_prompt:
+        per_prompt = {
+            id(e): np.stack(
+                [rs.per_view(e, False, var.alpha, prompt=k)[:, vix].mean(1) for k in range(K)], 1
+            )
+            for e in expert
+        }
+
+        n_auroc = min(n_boot, 200)  # not decomposable per episode: fewer resamples
+
+        def auroc_stat(k):
+            def stat(eps):
+                s = np.concatenate([per_prompt[id(e)][:, k] for e in eps])
+                ph = np.concatenate([e.phases for e in eps])
+                return q.auroc(s[ph == k], s[ph != k])
+
+            return stat
+
+        res["auroc"] = {
+            names[k]: q.bootstrap_ci(expert, auroc_stat(k), n_auroc, seed) for k in range(K)
+        }
+        res["auroc"]["mean"] = _finite_mean([res["auroc"][names[k]]["mean"] for k in range(K)])
+    pairs = [(e, failed[e.seed]) for e in expert if e.success and e.seed in failed]
+    pairs = [(a, b) for a, b in pairs if not b.success]
+
+    def ret(e):
+        return float(shaped[id(e)].sum())
+
+    def wins(ps, f):
+        return [q.pairwise_win([f(a)], [f(b)]) for a, b in ps]
+
+    ones = np.ones
+    res["pairwise_success_vs_failure"] = q.bootstrap_ratio(
+        wins(pairs, ret), ones(len(pairs)), n_boot, seed
+    )
+    res["pairwise_success_vs_failure_raw_mean"] = q.bootstrap_ratio(
+        wins(pairs, lambda e: raw[id(e)].mean()), ones(len(pairs)), n_boot, seed
+    )
+    fr = [(e, rev[e.seed]) for e in expert if e.seed in rev]
+    res["pairwise_forward_vs_reversed"] = q.bootstrap_ratio(
+        wins(fr, ret), ones(len(fr)), n_boot, seed
+    )
+    deltas = [q.switch_deltas(shaped[id(e)], e.phases) for e in expert]
+    raw_deltas = [q.switch_deltas(raw[id(e)], e.phases) for e in expert]
+    flat = np.concatenate(deltas) if deltas else np.zeros(0)
+    counts = [len(d) for d in deltas]
+    res["switch_change_shaped"] = {
+        **q.bootstrap_ratio([d.sum() for d in deltas], counts, n_boot, seed),
+        "min": float(flat.min()) if len(flat) else None,
+        "negative_fraction": float(np.mean(flat < -1e-12)) if len(flat) else None,
+        "switches": int(len(flat)),
+    }
+    res["switch_change_raw"] = q.bootstrap_ratio(
+        [d.sum() for d in raw_deltas], counts, n_boot, seed
+    )
+    all_shaped = np.concatenate([shaped[id(e)] for e in episodes])
+    res["clipped_fraction"] = q.clipped_fraction(all_shaped)
+    all_raw = np.concatenate([raw[id(e)] for e in episodes])
+    res["raw_score"] = {
+        "mean": float(all_raw.mean()),
+        "p5": float(np.quantile(all_raw, 0.05)),
+        "p95": float(np.quantile(all_raw, 0.95)),
+        "std": float(all_raw.std()),
+    }
+    res["_series"] = (raw, shaped)
+    return res
+
+
+def _finite_mean(vals) -> float | None:
+    vals = [v for v in vals if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def view_metrics(cfg, rs: Rescorer, episodes, n_boot, seed) -> dict:
+    """Per-view VOC and the mean inter-view correlation (the config's prompt mode and alpha)."""
+    single = cfg.scorer.mode == "single_prompt"
+    expert = [e for e in episodes if e.kind == "expert"]
+    pv = {id(e): rs.per_view(e, single, cfg.scorer.alpha) for e in expert}
+    out: dict = {"per_view_voc": {}}
+    for v, name in enumerate(rs.views):
+        segs = [q.voc_segments(pv[id(e)][:, v], e.active_progress, e.phases) for e in expert]
+        out["per_view_voc"][name] = q.bootstrap_ratio(
+            [sum(r for _, r in sg) for sg in segs], [len(sg) for sg in segs], n_boot, seed
+        )
+    V = len(rs.views)
+    if V > 1:
+        corr = [
+            [q.pearson(pv[id(e)][:, i], pv[id(e)][:, j]) for i in range(V) for j in range(i + 1, V)]
+            for e in expert
+        ]
+        out["inter_view_correlation"] = q.bootstrap_ratio(
+            [sum(c) for c in corr], [len(c) for c in corr], n_boot, seed
+        )
+    else:
+        out["inter_view_correlation"] = None
+    return out
+
+
+# -- output ---------------------------------------------------------------------------------------
+def _ci(d) -> str:
+    if not d or d.get("mean") is None:
+        return "—"
+    if d.get("lo") is None:
+        return f"{d['mean']:.2f}"
+    return f"{d['mean']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}]"
+
+
+def write_markdown(report: dict, path: Path) -> None:
+    from rmtl.envs.fetch_lift import PHASE_NAMES
+
+    names = [n for n in PHASE_NAMES if n in report["variants"]["base"]["voc"]]
+    lines = [
+        f"# Reward report — {report['model']}",
+        "",
+        f"{report['label']}",
+        "",
+        f"Preset `{report['preset']}`; {report['episodes']['expert']} expert, "
+        f"{report['episodes']['failed']} failed, {report['episodes']['reversed']} reversed episodes "
+        f"(expert success {report['episodes']['expert_success']:.2f}, failed success "
+        f"{report['episodes']['failed_success']:.2f}); seed {report['seed']}, d = "
+        f"{report['difficulty']}; 95% bootstrap intervals over episodes. Wall time "
+        f"{report['wall_s']:.1f} s.",
+        "",
+        "VOC: Spearman of the active prompt's score with privileged progress while that micro-task"
+        " is active (per stretch, averaged). AUROC: prompt k scores its own micro-task's frames"
+        " above the others'. Pairwise: share of paired episodes whose shaped return ranks right."
+        " Switch Δ: change of the shaped reward when the micro-task moves on. Clipped: share of"
+        " shaped steps at 0 or −1.",
+        "",
+        "| variant | "
+        + " | ".join(f"VOC {n}" for n in names)
+        + " | VOC shaped | AUROC | success>failure | forward>reversed | switch Δ shaped "
+        "| clipped | raw p5–p95 |",
+        "|---|" + "---|" * (len(names) + 7),
+    ]
+    for name, r in report["variants"].items():
+        au = r.get("auroc", {}).get("mean")
+        rs = r["raw_score"]
+        lines.append(
+            f"| {name} | "
+            + " | ".join(_ci(r["voc"][n]) for n in names)
+            + f" | {_ci(r['voc_shaped']['overall'])} | {'—' if au is None else f'{au:.2f}'} | "
+            f"{_ci(r['pairwise_success_vs_failure'])} | {_ci(r['pairwise_forward_vs_reversed'])} | "
+            f"{_ci(r['switch_change_shaped'])} | {r['clipped_fraction']:.3f} | "
+            f"{rs['p5']:.4f}–{rs['p95']:.4f} |"
+        )
+    vm = report["views"]
+    lines += ["", "## Per view (base variant)", "", "| view | VOC |", "|---|---|"]
+    lines += [f"| {v} | {_ci(d)} |" for v, d in vm["per_view_voc"].items()]
+    if vm.get("inter_view_correlation"):
+        lines += ["", f"Mean inter-view correlation: {_ci(vm['inter_view_correlation'])}."]
+    lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in report["figures"]), ""]
+    path.write_text("\n".join(lines))
+
+
+def _bands(ax, phases, colours):
+    for t, p in enumerate(phases):
+        ax.axvspan(t + 0.5, t + 1.5, color=colours[p % len(colours)], lw=0)
+
+
+def _rescale(x):
+    x = np.asarray(x, dtype=np.float64)
+    span = x.max() - x.min()
+    return (x - x.min()) / span if span > 0 else np.zeros_like(x)
+
+
+def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rmtl.eval.score import PHASE_COLOURS
+
+    single = cfg.scorer.mode == "single_prompt"
+    expert = [e for e in episodes if e.kind == "expert"]
+    ep = expert[0]
+    t = np.arange(1, len(ep.phases) + 1)
+    cmap = plt.get_cmap("viridis")
+    files = []
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for ax in axes:
+        _bands(ax, ep.phases, PHASE_COLOURS)
+    for i, a in enumerate(alphas):
+        s = rs.per_view(ep, single, a).mean(1)
+        c = cmap(i / max(len(alphas) - 1, 1))
+        axes[0].plot(t, s, color=c, lw=1.3, label=f"α={a:g}")
+        axes[1].plot(t, _rescale(s), color=c, lw=1.3)
+    axes[0].set_ylabel("raw score (mean of views)")
+    axes[1].set_ylabel("min-max rescaled")
+    axes[1].set_xlabel("env step (background: active micro-task)")
+    axes[0].legend(fontsize=7, ncol=6)
+    fig.suptitle(f"{title}\nα sweep on one expert episode", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "alpha_timeseries.png", dpi=110)
+    plt.close(fig)
+    files.append("alpha_timeseries.png")
+
+    pool = [e for e in episodes if e.kind in ("expert", "failed")]
+    dist = np.concatenate([e.distance for e in pool])
+    lift = np.concatenate([e.lift for e in pool])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    d_edges = np.quantile(dist, np.linspace(0, 1, 11))
+    l_edges = np.linspace(min(lift.min(), 0.0), max(lift.max(), 0.06), 9)
+    for i, a in enumerate(alphas):
+        s = np.concatenate([rs.per_view(e, single, a).mean(1) for e in pool])
+        c = cmap(i / max(len(alphas) - 1, 1))
+        for ax, x, edges in ((axes[0], dist, d_edges), (axes[1], lift, l_edges)):
+            b = np.clip(np.digitize(x, edges[1:-1]), 0, len(edges) - 2)
+            centres = 0.5 * (edges[:-1] + edges[1:])
+            m = np.array(
+                [s[b == j].mean() if (b == j).any() else np.nan for j in range(len(centres))]
+            )
+            ok = np.isfinite(m)
+            ax.plot(centres[ok], _rescale(m[ok]), "-o", ms=3, color=c, label=f"α={a:g}")
+    axes[0].set_xlabel("gripper–object distance (m)")
+    axes[1].set_xlabel("cube lift above rest (m)")
+    for ax in axes:
+        ax.set_ylabel("mean score per bin (rescaled)")
+    axes[0].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"{title}\nstate-conditioned α sweep (expert + failed steps)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "alpha_state_sweep.png", dpi=110)
+    plt.close(fig)
+    files.append("alpha_state_sweep.png")
+
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    _bands(ax, ep.phases, PHASE_COLOURS)
+    pv = rs.per_view(ep, single, cfg.scorer.alpha)
+    ax.plot(t, _rescale(pv.mean(1)), "k", lw=2, label=f"mean of {pv.shape[1]} views")
+    if "wide_view" in rs.views:
+        ax.plot(t, _rescale(pv[:, rs.views.index("wide_view")]), "C0", lw=1.3, label="wide_view")
+    ax.plot(t, _rescale(-ep.distance), "C2--", lw=1.3, label="−‖g − o‖ (dense reference)")
+    ax.set_ylabel("rescaled to [0, 1]")
+    ax.set_xlabel("env step (background: active micro-task)")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{title}\nmulti-view vs single view, α={cfg.scorer.alpha}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "multiview_trace.png", dpi=110)
+    plt.close(fig)
+    files.append("multiview_trace.png")
+    return files
+
+
+def reward_report(
+    cfg,
+    episodes: int,
+    out: Path,
+    seed: int = 0,
+    difficulty: float = 1.0,
+    variant_names: list[str] | None = None,
+    alphas=ALPHAS,
+    n_boot: int = 1000,
+    progress_bar: bool = True,
+    embedder=None,
+) -> dict:
+    """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures."""
+    from rmtl.train.build import make_embedder, make_reward_model, make_selector
+
+    t0 = time.perf_counter()
+    if cfg.reward.mode != "vlm":
+        raise RmtlError(f"the reward report scores a VLM reward; reward.mode is {cfg.reward.mode}")
+    chosen = pick_variants(variants_for(cfg, alphas), variant_names)
+    out.mkdir(parents=True, exist_ok=True)
+    embedder = embedder or make_embedder(cfg)
+    rm = make_reward_model(cfg, embedder)
+    eps = record_episodes(cfg, rm, episodes, seed, difficulty, progress_bar)
+    t_rec = time.perf_counter() - t0
+    rs = Rescorer(cfg, embedder)
+    make_selector(cfg)  # (the reversed episodes were re-labelled by the same rule)
+    privileged = bool(getattr(embedder, "privileged", False)) or cfg.privileged
+    random_w = cfg.vlm.pretrained is None and not cfg.vlm.is_surrogate
+    label = (
+        "PRIVILEGED surrogate VLM (embeddings from simulator state): measures the machinery, "
+        "not a VLM."
+        if cfg.vlm.is_surrogate
+        else "RANDOM WEIGHTS: what no signal looks like."
+        if random_w
+        else f"weights: {cfg.vlm.pretrained}"
+    )
+    variants = {}
+    series = {}
+    for v in chosen:
+        r = evaluate_variant(cfg, rs, eps, v, n_boot, seed)
+        series[v.name] = r.pop("_series")
+        variants[v.name] = r
+    title = f"{cfg.vlm.model} — {label}"
+    figures = write_figures(cfg, rs, eps, out, title, alphas)
+    by_kind = {k: [e for e in eps if e.kind == k] for k in ("expert", "failed", "reversed")}
+    report = {
+        "model": cfg.vlm.model,
+        "pretrained": cfg.vlm.pretrained,
+        "preset": cfg.preset,
+        "privileged": privileged,
+        "label": label,
+        "seed": seed,
+        "difficulty": difficulty,
+        "episodes": {
+            **{k: len(v) for k, v in by_kind.items()},
+            "steps": int(sum(len(e.phases) for e in eps)),
+            "expert_success": float(np.mean([e.success for e in by_kind["expert"]])),
+            "failed_success": float(np.mean([e.success for e in by_kind["failed"]])),
+        },
+        "views": view_metrics(cfg, rs, eps, n_boot, seed),
+        "variants": variants,
+        "figures": figures,
+        "record_s": round(t_rec, 2),
+    }
+    report["wall_s"] = round(time.perf_counter() - t0, 2)
+    (out / "report.json").write_text(json.dumps(report, indent=1))
+    write_markdown(report, out / "report.md")
+    return report
+
+
+def report_command(args) -> int:
+    from rmtl.config.load import load_config
+
+    if args.episodes < 1:
+        raise RmtlError(f"--episodes must be at least 1, got {args.episodes}")
+    if not 0.0 <= args.difficulty <= 1.0:
+        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
+    try:
+        alphas = tuple(float(a) for a in args.alphas.split(",")) if args.alphas else ALPHAS
+    except ValueError:
+        raise RmtlError(f"--alphas {args.alphas!r}: expected comma-separated numbers") from None
+    bad = [a for a in alphas if not 0.0 <= a <= 1.0]
+    if bad:
+        raise RmtlError(f"--alphas: alpha must be in [0, 1], got {bad}")
+    if args.bootstrap < 0:
+        raise RmtlError("--bootstrap must be >= 0")
+    cfg = load_config(args.config, args.overrides)
+    names = [n.strip() for n in args.variants.split(",") if n.strip()] if args.variants else None
+    if names:  # fail before any rollout
+        pick_variants(variants_for(cfg, alphas), names)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise RmtlError(f"--out {out}: exists and is not a folder")
+    rep = reward_report(
+        cfg, args.episodes, out, args.seed, args.difficulty, names, alphas, args.bootstrap
+    )
+    b = rep["variants"]["base"]
+    vocs = ", ".join(f"{k} {_ci(v)}" for k, v in b["voc"].items() if k != "overall")
+    print(f"{rep['label']}")
+    print(f"base variant VOC: {vocs}; shaped VOC {_ci(b['voc_shaped']['overall'])}")
+    print(
+        f"clipped fraction {b['clipped_fraction']:.3f}; switch Δ shaped "
+        f"{_ci(b['switch_change_shaped'])}; success>failure {_ci(b['pairwise_success_vs_failure'])}"
+    )
+    print(
+        f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(rep['figures'])} figures "
+        f"({rep['wall_s']:.1f} s)"
+    )
+    return 0

@@ -1,0 +1,134 @@
+"""``rmtl reward-report``: recorded episodes, the training path, variants, outputs, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from rmtl.cli import main
+from rmtl.config.load import load_config
+
+
+@pytest.fixture(scope="module")
+def surrogate_episodes():
+    from rmtl.eval.report import record_episodes
+    from rmtl.train.build import make_embedder, make_reward_model
+
+    cfg = load_config("surrogate")
+    emb = make_embedder(cfg)
+    return cfg, emb, record_episodes(cfg, make_reward_model(cfg, emb), 2, 5, 1.0, False)
+
+
+def test_episode_kinds_and_reversal(surrogate_episodes):
+    from rmtl.phases.rule import rule_phase
+
+    cfg, _, eps = surrogate_episodes
+    kinds = [e.kind for e in eps]
+    assert kinds == ["expert", "expert", "failed", "failed", "reversed", "reversed"]
+    assert all(e.success for e in eps[:2]) and not any(e.success for e in eps[2:])
+    fwd, rev = eps[0], eps[4]
+    assert rev.seed == fwd.seed
+    # the reversed episode is the same frames (embeddings), states and progress, in reverse
+    np.testing.assert_array_equal(rev.embeddings, fwd.embeddings[::-1])
+    np.testing.assert_array_equal(rev.states, fwd.states[::-1])
+    np.testing.assert_array_equal(rev.progress, fwd.progress[::-1])
+    # the rule picks each reversed step's micro-task on the state before it (reversed order)
+    want = rule_phase(np.linalg.norm(rev.states[:, 6:9], axis=-1))
+    np.testing.assert_array_equal(rev.phases[1:], want[:-1])
+    assert rev.phases[0] == want[0]
+
+
+def test_base_variant_scores_are_the_training_reward_path(surrogate_episodes):
+    from rmtl.eval.report import Rescorer, variants_for
+    from rmtl.eval.score import run_scored_episode
+
+    cfg, emb, eps = surrogate_episodes
+    series = run_scored_episode(cfg, seed=5, difficulty=1.0, embedder=emb)
+    rs = Rescorer(cfg, emb)
+    base = variants_for(cfg)[0]
+    ours = rs.per_view(eps[0], base.single_prompt, base.alpha).mean(1)
+    np.testing.assert_allclose(ours, series["raw"], atol=1e-6)
+    assert eps[0].phases.tolist() == series["phase"]
+
+
+def test_variants_are_one_factor_changes():
+    from rmtl.eval.report import variants_for
+
+    names = [v.name for v in variants_for(load_config("surrogate"))]
+    assert names[:3] == ["base", "single_prompt", "wide_view"]
+    assert "alpha=0" in names and "alpha=1" in names and "alpha=0.5" in names
+    assert {"shaping=banded", "shaping=literal", "shaping=none"} <= set(names)
+
+
+def test_cli_report_on_the_surrogate(tmp_path, capsys):
+    out = tmp_path / "rep"
+    rc = main(
+        ["reward-report", "surrogate", "--episodes", "3", "--out", str(out), "--bootstrap", "50"]
+    )
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    b = rep["variants"]["base"]
+    assert set(b["voc"]) == {"approach", "align", "grasp", "overall"}
+    for key in (
+        "voc_shaped",
+        "auroc",
+        "clipped_fraction",
+        "pairwise_success_vs_failure",
+        "pairwise_forward_vs_reversed",
+        "switch_change_shaped",
+    ):
+        assert key in b
+    assert rep["privileged"] and "PRIVILEGED" in rep["label"]
+    assert set(rep["views"]["per_view_voc"]) == set(load_config("surrogate").render.views)
+    for f in ("report.md", "alpha_timeseries.png", "alpha_state_sweep.png", "multiview_trace.png"):
+        assert (out / f).is_file()
+    # the literal formula's defect is visible: clipped on every step at this score scale
+    assert rep["variants"]["shaping=literal"]["clipped_fraction"] == 1.0
+    assert b["clipped_fraction"] < 0.2
+    assert "VOC" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["--episodes", "0"], "--episodes"),
+        (["--variants", "base,nope"], "unknown variant"),
+        (["--alphas", "0,1.5"], "alpha must be in [0, 1]"),
+        (["--alphas", "x"], "--alphas"),
+        (["--difficulty", "2"], "--difficulty"),
+    ],
+)
+def test_cli_bad_input_is_one_line(tmp_path, capsys, args, msg):
+    rc = main(["reward-report", "surrogate", "--out", str(tmp_path / "r"), *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and msg in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_cli_needs_a_vlm_reward(tmp_path, capsys):
+    assert main(["reward-report", "oracle", "--out", str(tmp_path / "r")]) == 2
+    assert "reward.mode" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_report_with_random_pe_core_weights(tmp_path):
+    """The real embedder path (rendered frames, random-weight PE-Core-T at 64 px)."""
+    out = tmp_path / "smoke"
+    rc = main(
+        [
+            "reward-report",
+            "smoke",
+            "--episodes",
+            "2",
+            "--out",
+            str(out),
+            "--bootstrap",
+            "20",
+            "--variants",
+            "base,shaping=literal",
+        ]
+    )
+    assert rc == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert "RANDOM WEIGHTS" in rep["label"] and not rep["privileged"]
+    assert set(rep["variants"]) == {"base", "shaping=literal"}
