@@ -121,9 +121,7 @@ def test_resume_restores_everything(tmp_path):
     run = tmp_path / "run"
     ckpt = ck.latest_checkpoint(run)
     saved = ck.read_state(ckpt)
-    from stable_baselines3 import PPO
-
-    ref = PPO.load(ckpt / "model.zip", device="cpu")
+    ref = ck.load_checkpoint_for_eval(run)[1]
     trainer = Stage1Trainer(cfg, run, resume=True)
     try:
         trainer.setup()
@@ -326,10 +324,8 @@ def test_resume_is_the_same_as_training_straight_through(preset, tmp_path):
     assert any(s["steps"] > 0 for s in ep["reward"]["envs"])  # it stopped mid-episode
     _set_budget(tmp_path / "b" / "run", 240)
     run_training(resume_dir=tmp_path / "b" / "run")
-    from stable_baselines3 import PPO
-
-    a = PPO.load(ck.latest_checkpoint(tmp_path / "a" / "run") / "model.zip", device="cpu")
-    b = PPO.load(ck.latest_checkpoint(tmp_path / "b" / "run") / "model.zip", device="cpu")
+    a = ck.load_checkpoint_for_eval(tmp_path / "a" / "run")[1]
+    b = ck.load_checkpoint_for_eval(tmp_path / "b" / "run")[1]
     assert a.num_timesteps == b.num_timesteps == 240
     for pa, pb in zip(a.policy.parameters(), b.policy.parameters()):
         torch.testing.assert_close(pa, pb, rtol=0, atol=0)

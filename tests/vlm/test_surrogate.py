@@ -119,3 +119,26 @@ def test_surrogate_config_must_be_labelled_privileged():
     assert cfg.privileged and cfg.vlm.is_surrogate
     with pytest.raises(ConfigError, match="privileged"):
         load_config("smoke", ["vlm.model=surrogate"])
+
+
+def test_surrogate_needs_no_frames_but_can_render_for_timing():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rmtl.config.load import load_config
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.rewards.vec_reward import VecRewardWrapper
+    from rmtl.train.build import make_embedder, make_reward_model, make_term
+    from tests.fakes import FakeLiftEnv
+
+    for render in (False, True):
+        cfg = load_config("surrogate", [f"vlm.surrogate.render={str(render).lower()}"])
+        term = make_term(cfg, make_reward_model(cfg, make_embedder(cfg)))
+        assert term.needs_frames is render and term.privileged
+        nv = len(cfg.render.views)
+        venv = DummyVecEnv([lambda nv=nv: FakeLiftEnv(horizon=4, n_views=nv)])
+        w = VecRewardWrapper(venv, term, RuleSelector(), cfg.shaping, rest_height=0.0)
+        w.reset()
+        _, rew, _, infos = w.step(np.zeros((1, 4)))
+        # scored from the state either way: frames (when rendered) are consumed, not embedded
+        assert infos[0]["rmtl/per_view"].shape == (len(cfg.render.views),)
+        assert "rmtl/frames" not in infos[0] and np.isfinite(rew).all()

@@ -27,13 +27,15 @@ def _deep_merge(base: dict, over: dict) -> dict:
 def resolve_preset(name_or_path: str | Path) -> Path:
     """A config path, or a preset name under ``configs/`` (``smoke``, ``paper/stage1_rmtl``)."""
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") and p.exists():
+    if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
     for cand in (CONFIG_DIR / p, CONFIG_DIR / f"{p}.yaml"):
         if cand.is_file():
             return cand
-    if p.exists():
+    if p.is_file():
         return p
+    if p.is_dir():
+        raise ConfigError(f"config '{name_or_path}' is a folder, not a YAML file or preset name")
     presets = sorted(
         str(q.relative_to(CONFIG_DIR).with_suffix("")) for q in CONFIG_DIR.rglob("*.yaml")
     )
@@ -114,8 +116,9 @@ def format_validation_error(exc: ValidationError) -> str:
     msg = err["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
-        if not loc:
-            return msg
+        head = msg.split(" ", 1)[0]
+        if not loc or (head.endswith(":") and ("." in head or "[" in head)):
+            return msg  # a cross-field check that names its own key
     return f"config key '{key}': {msg} (got {err.get('input')!r})"
 
 

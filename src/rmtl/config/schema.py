@@ -7,6 +7,7 @@ keys and bad values are rejected at load with a one-line message that names the 
 
 from __future__ import annotations
 
+import re
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -16,8 +17,21 @@ from rmtl.envs.cameras import DEFAULT_CAMERAS, LOOKAT
 SURROGATE = "surrogate"
 
 
+MIN_RESOLUTION, MAX_RESOLUTION = 16, 2048
+# A run name is one path component: no separators, no "..", nothing a shell or a filesystem chokes on.
+_RUN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]{0,127}$")
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+    # Every float must be finite: an inf learning rate or a NaN bonus poisons the policy after
+    # one update and the run dies with a traceback and no checkpoint.
+    model_config = ConfigDict(
+        extra="forbid",
+        validate_assignment=True,
+        frozen=False,
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
+    )
 
 
 class CameraConfig(_Section):
@@ -73,6 +87,15 @@ class RenderConfig(_Section):
     def _views_unique(cls, v: list[str]) -> list[str]:
         if len(set(v)) != len(v):
             raise ValueError("views must not repeat")
+        return v
+
+    @field_validator("resolution")
+    @classmethod
+    def _resolution_bounded(cls, v):
+        if v != "model" and not MIN_RESOLUTION <= v <= MAX_RESOLUTION:
+            raise ValueError(
+                f"render size must be 'model' or {MIN_RESOLUTION}..{MAX_RESOLUTION} px"
+            )
         return v
 
 
@@ -154,6 +177,21 @@ class ScorerConfig(_Section):
     """Optional distractor prompt; its cosine similarity is subtracted with ``negative_weight``."""
     negative_weight: float = Field(0.0, ge=0.0)
     """Weight of the negative-prompt term (off by default, as in the paper)."""
+
+    @model_validator(mode="after")
+    def _prompts_usable(self):
+        named = [("baseline_prompt", self.baseline_prompt), ("single_prompt", self.single_prompt)]
+        named += [(f"prompts[{i}]", p) for i, p in enumerate(self.prompts)]
+        for key, p in named:
+            if not p or not p.strip():
+                raise ValueError(f"scorer.{key}: a prompt must not be empty")
+        for key, p in named[1:]:
+            # d = e_target - e_baseline would be 0: the projection axis is undefined
+            if p.strip() == self.baseline_prompt.strip():
+                raise ValueError(f"scorer.{key}: must differ from scorer.baseline_prompt")
+        if len({p.strip() for p in self.prompts}) != len(self.prompts):
+            raise ValueError("scorer.prompts: the micro-task prompts must differ")
+        return self
 
 
 SHAPING_MODES = ("calibrated", "banded", "literal", "none")
@@ -341,6 +379,26 @@ class RunConfig(_Section):
     threads: int | None = Field(None, ge=1)
     """torch intra-op threads in the learner (default: torch's choice)."""
 
+    @field_validator("name")
+    @classmethod
+    def _name_is_one_component(cls, v):
+        if v is not None and (not _RUN_NAME.match(v) or ".." in v):
+            raise ValueError(
+                "a run name is one folder name: letters, digits and ._+=- (no '/', no '..')"
+            )
+        return v
+
+    @field_validator("out_dir")
+    @classmethod
+    def _out_dir_is_a_folder(cls, v):
+        from pathlib import Path
+
+        if not v.strip():
+            raise ValueError("must not be empty")
+        if Path(v).expanduser().exists() and not Path(v).expanduser().is_dir():
+            raise ValueError(f"{v} exists and is not a folder")
+        return v
+
 
 class Config(_Section):
     """A whole rmtl run."""
@@ -391,10 +449,27 @@ class Config(_Section):
         lo, hi = self.selector.bins
         if not 0 < lo < hi:
             raise ValueError("selector.bins: need 0 < grasp edge < align edge")
-        for i, s in enumerate(self.curriculum.stages):
+        stages = self.curriculum.stages
+        if not stages:
+            raise ValueError("curriculum.stages: at least one stage is needed")
+        for i, s in enumerate(stages):
             a, b = s.d_range
             if not 0 <= a <= b <= 1:
                 raise ValueError(f"curriculum.stages[{i}].d_range: need 0 <= d_min <= d_max <= 1")
+            if i and s.difficulty <= stages[i - 1].difficulty:
+                raise ValueError(
+                    f"curriculum.stages[{i}].difficulty: stages go from easy to hard (ascending "
+                    f"difficulty); {s.difficulty} follows {stages[i - 1].difficulty}"
+                )
+            if i and a < stages[i - 1].d_range[1]:
+                raise ValueError(
+                    f"curriculum.stages[{i}].d_range: overlaps the previous stage's range "
+                    f"(starts at {a} < {stages[i - 1].d_range[1]})"
+                )
+            if i < len(stages) - 1 and s.threshold is None:
+                raise ValueError(
+                    f"curriculum.stages[{i}].threshold: only the last stage may be ungated (null)"
+                )
         return self
 
     @property

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -194,7 +195,15 @@ def eval_command(args) -> int:
         raise RmtlError("--episodes must be >= 1")
     if not 0.0 <= args.difficulty <= 1.0:
         raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
-    cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(Path(args.target))
+    if args.n_envs < 1:
+        raise RmtlError(f"--n-envs must be at least 1, got {args.n_envs}")
+    if args.json_out:  # fail now, not after the whole evaluation ran
+        parent = Path(args.json_out).expanduser().resolve().parent
+        if not parent.is_dir():
+            raise RmtlError(f"--json {args.json_out}: folder {parent} does not exist")
+    cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(
+        Path(args.target), warn=lambda m: print(f"rmtl eval: {m}", file=sys.stderr)
+    )
     result, frames = evaluate(
         model,
         cfg,

@@ -32,11 +32,16 @@ def label_views(frames: np.ndarray, names: list[str], title: str | None = None) 
 def render_command(args) -> int:
     import imageio.v2 as imageio
 
+    from rmtl.config.schema import MAX_RESOLUTION, MIN_RESOLUTION
     from rmtl.envs.make import make_env
     from rmtl.envs.scripted import ScriptedPicker
 
     if not 0.0 <= args.difficulty <= 1.0:
         raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
+    if not MIN_RESOLUTION <= args.resolution <= MAX_RESOLUTION:
+        raise RmtlError(
+            f"--resolution must be in {MIN_RESOLUTION}..{MAX_RESOLUTION} px, got {args.resolution}"
+        )
     names = args.views.split(",") if args.views else list(DEFAULT_CAMERAS)
     unknown = [n for n in names if n not in DEFAULT_CAMERAS]
     if unknown:

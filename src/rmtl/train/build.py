@@ -144,6 +144,50 @@ def build_env_stack(
     return EnvStack(venv=venv, reward=reward, normalize=norm, monitor=monitor)
 
 
+def ppo_schedules(cfg: Config) -> dict:
+    lr = cfg.ppo.learning_rate
+    if cfg.ppo.lr_schedule == "linear":
+        return {"learning_rate": lambda progress: lr * progress}
+    return {"learning_rate": lr}
+
+
+def make_ppo(cfg: Config, venv, device: str | None = None):
+    """The run's SB3 PPO from its config (new runs, and the shell a checkpoint's weights fill)."""
+    from stable_baselines3 import PPO
+
+    p = cfg.ppo
+    return PPO(
+        "MultiInputPolicy",
+        venv,
+        n_steps=p.n_steps,
+        batch_size=p.batch_size,
+        n_epochs=p.n_epochs,
+        gamma=p.gamma,
+        gae_lambda=p.gae_lambda,
+        clip_range=p.clip_range,
+        ent_coef=p.ent_coef,
+        vf_coef=p.vf_coef,
+        max_grad_norm=p.max_grad_norm,
+        target_kl=p.target_kl,
+        policy_kwargs={"net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)}},
+        seed=cfg.run.seed,
+        device=device or p.device,
+        verbose=0,
+        **ppo_schedules(cfg),
+    )
+
+
+def spaces_env(cfg: Config):
+    """A one-env vec env with the run's observation/action spaces (no rendering), to build a
+    policy for evaluation."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rmtl.envs.make import make_env
+
+    kwargs = env_kwargs(cfg, 16, with_frames=False)
+    return DummyVecEnv([lambda: make_env(**kwargs)])
+
+
 def check_gl(cfg: Config) -> None:
     """Fail early, in one line, if the configured views cannot be rendered here."""
     from rmtl.envs.cameras import MultiViewRenderer, ensure_gl_backend

@@ -1,31 +1,40 @@
-"""Checkpoints: everything a run needs to continue exactly, written atomically.
+"""Checkpoints: everything a run needs to continue exactly, in data formats, written atomically.
 
 ``RUN_DIR/checkpoints/step_000012345/``:
 
-* ``model.zip`` -- SB3 PPO: policy, value net, optimizer state, ``num_timesteps``;
-* ``vecnormalize.pkl`` -- the observation normaliser's running statistics (also used by eval);
-* ``state.json`` -- curriculum state, reward-wrapper counters (per-micro-task step counts,
-  non-finite count), selector state, trainer counters (episodes, next eval/checkpoint step,
-  resumes);
-* ``rng.pkl`` -- python, numpy and torch RNG states of the learner;
-* ``episodes.pkl`` -- the episodes in flight: every env's simulation state, step counter and RNG,
-  the reward wrapper's per-env state (active micro-task, shaping state), VecMonitor's running
-  episode returns, and PPO's last observation / episode-start flags.
+* ``policy.pt`` -- policy/value parameters and the Adam state, tensors only (loaded with
+  ``torch.load(weights_only=True)``); the PPO object is rebuilt from the run's config;
+* ``ppo.json`` -- PPO's counters (``num_timesteps``, updates, episode statistics);
+* ``vecnormalize.npz`` -- the observation normaliser's running statistics (also used by eval);
+* ``state.json`` -- curriculum state, reward-wrapper counters and shaping calibration, selector
+  state, trainer counters;
+* ``rng.json`` + ``rng.npz`` -- python, numpy and torch RNG states of the learner;
+* ``episodes.json`` + ``episodes.npz`` -- the episodes in flight: every env's simulation state,
+  step counter and RNG, the reward wrapper's per-env state, VecMonitor's running returns, PPO's
+  last observation / episode-start flags;
+* ``manifest.json`` -- size and SHA-256 of every file above (written last).
 
-A checkpoint is written into ``.tmp-step_...`` and renamed when complete, so a run killed while
-saving leaves the previous checkpoint as the latest one.
+Nothing is unpickled: arrays are read with ``np.load(allow_pickle=False)``, tensors with
+``torch.load(weights_only=True)``, the rest is JSON. A run directory someone sent you cannot run
+code when you evaluate or resume it (``docs/security.md``).
 
-A resume therefore continues the very episodes that were running: training after a resume is the
-same as training straight through (tested to the last policy parameter).
+Writing: into ``.tmp-step_...``, every file fsynced, the manifest last; then renamed into place.
+Replacing an existing step renames the old one aside first and removes it only once the new one
+is in place; a run killed at any point leaves an intact checkpoint (stale temporary folders are
+cleaned up, an old one left aside is restored if the new one never landed). Reading: the manifest
+is verified; a damaged latest checkpoint is skipped, with one line, for the newest intact one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
-import pickle
+import os
 import random
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -33,26 +42,96 @@ import torch
 from rmtl.errors import RmtlError
 
 CKPT_DIR = "checkpoints"
+FORMAT = 2
+MANIFEST = "manifest.json"
+_TMP, _OLD = ".tmp-", ".old-"
 
 
 def checkpoint_name(step: int) -> str:
     return f"step_{step:09d}"
 
 
-def list_checkpoints(run_dir: Path) -> list[Path]:
-    d = Path(run_dir) / CKPT_DIR
-    if not d.is_dir():
-        return []
-    return sorted(
-        p for p in d.iterdir() if p.name.startswith("step_") and (p / "state.json").is_file()
-    )
+# -- trees of arrays and scalars <-> JSON + npz -------------------------------------------------
+def to_data(obj: Any, arrays: dict[str, np.ndarray], path: str = "x") -> Any:
+    """A JSON-able copy of ``obj``; its numpy arrays go into ``arrays`` under their path."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype == object:
+            raise TypeError(f"{path}: object arrays cannot be stored without pickle")
+        arrays[path] = obj
+        return {"__array__": path}
+    if isinstance(obj, torch.Tensor):
+        arrays[path] = obj.detach().cpu().numpy()
+        return {"__tensor__": path}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, tuple):
+        return {"__tuple__": [to_data(v, arrays, f"{path}.{i}") for i, v in enumerate(obj)]}
+    if isinstance(obj, list):
+        return [to_data(v, arrays, f"{path}.{i}") for i, v in enumerate(obj)]
+    if isinstance(obj, dict):
+        if not all(isinstance(k, str) for k in obj):
+            raise TypeError(f"{path}: only string keys can be stored")
+        return {k: to_data(v, arrays, f"{path}.{k}") for k, v in obj.items()}
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    raise TypeError(f"{path}: cannot store {type(obj).__name__} without pickle")
 
 
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    ckpts = list_checkpoints(run_dir)
-    return ckpts[-1] if ckpts else None
+def from_data(obj: Any, arrays) -> Any:
+    """Inverse of :func:`to_data`."""
+    if isinstance(obj, dict):
+        if "__array__" in obj:
+            return np.array(arrays[obj["__array__"]], copy=True)
+        if "__tensor__" in obj:
+            return torch.from_numpy(np.array(arrays[obj["__tensor__"]], copy=True))
+        if "__tuple__" in obj:
+            return tuple(from_data(v, arrays) for v in obj["__tuple__"])
+        return {k: from_data(v, arrays) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [from_data(v, arrays) for v in obj]
+    return obj
 
 
+def _write_tree(folder: Path, stem: str, obj: Any) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    data = to_data(obj, arrays)
+    _write_file(folder / f"{stem}.json", json.dumps(data).encode())
+    with open(folder / f"{stem}.npz", "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _read_tree(folder: Path, stem: str) -> Any:
+    data = json.loads((folder / f"{stem}.json").read_text())
+    with np.load(folder / f"{stem}.npz", allow_pickle=False) as arrays:
+        return from_data(data, arrays)
+
+
+def _write_file(path: Path, payload: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(payload)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# -- RNG ------------------------------------------------------------------------------------------
 def rng_state() -> dict:
     return {
         "python": random.getstate(),
@@ -62,65 +141,214 @@ def rng_state() -> dict:
 
 
 def set_rng_state(state: dict) -> None:
-    random.setstate(state["python"])
+    py = state["python"]
+    random.setstate((py[0], tuple(py[1]), py[2]))
     np.random.set_state(state["numpy"])  # noqa: NPY002
     torch.set_rng_state(state["torch"])
+
+
+# -- listing, verifying, recovering ----------------------------------------------------------------
+def list_checkpoints(run_dir: Path) -> list[Path]:
+    """Complete-looking checkpoints (with a ``state.json``), oldest first."""
+    d = Path(run_dir) / CKPT_DIR
+    if not d.is_dir():
+        return []
+    return sorted(
+        p for p in d.iterdir() if p.name.startswith("step_") and (p / "state.json").is_file()
+    )
+
+
+def verify_checkpoint(ckpt: Path) -> str | None:
+    """None if intact, else why not (one phrase)."""
+    ckpt = Path(ckpt)
+    if (ckpt / "model.zip").is_file() and not (ckpt / MANIFEST).is_file():
+        return "written by rmtl 0.1 (pickled files, which this version never loads)"
+    try:
+        manifest = json.loads((ckpt / MANIFEST).read_text())
+        files = manifest["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "no readable manifest"
+    for name, meta in files.items():
+        p = ckpt / name
+        if not p.is_file():
+            return f"{name} is missing"
+        if p.stat().st_size != meta["size"]:
+            return f"{name} is truncated or changed ({p.stat().st_size} of {meta['size']} bytes)"
+        if _sha256(p) != meta["sha256"]:
+            return f"{name} does not match its checksum"
+    return None
+
+
+def recover(run_dir: Path) -> None:
+    """Clean up after a run killed while checkpointing (see the module docstring)."""
+    root = Path(run_dir) / CKPT_DIR
+    if not root.is_dir():
+        return
+    for p in root.iterdir():
+        if p.name.startswith(_TMP):
+            shutil.rmtree(p, ignore_errors=True)
+        elif p.name.startswith(_OLD):
+            final = root / p.name[len(_OLD) :]
+            if final.is_dir() and verify_checkpoint(final) is None:
+                shutil.rmtree(p, ignore_errors=True)
+            else:  # the replacement never landed: the old one is the checkpoint
+                shutil.rmtree(final, ignore_errors=True)
+                p.rename(final)
+
+
+def latest_checkpoint(run_dir: Path, warn: Callable[[str], None] | None = None) -> Path | None:
+    """The newest *intact* checkpoint; damaged newer ones are reported through ``warn``."""
+    skipped = []
+    for ckpt in reversed(list_checkpoints(run_dir)):
+        why = verify_checkpoint(ckpt)
+        if why is None:
+            if skipped and warn is not None:
+                warn(f"checkpoint {', '.join(skipped)} damaged; using {ckpt.name}")
+            return ckpt
+        skipped.append(f"{ckpt.name} ({why})")
+    if skipped:
+        raise RmtlError(f"{run_dir}: no intact checkpoint: {'; '.join(skipped)}")
+    return None
+
+
+# -- writing ----------------------------------------------------------------------------------------
+def ppo_counters(model) -> dict:
+    return {
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(model._n_updates),
+        "episode_num": int(model._episode_num),
+        "ep_info_buffer": [dict(e) for e in (model.ep_info_buffer or [])],
+        "ep_success_buffer": list(model.ep_success_buffer or []),
+    }
 
 
 def save_checkpoint(
     run_dir: Path, step: int, model, normalize, state: dict, keep: int, episodes=None
 ) -> Path:
-    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``).
-
-    ``episodes`` (pickled to ``episodes.pkl``) is the state of the episodes in flight.
-    """
+    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``)."""
     root = Path(run_dir) / CKPT_DIR
     root.mkdir(parents=True, exist_ok=True)
     final = root / checkpoint_name(step)
-    tmp = root / f".tmp-{checkpoint_name(step)}"
+    tmp = root / f"{_TMP}{checkpoint_name(step)}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    model.save(tmp / "model.zip")
+    with open(tmp / "policy.pt", "wb") as f:
+        torch.save(
+            {
+                "policy": model.policy.state_dict(),
+                "optimizer": model.policy.optimizer.state_dict(),
+            },
+            f,
+        )
+        f.flush()
+        os.fsync(f.fileno())
+    _write_file(tmp / "ppo.json", json.dumps(to_data(ppo_counters(model), {})).encode())
     if normalize is not None:
-        normalize.save(str(tmp / "vecnormalize.pkl"))
-    with open(tmp / "rng.pkl", "wb") as f:
-        pickle.dump(rng_state(), f)
+        stats = {
+            f"{k}.{a}": np.asarray(getattr(rms, a), dtype=np.float64)
+            for k, rms in normalize.obs_rms.items()
+            for a in ("mean", "var", "count")
+        }
+        stats["clip_obs"] = np.asarray(normalize.clip_obs, dtype=np.float64)
+        with open(tmp / "vecnormalize.npz", "wb") as f:
+            np.savez(f, **stats)
+            f.flush()
+            os.fsync(f.fileno())
+    _write_tree(tmp, "rng", rng_state())
     if episodes is not None:
-        with open(tmp / "episodes.pkl", "wb") as f:
-            pickle.dump(episodes, f)
-    (tmp / "state.json").write_text(json.dumps(state, indent=1))
-    if final.exists():
-        shutil.rmtree(final)
-    tmp.rename(final)
-    for old in list_checkpoints(run_dir)[:-keep]:
+        _write_tree(tmp, "episodes", episodes)
+    _write_file(tmp / "state.json", json.dumps(state, indent=1).encode())
+    files = {p.name: {"size": p.stat().st_size, "sha256": _sha256(p)} for p in tmp.iterdir()}
+    _write_file(tmp / MANIFEST, json.dumps({"format": FORMAT, "files": files}, indent=1).encode())
+    _fsync_dir(tmp)
+    old = root / f"{_OLD}{final.name}"
+    if final.exists():  # the new step is complete before the old one goes
         shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    tmp.rename(final)
+    _fsync_dir(root)
+    shutil.rmtree(old, ignore_errors=True)
+    for stale in list_checkpoints(run_dir)[:-keep]:
+        shutil.rmtree(stale, ignore_errors=True)
     return final
 
 
+# -- reading ----------------------------------------------------------------------------------------
 def read_state(ckpt: Path) -> dict:
     return json.loads((Path(ckpt) / "state.json").read_text())
 
 
 def read_rng(ckpt: Path) -> dict:
-    with open(Path(ckpt) / "rng.pkl", "rb") as f:
-        return pickle.load(f)
+    return _read_tree(Path(ckpt), "rng")
 
 
 def read_episodes(ckpt: Path):
-    path = Path(ckpt) / "episodes.pkl"
-    if not path.is_file():
+    if not (Path(ckpt) / "episodes.json").is_file():
         return None
-    with open(path, "rb") as f:
-        return pickle.load(f)
+    return _read_tree(Path(ckpt), "episodes")
 
 
-def resolve_checkpoint(target: Path) -> tuple[Path, Path]:
-    """(run_dir, checkpoint) from a run directory or a checkpoint folder."""
+def read_policy(ckpt: Path) -> dict:
+    """Tensors only: ``torch.load(weights_only=True)`` refuses anything that could run code."""
+    try:
+        return torch.load(Path(ckpt) / "policy.pt", map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - the safe unpickler raises several kinds
+        raise RmtlError(
+            f"{ckpt}/policy.pt holds more than tensors and was not loaded "
+            f"({type(exc).__name__}); rmtl never runs code from a run directory"
+        ) from None
+
+
+def read_ppo_counters(ckpt: Path) -> dict:
+    return json.loads((Path(ckpt) / "ppo.json").read_text())
+
+
+def load_obs_rms(ckpt: Path):
+    """``{key: RunningMeanStd}`` and the clip of the checkpoint's normaliser (None if none)."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    path = Path(ckpt) / "vecnormalize.npz"
+    if not path.is_file():
+        return None, 10.0
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    out = {}
+    for name in data:
+        if name.endswith(".mean"):
+            key = name[: -len(".mean")]
+            rms = RunningMeanStd(shape=data[name].shape)
+            rms.mean = data[f"{key}.mean"].copy()
+            rms.var = data[f"{key}.var"].copy()
+            rms.count = float(data[f"{key}.count"])
+            out[key] = rms
+    return out, float(data["clip_obs"])
+
+
+def restore_model(model, ckpt: Path) -> None:
+    """Load a checkpoint's weights, optimiser state and counters into a freshly built PPO."""
+    from collections import deque
+
+    blob = read_policy(ckpt)
+    model.policy.load_state_dict(blob["policy"])
+    model.policy.optimizer.load_state_dict(blob["optimizer"])
+    c = read_ppo_counters(ckpt)
+    model.num_timesteps = int(c["num_timesteps"])
+    model._n_updates = int(c["n_updates"])
+    model._episode_num = int(c["episode_num"])
+    model.ep_info_buffer = deque(c["ep_info_buffer"], maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque(c["ep_success_buffer"], maxlen=model._stats_window_size)
+
+
+def resolve_checkpoint(target: Path, warn: Callable[[str], None] | None = None):
+    """(run_dir, checkpoint) from a run directory or a checkpoint folder, verified."""
     target = Path(target)
-    if (target / "state.json").is_file() and (target / "model.zip").is_file():
+    if (target / "state.json").is_file():
+        why = verify_checkpoint(target)
+        if why is not None:
+            raise RmtlError(f"{target}: checkpoint {why}")
         return target.parent.parent, target
     if (target / "config.yaml").is_file():
-        ckpt = latest_checkpoint(target)
+        ckpt = latest_checkpoint(target, warn)
         if ckpt is None:
             raise RmtlError(f"{target}: this run has no checkpoint yet")
         return target, ckpt
@@ -129,23 +357,18 @@ def resolve_checkpoint(target: Path) -> tuple[Path, Path]:
     )
 
 
-def load_obs_rms(ckpt: Path):
-    path = Path(ckpt) / "vecnormalize.pkl"
-    if not path.is_file():
-        return None, 10.0
-    with open(path, "rb") as f:
-        vn = pickle.load(f)
-    return vn.obs_rms, float(vn.clip_obs)
-
-
-def load_checkpoint_for_eval(target: Path):
+def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = None):
     """Config, PPO model, normaliser statistics and checkpoint path of a run or checkpoint."""
-    from stable_baselines3 import PPO
-
     from rmtl.config.load import config_from_dict, read_yaml_with_extends
+    from rmtl.train.build import make_ppo, spaces_env
 
-    run_dir, ckpt = resolve_checkpoint(target)
+    run_dir, ckpt = resolve_checkpoint(target, warn)
     cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
-    model = PPO.load(ckpt / "model.zip", device="cpu")
+    venv = spaces_env(cfg)
+    try:
+        model = make_ppo(cfg, venv, device="cpu")
+        restore_model(model, ckpt)
+    finally:
+        venv.close()
     obs_rms, _clip = load_obs_rms(ckpt)
     return cfg, model, obs_rms, ckpt

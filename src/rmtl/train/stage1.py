@@ -37,6 +37,10 @@ from rmtl.train.callbacks import (
 )
 
 
+def _say(msg: str) -> None:
+    print(f"rmtl: {msg}", file=sys.stderr)
+
+
 def git_commit() -> str | None:
     try:
         out = subprocess.run(
@@ -54,7 +58,7 @@ def git_commit() -> str | None:
 def new_run_dir(cfg: Config) -> Path:
     tag = "-PRIVILEGED" if cfg.privileged else ""
     name = cfg.run.name or (f"{cfg.preset.replace('/', '-')}{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
-    d = Path(cfg.run.out_dir) / name
+    d = Path(cfg.run.out_dir).expanduser() / name
     if d.exists() and any(d.iterdir()):
         raise RmtlError(
             f"run directory {d} exists and is not empty; pick another run.name or --resume it"
@@ -84,7 +88,6 @@ class Stage1Trainer:
     # -- construction ---------------------------------------------------------------------------
     def setup(self) -> None:
         import torch
-        from stable_baselines3 import PPO
         from stable_baselines3.common.logger import configure
 
         from rmtl.envs.cameras import ensure_gl_backend
@@ -93,6 +96,7 @@ class Stage1Trainer:
             build_env_stack,
             check_gl,
             make_embedder,
+            make_ppo,
             make_reward_model,
             make_term,
             render_resolution,
@@ -102,7 +106,9 @@ class Stage1Trainer:
         ensure_gl_backend()  # a bad MUJOCO_GL is one line here, not a worker-process traceback
         if cfg.run.threads:
             torch.set_num_threads(cfg.run.threads)
-        ckpt = ck.latest_checkpoint(self.run_dir) if self.resume else None
+        if self.resume:
+            ck.recover(self.run_dir)
+        ckpt = ck.latest_checkpoint(self.run_dir, warn=_say) if self.resume else None
         if self.resume and ckpt is None:
             raise RmtlError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
         state = ck.read_state(ckpt) if ckpt else {}
@@ -133,15 +139,14 @@ class Stage1Trainer:
         if ckpt and self.stack.normalize is not None:
             obs_rms, _ = ck.load_obs_rms(ckpt)
             if obs_rms is None:
-                raise RmtlError(f"{ckpt}: no vecnormalize.pkl although ppo.normalize_obs is on")
+                raise RmtlError(f"{ckpt}: no vecnormalize.npz although ppo.normalize_obs is on")
             self.stack.normalize.obs_rms = obs_rms
         sync_envs(self.stack.venv, self.curriculum)
 
+        self.model = make_ppo(cfg, self.stack.venv)
         if ckpt:
             self.stack.reward.load_state_dict(state["reward"])
-            self.model = PPO.load(
-                ckpt / "model.zip", env=self.stack.venv, device=cfg.ppo.device, **self._schedules()
-            )
+            ck.restore_model(self.model, ckpt)
             ck.set_rng_state(ck.read_rng(ckpt))
             episodes = ck.read_episodes(ckpt)
             if episodes is not None:
@@ -149,26 +154,6 @@ class Stage1Trainer:
             self.run_state.resumes += 1
             self.resumed_from = ckpt
         else:
-            p = cfg.ppo
-            self.model = PPO(
-                "MultiInputPolicy",
-                self.stack.venv,
-                n_steps=p.n_steps,
-                batch_size=p.batch_size,
-                n_epochs=p.n_epochs,
-                gamma=p.gamma,
-                gae_lambda=p.gae_lambda,
-                clip_range=p.clip_range,
-                ent_coef=p.ent_coef,
-                vf_coef=p.vf_coef,
-                max_grad_norm=p.max_grad_norm,
-                target_kl=p.target_kl,
-                policy_kwargs={"net_arch": {"pi": list(p.net_arch), "vf": list(p.net_arch)}},
-                seed=cfg.run.seed,
-                device=p.device,
-                verbose=0,
-                **self._schedules(),
-            )
             self.run_state.next_eval = cfg.eval.every_steps if cfg.eval.every_steps else 0
             self.run_state.next_checkpoint = cfg.run.checkpoint_every
         fmt = ["csv"] + (["tensorboard"] if cfg.run.tensorboard else [])
@@ -199,12 +184,6 @@ class Stage1Trainer:
             obs = self.stack.normalize.normalize_obs(obs)
         self.model._last_obs = obs  # so learn() continues instead of resetting the envs
         self.model._last_episode_starts = np.array(ep["episode_starts"], copy=True)
-
-    def _schedules(self) -> dict:
-        lr = self.cfg.ppo.learning_rate
-        if self.cfg.ppo.lr_schedule == "linear":
-            return {"learning_rate": lambda progress: lr * progress}
-        return {"learning_rate": lr}
 
     # -- pieces the callbacks call ----------------------------------------------------------------
     def checkpoint_state(self) -> dict:
@@ -259,8 +238,13 @@ class Stage1Trainer:
             path = self.run_dir / name
             if not path.exists():
                 continue
-            rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-            keep = [r for r in rows if r["env_steps"] <= step]
+            rows = []
+            for line in path.read_text().splitlines():
+                try:
+                    rows.append(json.loads(line))
+                except ValueError:  # a line torn by a kill or a full disk: drop it
+                    continue
+            keep = [r for r in rows if isinstance(r, dict) and r.get("env_steps", 1e18) <= step]
             path.write_text("".join(json.dumps(r) + "\n" for r in keep))
         csv_path = self.run_dir / "metrics.csv"
         if csv_path.exists():
@@ -269,10 +253,17 @@ class Stage1Trainer:
             with open(csv_path, newline="") as f:
                 rows = list(csv.DictReader(f))
             if rows:
+
+                def _ok(r):
+                    try:
+                        return int(r["env_steps"]) <= step and None not in r.values()
+                    except (TypeError, ValueError):
+                        return False
+
                 with open(csv_path, "w", newline="") as f:
                     w = csv.DictWriter(f, fieldnames=list(rows[0]))
                     w.writeheader()
-                    w.writerows(r for r in rows if int(r["env_steps"]) <= step)
+                    w.writerows(r for r in rows if _ok(r))
 
     # -- the run ---------------------------------------------------------------------------------
     def _handle_signal(self, signum, frame):
@@ -381,6 +372,10 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         run_dir = resume_dir
     else:
         run_dir = new_run_dir(cfg)
+    from rmtl.train.lock import RunLock
+
+    lock = RunLock(run_dir).acquire()  # a second train/--resume of this dir stops here
+    if resume_dir is None:
         write_run_files(cfg, run_dir, argv or sys.argv)
     trainer = Stage1Trainer(cfg, run_dir, resume=resume_dir is not None)
     try:
@@ -405,6 +400,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         return trainer.train()
     finally:
         trainer.close()
+        lock.release()
 
 
 def train_command(args) -> int:
