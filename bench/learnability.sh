@@ -7,7 +7,7 @@
 #   CELLS="easy:calibrated default:calibrated zero_signal:calibrated" bash bench/learnability.sh
 #   STEPS=150000 bash bench/learnability.sh          # a shorter budget
 #
-# Settings: easy, default, hard, zero_signal (configs/surrogate*.yaml); shapings: calibrated
+# Settings: easy, default, hard, zero_signal (presets surrogate, surrogate/*); shapings: calibrated
 # (default), banded (leans on the rule's staircase), literal (the first formula: bonus only).
 # One cell takes ~20 min on 2 CPU cores. Results land in runs/learnability/.
 set -euo pipefail

@@ -25,7 +25,7 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
         "config",
         nargs="?",
         default="smoke",
-        help="preset name under configs/ (smoke, oracle, paper/stage1_rmtl, ...) or a YAML path",
+        help="preset name (smoke, oracle, paper/stage1_rmtl, ...) or a YAML path",
     )
     p.add_argument(
         "--set",
@@ -143,9 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "config",
         help="print a resolved config",
-        description="Print a preset after --set overrides, as YAML.",
+        description="Print a preset after --set overrides, as YAML; with --docs, every key with "
+        "its value and what it means.",
     )
     _add_config_args(p)
+    p.add_argument(
+        "--docs", action="store_true", help="one line per key: key = value  # documentation"
+    )
     return parser
 
 
@@ -177,9 +181,10 @@ def main(argv: list[str] | None = None) -> int:
 
             return eval_command(args)
         if args.command == "config":
-            from rmtl.config.load import dump_config, load_config
+            from rmtl.config.load import config_docs, dump_config, load_config
 
-            print(dump_config(load_config(args.config, args.overrides)), end="")
+            cfg = load_config(args.config, args.overrides)
+            print(config_docs(cfg) if args.docs else dump_config(cfg), end="")
             return 0
     except RmtlError as exc:
         print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)

@@ -110,3 +110,55 @@ def test_cli_config_error_exit_code_and_one_line():
 def test_unknown_preset():
     with pytest.raises(ConfigError, match="not found"):
         load_config("nope")
+
+
+# -- property: anything that validates runs; anything that does not is one line --------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FLOATS = st.one_of(
+    st.floats(-1.0, 2.0), st.sampled_from([float("inf"), float("-inf"), float("nan"), 0.0, 1e-9])
+)
+_PROBES = {
+    "ppo.learning_rate": _FLOATS,
+    "ppo.clip_range": _FLOATS,
+    "reward.success_bonus": _FLOATS,
+    "reward.mode": st.sampled_from(["oracle", "dense", "sparse", "bogus"]),
+    "shaping.mode": st.sampled_from(["calibrated", "banded", "literal", "none", "bogus"]),
+    "env.max_episode_steps": st.integers(-2, 50),
+    "env.phases": st.booleans(),
+    "render.resolution": st.integers(-10, 3000),
+    "eval.difficulty": st.floats(-0.5, 1.5),
+    "selector.bins": st.tuples(st.floats(-0.1, 0.3), st.floats(-0.1, 0.3)),
+    "curriculum.enabled": st.booleans(),
+}
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.dictionaries(st.sampled_from(sorted(_PROBES)), st.none(), min_size=1, max_size=4), st.data()
+)
+def test_any_valid_config_runs_and_any_invalid_one_fails_in_one_line(keys, data):
+    import numpy as np
+    import yaml
+
+    from rmtl.errors import ConfigError
+    from rmtl.train.build import build_env_stack, make_term
+
+    over = [
+        f"{k}={yaml.safe_dump(data.draw(_PROBES[k]), default_flow_style=True).strip().removesuffix('...').strip()}"
+        for k in keys
+    ]
+    try:
+        cfg = load_config("oracle", ["env.n_envs=1", "ppo.batch_size=8", *over])
+    except ConfigError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        return
+    stack = build_env_stack(cfg, 1, 0, make_term(cfg), 32, vec_kind="dummy")
+    try:
+        stack.venv.reset()
+        for _ in range(3):
+            _, rew, _, _ = stack.venv.step(np.zeros((1, 4), dtype=np.float32))
+            assert np.isfinite(rew).all()
+    finally:
+        stack.venv.close()

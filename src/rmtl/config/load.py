@@ -11,7 +11,8 @@ from pydantic import BaseModel, ValidationError
 from rmtl.config.schema import Config
 from rmtl.errors import ConfigError
 
-CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
+# Presets ship inside the package (package data), so a non-editable install finds them too.
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
@@ -25,7 +26,7 @@ def _deep_merge(base: dict, over: dict) -> dict:
 
 
 def resolve_preset(name_or_path: str | Path) -> Path:
-    """A config path, or a preset name under ``configs/`` (``smoke``, ``paper/stage1_rmtl``)."""
+    """A config path, or a preset name shipped in ``rmtl/configs/`` (``smoke``, ``paper/stage1_rmtl``)."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
@@ -147,6 +148,40 @@ def _preset_name(path: Path) -> str:
         return str(path.resolve().relative_to(CONFIG_DIR).with_suffix(""))
     except ValueError:
         return path.stem
+
+
+def config_docs(cfg: Config) -> str:
+    """Every key of ``cfg`` with its value and its field docstring, one per line."""
+    lines: list[str] = []
+
+    def walk(model: BaseModel, prefix: str) -> None:
+        for name, field in type(model).model_fields.items():
+            value = getattr(model, name)
+            key = f"{prefix}{name}"
+            if isinstance(value, BaseModel):
+                walk(value, f"{key}.")
+                continue
+            doc = " ".join((field.description or "").split())
+            shown = yaml.safe_dump(
+                value.model_dump(mode="json") if isinstance(value, BaseModel) else _plain(value),
+                default_flow_style=True,
+                width=10**6,
+            ).strip()
+            shown = shown.removesuffix("...").strip()
+            lines.append(f"{key} = {shown}" + (f"  # {doc}" if doc else ""))
+
+    walk(cfg, "")
+    return "\n".join(lines) + "\n"
+
+
+def _plain(v):
+    if isinstance(v, BaseModel):
+        return v.model_dump(mode="json")
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
 
 
 def dump_config(cfg: Config) -> str:

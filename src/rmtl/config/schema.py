@@ -1,8 +1,8 @@
 """The one typed config of an rmtl run.
 
-Every field has a docstring (shown by ``rmtl config --help`` and in ``docs/config.md``). Unknown
-keys and bad values are rejected at load with a one-line message that names the key
-(:func:`rmtl.config.load.load_config`).
+Every field has a docstring (``rmtl config PRESET --docs`` prints each key with its value and
+docstring). Unknown keys and bad values are rejected at load with a one-line message that names
+the key (:func:`rmtl.config.load.load_config`).
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ class SurrogateConfig(_Section):
     """Knobs of the PRIVILEGED surrogate VLM (``vlm.model: surrogate``).
 
     The defaults are no more generous than a real CLIP-style model (see ``docs/method.md``,
-    "Surrogate VLM"); ``configs/surrogate/{easy,hard,zero_signal}.yaml`` name other settings.
+    "Surrogate VLM"); presets ``surrogate/easy``, ``surrogate/hard`` and ``surrogate/zero_signal`` name other settings.
     """
 
     signal: float = Field(0.02, ge=0.0, le=0.5)
@@ -370,14 +370,21 @@ class RunConfig(_Section):
     """Env steps between checkpoints (0: only at the end and on interrupt)."""
     keep_checkpoints: int = Field(3, ge=1)
     """Periodic checkpoints kept on disk (the newest)."""
-    log_every: int = Field(0, ge=0)
-    """Env steps between metric rows (0: once per PPO rollout)."""
     progress: bool = True
     """Show a live progress bar."""
     tensorboard: bool = True
     """Write TensorBoard event files."""
     threads: int | None = Field(None, ge=1)
     """torch intra-op threads in the learner (default: torch's choice)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_retired_keys(cls, data):
+        # run.log_every (read by nothing; metrics are one row per PPO rollout) is gone; run
+        # directories written with it still load
+        if isinstance(data, dict) and "log_every" in data:
+            data = {k: v for k, v in data.items() if k != "log_every"}
+        return data
 
     @field_validator("name")
     @classmethod

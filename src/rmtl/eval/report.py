@@ -303,22 +303,25 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
     pairs = [(e, failed[e.seed]) for e in expert if e.success and e.seed in failed]
     pairs = [(a, b) for a, b in pairs if not b.success]
 
-    def ret(e):
-        return float(shaped[id(e)].sum())
-
-    def wins(ps, f):
-        return [q.pairwise_win([f(a)], [f(b)]) for a, b in ps]
+    # Returns over the pair's common horizon: the expert terminates on success, and with a
+    # reward in [-1, 0] a shorter episode would win on length alone, whatever the VLM says.
+    def wins(ps, series, agg=np.sum):
+        out = []
+        for a, b in ps:
+            h = min(len(a.phases), len(b.phases))
+            out.append(q.pairwise_win([agg(series[id(a)][:h])], [agg(series[id(b)][:h])]))
+        return out
 
     ones = np.ones
     res["pairwise_success_vs_failure"] = q.bootstrap_ratio(
-        wins(pairs, ret), ones(len(pairs)), n_boot, seed
+        wins(pairs, shaped), ones(len(pairs)), n_boot, seed
     )
     res["pairwise_success_vs_failure_raw_mean"] = q.bootstrap_ratio(
-        wins(pairs, lambda e: raw[id(e)].mean()), ones(len(pairs)), n_boot, seed
+        wins(pairs, raw, np.mean), ones(len(pairs)), n_boot, seed
     )
     fr = [(e, rev[e.seed]) for e in expert if e.seed in rev]
     res["pairwise_forward_vs_reversed"] = q.bootstrap_ratio(
-        wins(fr, ret), ones(len(fr)), n_boot, seed
+        wins(fr, shaped), ones(len(fr)), n_boot, seed
     )
     deltas = [q.switch_deltas(shaped[id(e)], e.phases) for e in expert]
     raw_deltas = [q.switch_deltas(raw[id(e)], e.phases) for e in expert]

@@ -215,11 +215,9 @@ class Calibration:
         self.start_mean = [float(x) for x in d["start_mean"]]
 
 
-def _trend_terms(state: ShapingState, n: float, cfg: ShapingConfig) -> dict[str, float]:
-    """The paper's trend, momentum and drop penalty on the normalised ``n``; output in [-1, 0]."""
-    trend = n - sum(state.norm) / len(state.norm) if state.norm else 0.0
-    state.norm.append(n)
-    state.momentum = cfg.momentum_decay * state.momentum + (1.0 - cfg.momentum_decay) * trend
+def _output(state: ShapingState, n: float, trend: float, cfg: ShapingConfig) -> dict[str, float]:
+    """``s = n + trend_weight * trend' + momentum_weight * momentum`` (``trend'`` = trend, times
+    the drop penalty when negative), output ``clip(s - 1, -1, 0)``."""
     trend_term = trend * (cfg.drop_penalty if trend < 0 else 1.0)
     s = n + cfg.trend_weight * trend_term + cfg.momentum_weight * state.momentum
     return {
@@ -228,6 +226,14 @@ def _trend_terms(state: ShapingState, n: float, cfg: ShapingConfig) -> dict[str,
         "momentum": state.momentum,
         "shaped": min(max(s - 1.0, -1.0), 0.0),
     }
+
+
+def _trend_terms(state: ShapingState, n: float, cfg: ShapingConfig) -> dict[str, float]:
+    """The first formula's trend: ``n`` minus the mean of the previous window of ``n``."""
+    trend = n - sum(state.norm) / len(state.norm) if state.norm else 0.0
+    state.norm.append(n)
+    state.momentum = cfg.momentum_decay * state.momentum + (1.0 - cfg.momentum_decay) * trend
+    return _output(state, n, trend, cfg)
 
 
 def _slope_terms(state: ShapingState, n: float, cfg: ShapingConfig, hold: bool) -> dict[str, float]:
@@ -244,14 +250,7 @@ def _slope_terms(state: ShapingState, n: float, cfg: ShapingConfig, hold: bool) 
         trend = 0.0
     state.norm.append(n)
     state.trend = trend
-    trend_term = trend * (cfg.drop_penalty if trend < 0 else 1.0)
-    s = n + cfg.trend_weight * trend_term + cfg.momentum_weight * state.momentum
-    return {
-        "normalised": n,
-        "trend": trend,
-        "momentum": state.momentum,
-        "shaped": min(max(s - 1.0, -1.0), 0.0),
-    }
+    return _output(state, n, trend, cfg)
 
 
 def adaptive_step(state: ShapingState, r: float, cfg: ShapingConfig) -> dict[str, float]:

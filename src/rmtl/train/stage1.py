@@ -275,7 +275,8 @@ class Stage1Trainer:
             file=sys.stderr,
         )
 
-    def train(self) -> dict:
+    def train(self, extra_callbacks=()) -> dict:
+        """Run to ``run.total_steps``; ``extra_callbacks`` (SB3 callbacks) ride along."""
         cfg = self.cfg
         if self.resumed_from is not None:
             self.truncate_logs_after(int(self.model.num_timesteps))
@@ -292,6 +293,7 @@ class Stage1Trainer:
         ]
         if cfg.run.progress:
             callbacks.append(ProgressCallback(cfg.run.total_steps, cur_cb, desc=cfg.preset))
+        callbacks += list(extra_callbacks)
         remaining = cfg.run.total_steps - self.model.num_timesteps
         old = {s: signal.signal(s, self._handle_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         t0 = time.perf_counter()
