@@ -49,6 +49,12 @@ def test_base_variant_scores_are_the_training_reward_path(surrogate_episodes):
     ours = rs.per_view(eps[0], base.single_prompt, base.alpha).mean(1)
     np.testing.assert_allclose(ours, series["raw"], atol=1e-6)
     assert eps[0].phases.tolist() == series["phase"]
+    # with the optional negative-prompt term too
+    neg = cfg.model_copy(deep=True)
+    neg.scorer.negative_prompt, neg.scorer.negative_weight = "a blue ball", 0.5
+    series = run_scored_episode(neg, seed=5, difficulty=1.0, embedder=emb)
+    ours = Rescorer(neg, emb).per_view(eps[0], base.single_prompt, base.alpha).mean(1)
+    np.testing.assert_allclose(ours, series["raw"], atol=1e-6)
 
 
 def test_variants_are_one_factor_changes():

@@ -190,9 +190,14 @@ class Rescorer:
 
         sc = cfg.scorer
         texts = [*sc.prompts, sc.single_prompt, sc.baseline_prompt]
+        if sc.negative_prompt:
+            texts.append(sc.negative_prompt)
         emb = embedder.embed_text(texts).float().cpu()
         self.K = len(sc.prompts)
         self._targets, self._single, self._base = emb[: self.K], emb[self.K], emb[self.K + 1]
+        # the optional negative-prompt term, as the training scorer applies it
+        self._negative = emb[self.K + 2] if sc.negative_prompt else None
+        self._negative_weight = sc.negative_weight
         self._cls = ProjectionScorer
         self._torch = torch
         self.views = list(cfg.render.views)
@@ -202,7 +207,9 @@ class Rescorer:
         key = (single, alpha)
         if key not in self._cache:
             t = self._single[None] if single else self._targets
-            self._cache[key] = self._cls(t, self._base, alpha)
+            self._cache[key] = self._cls(
+                t, self._base, alpha, self._negative, self._negative_weight
+            )
         return self._cache[key]
 
     def per_view(self, ep: Episode, single: bool, alpha: float, prompt=None) -> np.ndarray:
@@ -539,7 +546,7 @@ def reward_report(
     embedder=None,
 ) -> dict:
     """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures."""
-    from rmtl.train.build import make_embedder, make_reward_model, make_selector
+    from rmtl.train.build import make_embedder, make_reward_model
 
     t0 = time.perf_counter()
     if cfg.reward.mode != "vlm":
@@ -551,7 +558,6 @@ def reward_report(
     eps = record_episodes(cfg, rm, episodes, seed, difficulty, progress_bar)
     t_rec = time.perf_counter() - t0
     rs = Rescorer(cfg, embedder)
-    make_selector(cfg)  # (the reversed episodes were re-labelled by the same rule)
     privileged = bool(getattr(embedder, "privileged", False)) or cfg.privileged
     random_w = cfg.vlm.pretrained is None and not cfg.vlm.is_surrogate
     label = (

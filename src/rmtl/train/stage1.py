@@ -1,10 +1,11 @@
 """Stage 1: a PPO worker trained on the (VLM) reward with the distance-rule selector.
 
 ``rmtl train PRESET`` builds ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize``
-and a vanilla SB3 PPO with the paper's hyperparameters (docs/method.md), then runs with the curriculum, metrics,
-periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on Ctrl-C/SIGTERM).
-``rmtl train --resume RUN_DIR`` continues from the latest checkpoint with the policy, optimizer,
-normaliser statistics, curriculum, counters, RNG states and the episodes in flight restored.
+and a vanilla SB3 PPO with the paper's hyperparameters (docs/method.md), then runs with the
+curriculum, metrics, periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on
+Ctrl-C/SIGTERM). ``rmtl train --resume RUN_DIR`` continues from the newest intact checkpoint with
+the policy, optimizer, normaliser statistics, curriculum, shaping calibration, counters, RNG
+states and the episodes in flight restored. A run directory is locked by the process using it.
 
 A run directory holds ``config.yaml`` (resolved), ``meta.json`` (package version, git commit,
 command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.jsonl``,
