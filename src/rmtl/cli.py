@@ -1,7 +1,8 @@
 """The ``rmtl`` command line.
 
 Subcommands: ``render`` (look at the cameras and the visual domain), ``score`` (the VLM reward
-along a scripted pick), ``train`` (Stage 1), ``eval`` (paired-seed evaluation), ``config`` (print
+along a scripted pick), ``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
+(the 4-way table), ``config`` (print
 a resolved preset). A bad argument or config value is one line on stderr and exit code 2.
 """
 
@@ -105,9 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "train",
-        help="train a Stage-1 PPO worker (rule selector) from a preset",
+        help="train a Stage-1 worker (rule selector), or with --worker a Stage-2 manager",
         description="Stage 1: PPO worker with the distance-rule selector, VLM (or baseline) "
-        "reward, reverse curriculum, periodic evaluation and checkpoints.",
+        "reward, reverse curriculum, periodic evaluation and checkpoints. Stage 2 "
+        "(`rmtl train stage2 --worker RUN_DIR`): a learned micro-task manager over that worker "
+        "(BC warm start from the rule, then REINFORCE; the worker's actor frozen at first).",
     )
     _add_config_args(p)
     p.add_argument(
@@ -115,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RUN_DIR",
         default=None,
         help="continue a run from its latest checkpoint",
+    )
+    p.add_argument(
+        "--worker",
+        metavar="RUN_OR_CHECKPOINT",
+        default=None,
+        help="Stage 2: the Stage-1 worker (run directory or checkpoint folder); CONFIG is then a "
+        "Stage-2 preset (default `stage2`: the one made for the worker's preset)",
     )
 
     p = sub.add_parser(
@@ -127,7 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1000, help="number of episodes")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed+i)")
     p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
-    p.add_argument("--selector", choices=["rule"], default="rule", help="micro-task selector")
+    p.add_argument(
+        "--selector",
+        choices=["run", "rule", "manager"],
+        default="run",
+        help="micro-task selector: the run's own (default; a Stage-2 run's manager), the "
+        "distance rule, or the run's manager (an error for a rule run)",
+    )
     p.add_argument("--n-envs", type=int, default=8, help="parallel evaluation envs")
     p.add_argument(
         "--deterministic",
@@ -139,6 +155,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--video", type=int, default=0, metavar="N", help="also write a GIF of the first N episodes"
     )
+
+    p = sub.add_parser(
+        "compare",
+        help="the comparison table: several runs on the same paired seeds",
+        description="Evaluate runs (RUN_DIR or checkpoint; RUN@rule or RUN@manager for another "
+        "selector over the same worker) on the same paired seeds; write compare.json, "
+        "compare.md and compare.png (success with 95%% CI, reached/grasped/lifted, steps, "
+        "micro-task shares, agreement with the rule).",
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN", help="run directories or checkpoints")
+    p.add_argument("--episodes", type=int, default=1000, help="paired-seed episodes per run")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed+i)")
+    p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
+    p.add_argument("--n-envs", type=int, default=8, help="parallel evaluation envs")
+    p.add_argument("--out", default="compare", help="output folder")
 
     p = sub.add_parser(
         "config",
@@ -180,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.evaluate import eval_command
 
             return eval_command(args)
+        if args.command == "compare":
+            from rmtl.eval.compare import compare_command
+
+            return compare_command(args)
         if args.command == "config":
             from rmtl.config.load import config_docs, dump_config, load_config
 

@@ -54,9 +54,15 @@ def test_ablations_change_only_what_they_name():
     base = load_config("paper/stage1_rmtl").model_dump()
     single = load_config("ablations/single_prompt_wide_view").model_dump()
     diff = {k for k in base if base[k] != single[k]}
-    assert diff == {"preset", "scorer", "render"}
+    assert diff == {"preset", "scorer", "render", "env"}
     assert single["render"]["views"] == ["wide_view"]
-    assert load_config("ablations/no_curriculum").curriculum.enabled is False
+    # one prompt, one task: the single-prompt baselines see no micro-task one-hot
+    assert {k for k in base["env"] if base["env"][k] != single["env"][k]} == {"phases"}
+    assert not load_config("ablations/single_prompt_6views").env.phases
+    nc = load_config("ablations/no_curriculum").curriculum
+    assert nc.enabled is False
+    # the paper's random init: d = 1 for every episode, not the last stage's [0.75, 1]
+    assert [tuple(s.d_range) for s in nc.stages] == [(1.0, 1.0)]
     assert load_config("ablations/plain_ppo").env.phases is False
     assert load_config("oracle").privileged and load_config("dense").privileged
 

@@ -106,8 +106,8 @@ def test_preset_families_train(preset, tmp_path):
     assert summary["env_steps"] == 160 and not summary["interrupted"]
     m = rows(tmp_path / "run" / "metrics.jsonl")
     assert len(m) == 2
-    if preset == "ablations/no_curriculum":
-        assert m[-1]["curriculum_stage"] == 4
+    if preset == "ablations/no_curriculum":  # its one stage: d = 1 from the start
+        assert m[-1]["curriculum_stage"] == 0 and cfg.curriculum.stages[0].d_range == (1.0, 1.0)
     if preset in ("oracle", "dense"):
         assert m[-1]["render_cpu_s"] == 0  # no rendering for state rewards
         assert -1.0 <= m[-1]["raw_reward_mean"] <= 0.0

@@ -8,11 +8,12 @@ the key (:func:`rmtl.config.load.load_config`).
 from __future__ import annotations
 
 import re
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from rmtl.envs.cameras import DEFAULT_CAMERAS, LOOKAT
+from rmtl.phases.rule import N_PHASES
 
 SURROGATE = "surrogate"
 
@@ -296,13 +297,63 @@ class CurriculumConfig(_Section):
     """Levels, easiest first."""
 
 
-class SelectorConfig(_Section):
-    """Which micro-task is active."""
+class RuleSelectorConfig(_Section):
+    """Stage 1's selector: the gripper-object distance rule."""
 
     kind: Literal["rule"] = "rule"
     """``rule``: gripper-object distance bins (Stage 1)."""
     bins: tuple[float, float] = (0.04, 0.15)
     """Distance edges: (0, a] -> grasp, (a, b] -> align, (b, inf) -> approach."""
+
+
+class ManagerSelectorConfig(_Section):
+    """Stage 2's learned manager: an MLP over the normalised state, softmax over micro-tasks,
+    one decision every ``hold`` steps (docs/method.md, "Stage 2")."""
+
+    kind: Literal["manager"] = "manager"
+    """``manager``: the learned micro-task manager (Stage 2)."""
+    bins: tuple[float, float] = (0.04, 0.15)
+    """The rule's distance edges: its labels are the BC targets and the KL anchor."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of the manager MLP."""
+    hold: int = Field(3, ge=1)
+    """H: env steps a decision is held (a new decision also at every episode start)."""
+    epsilon: float = Field(0.2, ge=0.0, le=1.0)
+    """epsilon-greedy while training: a uniform micro-task with this probability, else a sample."""
+    learning_rate: float = Field(3e-4, gt=0)
+    """Adam step size of the REINFORCE updates."""
+    entropy_coef: float = Field(0.01, ge=0)
+    """Weight of the entropy bonus."""
+    kl_coef: float = Field(0.30, ge=0)
+    """Weight of KL(rule || manager) = -log pi(rule label) at decision states."""
+    segment_return: Literal["reward", "rule_reward"] = "reward"
+    """What a segment returns: ``reward`` (the paper: the worker's rewards under the manager's
+    choice) or ``rule_reward`` (the same reward scored under the rule's micro-task for each
+    state, so the return cannot depend on the manager's own choice)."""
+    bc_episodes: int = Field(250, ge=0)
+    """BC warm start: rule-guided episodes of the Stage-1 worker (0: no warm start)."""
+    bc_updates: int = Field(3500, ge=0)
+    """Cross-entropy updates of the warm start."""
+    bc_batch_size: int = Field(64, ge=1)
+    """Minibatch of the warm start."""
+    bc_learning_rate: float = Field(1e-3, gt=0)
+    """Adam step size of the warm start (the paper gives none)."""
+    bc_min_segments: int = Field(512, ge=1)
+    """Decision states collected before the first BC update (the paper's 512 segments)."""
+
+
+SelectorConfig = Annotated[RuleSelectorConfig | ManagerSelectorConfig, Field(discriminator="kind")]
+
+
+class Stage2Config(_Section):
+    """Stage 2's worker: loaded from a Stage-1 checkpoint, actor frozen at first."""
+
+    worker: str | None = None
+    """Stage-1 run directory or checkpoint folder (``rmtl train stage2 --worker``)."""
+    freeze_steps: int = Field(50_000, ge=0)
+    """Env steps (from Stage 2's start) the worker's actor stays frozen; the critic trains."""
+    finetune_lr: float = Field(1e-4, gt=0)
+    """Worker learning rate (actor and critic) once the actor is unfrozen."""
 
 
 class PPOConfig(_Section):
@@ -421,7 +472,8 @@ class Config(_Section):
     shaping: ShapingConfig = Field(default_factory=ShapingConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
-    selector: SelectorConfig = Field(default_factory=SelectorConfig)
+    selector: SelectorConfig = Field(default_factory=RuleSelectorConfig)
+    stage2: Stage2Config = Field(default_factory=Stage2Config)
     ppo: PPOConfig = Field(default_factory=PPOConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)
     run: RunConfig = Field(default_factory=RunConfig)
@@ -437,17 +489,21 @@ class Config(_Section):
             )
         if self.reward.mode == "vlm" and not self.render.views:
             raise ValueError("render.views: the vlm reward needs at least one view")
-        if self.scorer.mode == "micro_task" and len(self.scorer.prompts) != 3:
+        if self.scorer.mode == "micro_task" and len(self.scorer.prompts) != N_PHASES:
             raise ValueError(
-                "scorer.prompts: the Fetch lift task has 3 micro-tasks; give 3 prompts"
+                f"scorer.prompts: the Fetch lift task has {N_PHASES} micro-tasks; give "
+                f"{N_PHASES} prompts"
+            )
+        if self.selector.kind == "manager" and not self.env.phases:
+            raise ValueError(
+                "selector.kind: the manager drives the worker's phase one-hot; it needs "
+                "env.phases=true"
             )
         if self.vlm.is_surrogate and not self.privileged:
             raise ValueError(
                 "privileged: the surrogate VLM reads simulator state; set privileged: true "
                 "(the surrogate preset does) so every table and plot labels it"
             )
-        if self.reward.mode == "oracle" and not self.env.phases:
-            raise ValueError("reward.mode: oracle needs env.phases=true (it is per micro-task)")
         if self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
             raise ValueError(
                 "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "

@@ -32,6 +32,7 @@ from rmtl.envs.cameras import (
     _load_triton_before_gl,
     ensure_gl_backend,
 )
+from rmtl.phases.rule import N_PHASES
 
 # The workspace box (docs/method.md) (x, y, z), metres.
 WORKSPACE_LOW = np.array([1.00, 0.35, 0.43])
@@ -55,8 +56,6 @@ SUCCESS_LIFT = 0.02
 SUCCESS_STREAK = 2
 SUCCESS_BONUS = 1.0
 EPISODE_STEPS = 40
-N_PHASES = 3
-PHASE_NAMES = ("approach", "align", "grasp")
 
 # Where the cube waits while the gripper is being placed: far outside the arm's reach.
 _PARK = np.array([3.0, 3.0, 0.5, 1.0, 0.0, 0.0, 0.0])

@@ -11,10 +11,12 @@ from __future__ import annotations
 import json
 import math
 import sys
+from copy import deepcopy
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from rmtl.errors import RmtlError
 
@@ -33,6 +35,9 @@ class EvalResult:
     seed: int
     selector: str
     phase_share: list[float]
+    agreement: float | None = None
+    """Share of decision states where the selector's choice equals the rule's label."""
+    decisions: int = 0
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -61,6 +66,93 @@ def normalize_obs(obs: dict, obs_rms: dict | None, clip: float, eps: float = 1e-
     return out
 
 
+class PairedSeedVecEnv(DummyVecEnv):
+    """Envs in this process whose resets follow the paired-seed schedule.
+
+    Episode ``i`` (in order of starting) is reset with seed ``seed + i`` and difficulty
+    ``difficulty``; ``info["rmtl/episode"]`` names the episode a step belongs to (``-1`` once all
+    ``episodes`` have started: such an env keeps stepping, so the batch -- and a stateful
+    selector's per-env state -- never shrinks or shifts).
+    """
+
+    def __init__(self, env_fns, seed: int, episodes: int, difficulty: float | None):
+        super().__init__(env_fns)
+        self.first_seed = int(seed)
+        self.episodes = int(episodes)
+        # None: each env draws d from its own difficulty range
+        self.difficulty = None if difficulty is None else float(difficulty)
+        self.next_ep = 0
+        self.slot_ep = [-1] * self.num_envs
+
+    def _start(self, i: int):
+        ep = self.next_ep
+        self.next_ep += 1
+        self.slot_ep[i] = ep if ep < self.episodes else -1
+        opts = None if self.difficulty is None else {"difficulty": self.difficulty}
+        obs, self.reset_infos[i] = self.envs[i].reset(seed=self.first_seed + ep, options=opts)
+        return obs
+
+    def reset(self):
+        self.next_ep = 0
+        for i in range(self.num_envs):
+            self._save_obs(i, self._start(i))
+        return self._obs_from_buf()
+
+    def step_wait(self):
+        for i in range(self.num_envs):
+            obs, self.buf_rews[i], term, trunc, info = self.envs[i].step(self.actions[i])
+            self.buf_dones[i] = term or trunc
+            info["TimeLimit.truncated"] = trunc and not term
+            info["rmtl/episode"] = self.slot_ep[i]
+            if self.buf_dones[i]:
+                info["terminal_observation"] = obs
+                obs = self._start(i)
+            self.buf_infos[i] = info
+            self._save_obs(i, obs)
+        return (
+            self._obs_from_buf(),
+            np.copy(self.buf_rews),
+            np.copy(self.buf_dones),
+            deepcopy(self.buf_infos),
+        )
+
+
+def eval_stack(
+    cfg, selector, obs_rms, clip_obs, seed, episodes, difficulty, n_envs, record, d_range=(1, 1)
+):
+    """``PairedSeedVecEnv -> VecPhaseWrapper -> VecNormalize(frozen)``: the training stack's
+    micro-task owner and normaliser, with paired-seed resets and no reward (``difficulty`` None:
+    start states drawn from ``d_range``)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from rmtl.envs.make import make_env
+    from rmtl.phases.vec_phase import VecPhaseWrapper
+
+    def fn(j):
+        return lambda: make_env(
+            cameras=["front"] if (record and j == 0) else [],
+            resolution=160,
+            visual_domain=cfg.env.visual_domain,
+            phases=cfg.env.phases,
+            max_episode_steps=cfg.env.max_episode_steps,
+            difficulty_range=tuple(d_range),
+        )
+
+    base = PairedSeedVecEnv([fn(j) for j in range(n_envs)], seed, episodes, difficulty)
+    venv = phaser = VecPhaseWrapper(base, selector, cfg.selector.bins)
+    if obs_rms is not None:
+        venv = VecNormalize(
+            phaser,
+            training=False,
+            norm_obs=True,
+            norm_reward=False,
+            norm_obs_keys=list(obs_rms),
+            clip_obs=clip_obs,
+        )
+        venv.obs_rms = {k: v for k, v in obs_rms.items()}
+    return venv, phaser
+
+
 def evaluate(
     model,
     cfg,
@@ -87,86 +179,63 @@ def evaluate(
         n_envs: Envs stepped in lockstep (in this process).
         deterministic: Use the mean action.
         clip_obs: VecNormalize's clip.
-        selector: Micro-task selector (default: the config's rule).
+        selector: Micro-task selector (default: the config's rule). A learned manager is put in
+            evaluation mode (greedy) for the run and restored afterwards.
         record_frames: Record ``front`` camera frames of the first N episodes.
         progress: Show a progress bar.
     """
-    from rmtl.envs.make import make_env
-    from rmtl.rewards.vec_reward import one_hot
     from rmtl.train.build import make_selector
 
     selector = selector or make_selector(cfg)
+    was_training = getattr(selector, "training", None)
+    if was_training is not None:
+        selector.training = False
     n_envs = max(1, min(n_envs, episodes))
-    envs = [
-        make_env(
-            cameras=["front"] if (record_frames and j == 0) else [],
-            resolution=160,
-            visual_domain=cfg.env.visual_domain,
-            phases=cfg.env.phases,
-            max_episode_steps=cfg.env.max_episode_steps,
-        )
-        for j in range(n_envs)
-    ]
-    selector.reset(n_envs)
-    next_ep = 0
-    slot_ep = [-1] * n_envs  # episode index running in each env, -1 when done
-    obs_list: list[dict | None] = [None] * n_envs
+    venv, _ = eval_stack(
+        cfg, selector, obs_rms, clip_obs, seed, episodes, difficulty, n_envs, record_frames
+    )
+    k_phases = int(selector.n_phases)
     stats: dict[int, dict] = {}
-    phase_counts = np.zeros(3)
+    phase_counts = np.zeros(k_phases)
+    decisions = agree = 0
     frames: list = []
-    new_ep = np.ones(n_envs, dtype=bool)
+    finished = 0
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=episodes, desc="eval", unit="ep", leave=False)
-
-    def start(j):
-        nonlocal next_ep
-        slot_ep[j] = next_ep if next_ep < episodes else -1
-        if slot_ep[j] < 0:
-            return
-        obs_list[j], _ = envs[j].reset(seed=seed + next_ep, options={"difficulty": difficulty})
-        stats[next_ep] = dict.fromkeys(("reached", "grasped", "lifted", "success"), False)
-        stats[next_ep]["steps"] = 0
-        new_ep[j] = True
-        next_ep += 1
-
-    for j in range(n_envs):
-        start(j)
     try:
-        while any(e >= 0 for e in slot_ep):
-            active = [j for j in range(n_envs) if slot_ep[j] >= 0]
-            states = np.stack([obs_list[j]["observation"] for j in active])
-            # the rule is stateless; a stateful selector must key its state by position in this
-            # batch, which stays fixed while all envs run (only the last wave shrinks it)
-            phases = selector.select(states, new_ep[active])
-            new_ep[active] = False
-            batch = {k: np.stack([obs_list[j][k] for j in active]) for k in obs_list[active[0]]}
-            if "phase" in batch:
-                batch["phase"] = one_hot(phases, 3)
-            np.add.at(phase_counts, phases, 1)
-            actions, _ = model.predict(
-                normalize_obs(batch, obs_rms, clip_obs), deterministic=deterministic
-            )
-            for a_i, j in enumerate(active):
-                obs, _, term, trunc, info = envs[j].step(actions[a_i])
-                s = stats[slot_ep[j]]
-                s["steps"] += 1
+        obs = venv.reset()
+        while finished < episodes:
+            actions, _ = model.predict(obs, deterministic=deterministic)
+            obs, _, dones, infos = venv.step(actions)
+            for j, info in enumerate(infos):
+                ep = info["rmtl/episode"]
+                if ep < 0:
+                    continue
+                s = stats.setdefault(
+                    ep, {**dict.fromkeys(("reached", "grasped", "lifted", "success"), False)}
+                )
+                s["steps"] = s.get("steps", 0) + 1
                 for k in ("reached", "grasped", "lifted", "success"):
                     s[k] = s[k] or bool(info[f"rmtl/{k}"])
-                if record_frames and j == 0 and slot_ep[j] < record_frames:
+                phase_counts[info["rmtl/phase"]] += 1
+                if info["rmtl/decision"]:
+                    decisions += 1
+                    agree += info["rmtl/phase"] == info["rmtl/rule_phase"]
+                if record_frames and j == 0 and ep < record_frames:
                     frames.append(info["rmtl/frames"][0])
-                obs_list[j] = obs
-                if term or trunc:
+                if dones[j]:
+                    finished += 1
                     if bar is not None:
                         bar.update(1)
-                    start(j)
     finally:
-        for e in envs:
-            e.close()
+        venv.close()
         if bar is not None:
             bar.close()
+        if was_training is not None:
+            selector.training = was_training
     stats = [stats[i] for i in sorted(stats)]
     n = len(stats)
     k = sum(s["success"] for s in stats)
@@ -184,8 +253,22 @@ def evaluate(
         seed=seed,
         selector=type(selector).__name__,
         phase_share=(phase_counts / max(phase_counts.sum(), 1)).tolist(),
+        agreement=agree / decisions if decisions else None,
+        decisions=decisions,
     )
     return result, frames
+
+
+def pick_selector(cfg, ckpt, which: str):
+    """``run``: the run's own selector (a Stage-2 run's manager); ``rule``: the distance rule."""
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.train.checkpoint import load_selector
+
+    if which == "rule":
+        return RuleSelector(cfg.selector.bins)
+    if which == "manager" and cfg.selector.kind != "manager":
+        raise RmtlError(f"--selector manager: {ckpt} is a {cfg.selector.kind}-selector run")
+    return load_selector(cfg, ckpt)
 
 
 def eval_command(args) -> int:
@@ -204,6 +287,7 @@ def eval_command(args) -> int:
     cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(
         Path(args.target), warn=lambda m: print(f"rmtl eval: {m}", file=sys.stderr)
     )
+    selector = pick_selector(cfg, ckpt, args.selector)
     result, frames = evaluate(
         model,
         cfg,
@@ -215,6 +299,7 @@ def eval_command(args) -> int:
         deterministic=args.deterministic,
         record_frames=args.video,
         progress=True,
+        selector=selector,
     )
     d = result.to_dict()
     d["checkpoint"] = str(ckpt)
@@ -230,6 +315,8 @@ def eval_command(args) -> int:
         f"reached {result.reached_rate:.3f}  grasped {result.grasped_rate:.3f}  lifted "
         f"{result.lifted_rate:.3f}  mean steps to success {result.mean_steps_to_success}"
     )
+    if getattr(selector, "stateful", False):
+        print(f"selector {result.selector}: agreement with the rule {result.agreement:.3f}")
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(d, indent=2))
         print(f"wrote {args.json_out}")

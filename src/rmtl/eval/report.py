@@ -52,7 +52,7 @@ class Episode:
             "reversed",
             self.seed,
             states,
-            selector.peek(before),
+            selector.peek(before, np.zeros(len(before), dtype=np.int64)),
             self.progress[::-1].copy(),
             self.embeddings[::-1].copy(),
             False,
@@ -67,9 +67,9 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
 
     from rmtl.envs.make import make_env
     from rmtl.envs.scripted import make_picker
-    from rmtl.phases.rule import OBJECT_POS, OBJECT_REL_POS
+    from rmtl.phases.rule import OBJECT_POS, OBJECT_REL_POS, RuleSelector
     from rmtl.rewards.terms import StepBatch, oracle_progress
-    from rmtl.train.build import env_kwargs, make_selector, render_resolution
+    from rmtl.train.build import env_kwargs, render_resolution
 
     needs_frames = not reward_model.from_states
     kwargs = env_kwargs(
@@ -79,7 +79,8 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
         (difficulty, difficulty),
     )
     env = make_env(**kwargs)
-    selector = make_selector(cfg)
+    # the report judges the Stage-1 reward path: micro-tasks from the distance rule
+    selector = RuleSelector(cfg.selector.bins)
     selector.reset(1)
     rest = env.rest_height
     out: list[Episode] = []
@@ -234,7 +235,7 @@ def _mean_or_nan(vals) -> float:
 
 def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
     """Every metric of one variant (``docs/reward_report.md``)."""
-    from rmtl.envs.fetch_lift import PHASE_NAMES
+    from rmtl.phases.rule import PHASE_NAMES
     from rmtl.rewards.shaping import RewardShaper
 
     K = rs.K
@@ -396,7 +397,7 @@ def _ci(d) -> str:
 
 
 def write_markdown(report: dict, path: Path) -> None:
-    from rmtl.envs.fetch_lift import PHASE_NAMES
+    from rmtl.phases.rule import PHASE_NAMES
 
     names = [n for n in PHASE_NAMES if n in report["variants"]["base"]["voc"]]
     lines = [

@@ -92,7 +92,7 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rmtl.envs.fetch_lift import PHASE_NAMES
+    from rmtl.phases.rule import PHASE_NAMES
 
     t = np.arange(1, len(series["raw"]) + 1)
     per_view = np.array(series["per_view"])

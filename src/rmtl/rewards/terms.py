@@ -12,7 +12,15 @@ from typing import Protocol
 
 import numpy as np
 
-from rmtl.phases.rule import ALIGN, APPROACH, FINGERS, GRASP, OBJECT_POS, OBJECT_REL_POS
+from rmtl.phases.rule import (
+    ALIGN,
+    APPROACH,
+    FINGERS,
+    GRASP,
+    N_PHASES,
+    OBJECT_POS,
+    OBJECT_REL_POS,
+)
 
 
 @dataclass
@@ -38,6 +46,9 @@ class RewardTerm(Protocol):
     needs_frames: bool
     shaped: bool
     privileged: bool
+    score_all: bool
+    """When set, ``extras["all_phases"]`` holds the ``(n, K)`` raw reward under every micro-task
+    (Stage 2's choice-invariant segment return reads the rule's column)."""
 
     def __call__(self, batch: StepBatch) -> tuple[np.ndarray, dict[str, np.ndarray]]: ...
 
@@ -45,20 +56,24 @@ class RewardTerm(Protocol):
 class SparseTerm:
     """Zero every step; only the success bonus pays."""
 
-    needs_frames, shaped, privileged = False, False, False
+    needs_frames, shaped, privileged, score_all = False, False, False, False
 
     def __call__(self, batch: StepBatch):
-        return np.zeros(len(batch.states)), {}
+        r = np.zeros(len(batch.states))
+        return r, ({"all_phases": np.zeros((len(r), N_PHASES))} if self.score_all else {})
 
 
 class DenseTerm:
     """The paper's dense reference: -||gripper - object|| (privileged state)."""
 
-    needs_frames, shaped, privileged = False, False, True
+    needs_frames, shaped, privileged, score_all = False, False, True, False
 
     def __call__(self, batch: StepBatch):
         d = np.linalg.norm(batch.states[:, OBJECT_REL_POS], axis=-1)
-        return -d, {"distance": d}
+        extras = {"distance": d}
+        if self.score_all:
+            extras["all_phases"] = np.repeat(-d[:, None], N_PHASES, axis=1)
+        return -d, extras
 
 
 # Bands keep the oracle from dropping when the active micro-task advances: every align reward is
@@ -103,13 +118,16 @@ class OracleTerm:
     machinery (PPO, curriculum, rule, termination) learns; it is not a VLM method.
     """
 
-    needs_frames, shaped, privileged = False, False, True
+    needs_frames, shaped, privileged, score_all = False, False, True, False
 
     def __call__(self, batch: StepBatch):
-        progress, _ = oracle_progress(batch)
-        lo = np.array([ORACLE_BANDS[p][0] for p in range(3)])[batch.phases]
-        hi = np.array([ORACLE_BANDS[p][1] for p in range(3)])[batch.phases]
-        return lo + (hi - lo) * progress, {"progress": progress}
+        progress, every = oracle_progress(batch)
+        lo = np.array([ORACLE_BANDS[p][0] for p in range(len(ORACLE_BANDS))])
+        hi = np.array([ORACLE_BANDS[p][1] for p in range(len(ORACLE_BANDS))])
+        extras = {"progress": progress}
+        if self.score_all:
+            extras["all_phases"] = lo + (hi - lo) * every
+        return lo[batch.phases] + (hi - lo)[batch.phases] * progress, extras
 
 
 class VLMTerm:
@@ -123,7 +141,7 @@ class VLMTerm:
             asked to, for timing).
     """
 
-    shaped = True
+    shaped, score_all = True, False
 
     def __init__(self, reward_model, single_prompt: bool = False, render: bool | None = None):
         self.model = reward_model
@@ -133,5 +151,17 @@ class VLMTerm:
 
     def __call__(self, batch: StepBatch):
         idx = np.zeros_like(batch.phases) if self.single_prompt else batch.phases
-        per_view = self.model.score_embeddings(self.model.embed_batch(batch), idx)
-        return per_view.mean(axis=1), {"per_view": per_view}
+        emb = self.model.embed_batch(batch)
+        per_view = self.model.score_embeddings(emb, idx)
+        extras = {"per_view": per_view}
+        if self.score_all:  # the other prompts on the same embeddings (no second VLM pass)
+            extras["all_phases"] = np.stack(
+                [
+                    self.model.score_embeddings(
+                        emb, np.full_like(idx, 0 if self.single_prompt else k)
+                    ).mean(axis=1)
+                    for k in range(N_PHASES)
+                ],
+                axis=1,
+            )
+        return per_view.mean(axis=1), extras

@@ -1,6 +1,9 @@
-"""The batched reward ``VecEnvWrapper``: selector -> phase one-hot, frames -> VLM -> shaping.
+"""The batched reward ``VecEnvWrapper``: frames -> VLM -> shaping, under the acted micro-task.
 
-Placement: ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs only) -> PPO``.
+Placement: ``SubprocVecEnv -> VecPhaseWrapper -> VecRewardWrapper -> VecMonitor ->
+VecNormalize(obs only) -> PPO``. The micro-task is chosen by
+:class:`~rmtl.phases.vec_phase.VecPhaseWrapper` (the one owner of that choice); this wrapper only
+reads the acted micro-task from ``info["rmtl/phase"]``.
 PPO stays vanilla. Because this wrapper sits *under* PPO, the rewards it returns are final before
 SB3 adds ``gamma * V(terminal_observation)`` to truncated steps in ``collect_rollouts``
 (``tests/rewards/test_bootstrap.py`` checks this against a hand-computed return).
@@ -11,13 +14,14 @@ Per step (``step_wait``):
    before the auto-reset, so a terminal step's frames show the terminal state);
 2. the resulting state of each env -- for finished envs, ``info["terminal_observation"]``, not the
    next episode's reset observation;
-3. the reward term scores all envs x views in one batched pass, with the micro-task chosen on the
-   state the worker acted in;
+3. the reward term scores all envs x views in one batched pass, with the micro-task the worker
+   acted under (``info["rmtl/phase"]``, chosen on the state before the step);
 4. VLM terms are shaped per env; the success bonus is added after shaping;
-5. finished envs get their shaping state reset; the selector picks the next micro-task (on the
-   reset observation for finished envs) and writes the ``"phase"`` one-hot into the observation
-   (the terminal observation gets the selector's choice for the terminal state, so PPO's
-   bootstrap value sees a consistent input).
+5. finished envs get their shaping state reset.
+
+With ``rule_reward=True`` (Stage 2's choice-invariant segment return) it also reports the raw
+reward the step would have had under the distance rule's micro-task for the acted state, plus
+the bonus, in ``info["rmtl/rule_reward"]``.
 """
 
 from __future__ import annotations
@@ -30,43 +34,47 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from rmtl.config.schema import ShapingConfig
 from rmtl.phases.base import Selector
+from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper, one_hot  # noqa: F401
 from rmtl.rewards.shaping import RewardShaper
 from rmtl.rewards.terms import RewardTerm, StepBatch
-
-
-def one_hot(phases: np.ndarray, k: int) -> np.ndarray:
-    out = np.zeros((len(phases), k))
-    out[np.arange(len(phases)), phases] = 1.0
-    return out
 
 
 class VecRewardWrapper(VecEnvWrapper):
     """Computes the learning reward for a whole vec env in one pass per step.
 
     Args:
-        venv: Vec env of :class:`rmtl.envs.fetch_lift.FetchLiftEnv`.
+        venv: A vec env with a :class:`~rmtl.phases.vec_phase.VecPhaseWrapper` in it (or, with
+            ``selector`` given, the bare vec env: it is wrapped here).
         term: The reward term (VLM, dense, sparse, oracle).
-        selector: Picks the active micro-task per env.
+        selector: If given, ``venv`` is wrapped in a ``VecPhaseWrapper`` with it.
         shaping: Shaping knobs (used only when ``term.shaped``).
         success_bonus: Added to the success step's reward, after shaping.
         rest_height: The cube's resting height (for lift terms).
+        rule_reward: Also report ``info["rmtl/rule_reward"]`` (see the module docstring).
     """
 
     def __init__(
         self,
         venv: VecEnv,
         term: RewardTerm,
-        selector: Selector,
+        selector: Selector | None = None,
         shaping: ShapingConfig | None = None,
         success_bonus: float = 1.0,
         rest_height: float | None = None,
+        rule_reward: bool = False,
     ):
+        if selector is not None:
+            venv = VecPhaseWrapper(venv, selector)
         super().__init__(venv)
+        self.phaser = find_phase_wrapper(venv)
+        if self.phaser is None:
+            raise ValueError("VecRewardWrapper needs a VecPhaseWrapper below it (or a selector)")
         self.term = term
-        self.selector = selector
+        self.rule_reward = bool(rule_reward)
+        if self.rule_reward:
+            term.score_all = True
         self.success_bonus = float(success_bonus)
-        self.has_phase_obs = "phase" in getattr(self.observation_space, "spaces", {})
-        self.n_phases = getattr(selector, "n_phases", 3)
+        self.n_phases = self.phaser.n_phases
         self.shaper = (
             RewardShaper(shaping or ShapingConfig(), self.num_envs, self.n_phases)
             if term.shaped
@@ -75,7 +83,6 @@ class VecRewardWrapper(VecEnvWrapper):
         if rest_height is None:
             rest_height = float(venv.get_attr("rest_height", [0])[0])
         self.rest_height = rest_height
-        self._phase = np.zeros(self.num_envs, dtype=np.int64)
         self.nonfinite_count = 0
         self._last_finite = np.full(self.num_envs, np.nan)
         self.phase_counts = np.zeros(self.n_phases, dtype=np.int64)
@@ -86,16 +93,15 @@ class VecRewardWrapper(VecEnvWrapper):
         self._prev_phase = np.full(self.num_envs, -1, dtype=np.int64)
         self._prev_raw = np.zeros(self.num_envs)
         self._prev_reward = np.zeros(self.num_envs)
-        self.selector.reset(self.num_envs)
+
+    @property
+    def selector(self) -> Selector:
+        return self.phaser.selector
 
     @property
     def phases(self) -> np.ndarray:
         """Active micro-task per env (for the observation the worker acts on next)."""
-        return self._phase.copy()
-
-    def _write_phase(self, obs: dict) -> None:
-        if self.has_phase_obs:
-            obs["phase"] = one_hot(self._phase, self.n_phases)
+        return self.phaser.phases
 
     def reset(self):
         obs = self.venv.reset()
@@ -103,8 +109,6 @@ class VecRewardWrapper(VecEnvWrapper):
             self.shaper.reset()
         self._last_finite[:] = np.nan
         self._prev_phase[:] = -1
-        self._phase = self.selector.select(obs["observation"], np.ones(self.num_envs, dtype=bool))
-        self._write_phase(obs)
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -152,7 +156,7 @@ class VecRewardWrapper(VecEnvWrapper):
                 info.pop("rmtl/frames", None)
         success = np.array([bool(info.get("rmtl/success", False)) for info in infos])
         grasped = np.array([bool(info.get("rmtl/grasped", False)) for info in infos])
-        acted_phase = self._phase.copy()
+        acted_phase = np.array([info["rmtl/phase"] for info in infos], dtype=np.int64)
         batch = StepBatch(states, acted_phase, frames, self.rest_height, grasped)
         t0 = time.perf_counter()
         raw, extras = self.term(batch)
@@ -168,6 +172,14 @@ class VecRewardWrapper(VecEnvWrapper):
             rewards[:] = raw
         rewards += self.success_bonus * success
         rewards = self._guard_final(rewards)
+        if self.rule_reward:  # the step's reward under the rule's micro-task (choice-invariant)
+            rule = np.array([info["rmtl/rule_phase"] for info in infos], dtype=np.int64)
+            all_phases = self._clean_all(np.asarray(extras.pop("all_phases"), dtype=np.float64))
+            rr = all_phases[np.arange(n), rule] + self.success_bonus * success
+            for i, info in enumerate(infos):
+                info["rmtl/rule_reward"] = float(rr[i])
+        else:
+            extras.pop("all_phases", None)
         np.add.at(self.phase_counts, acted_phase, 1)
         self._record_switches(acted_phase, raw, rewards)
         for i, info in enumerate(infos):
@@ -183,18 +195,11 @@ class VecRewardWrapper(VecEnvWrapper):
                     self.shaper.reset(int(i))
             self._last_finite[done_idx] = np.nan
             self._prev_phase[done_idx] = -1
-            if self.has_phase_obs:
-                term_states = np.stack(
-                    [infos[i]["terminal_observation"]["observation"] for i in done_idx]
-                )
-                term_phase = self.selector.peek(term_states)
-                for j, i in enumerate(done_idx):
-                    infos[i]["terminal_observation"]["phase"] = one_hot(
-                        term_phase[j : j + 1], self.n_phases
-                    )[0]
-        self._phase = self.selector.select(obs["observation"], dones.astype(bool))
-        self._write_phase(obs)
         return obs, rewards, dones, infos
+
+    @staticmethod
+    def _clean_all(x: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(x), x, 0.0)
 
     def _record_switches(self, phase: np.ndarray, raw: np.ndarray, rewards: np.ndarray) -> None:
         for i in np.flatnonzero((self._prev_phase >= 0) & (phase != self._prev_phase)):
@@ -218,7 +223,7 @@ class VecRewardWrapper(VecEnvWrapper):
         """The episodes in flight: every env's simulation and this wrapper's per-env state."""
         return {
             "envs": self.venv.env_method("get_state"),
-            "phase": self._phase.copy(),
+            "phaser": self.phaser.get_episode_state(),
             "shaper": self.shaper.state_dict() if self.shaper is not None else None,
             "last_finite": self._last_finite.copy(),
             "prev_phase": self._prev_phase.copy(),
@@ -237,23 +242,22 @@ class VecRewardWrapper(VecEnvWrapper):
             for i, s in enumerate(state["envs"])
         ]
         obs = {k: np.stack([o[k] for o in per_env]) for k in per_env[0]}
-        self._phase = np.asarray(state["phase"], dtype=np.int64)
+        self.phaser.set_episode_state(state["phaser"])
         if self.shaper is not None and state["shaper"] is not None:
             self.shaper.load_state_dict(state["shaper"])
         self._last_finite = np.asarray(state["last_finite"], dtype=np.float64)
         self._prev_phase = np.asarray(state["prev_phase"], dtype=np.int64)
         self._prev_raw = np.asarray(state["prev_raw"], dtype=np.float64)
         self._prev_reward = np.asarray(state["prev_reward"], dtype=np.float64)
-        self._write_phase(obs)
-        return obs
+        return self.phaser.write_phase(obs)
 
     def state_dict(self) -> dict:
-        """Run-level counters and the selector (per-episode state: :meth:`get_episode_state`)."""
+        """Run-level counters (the selector's state is saved by the trainer; per-episode state:
+        :meth:`get_episode_state`)."""
         calib = None if self.shaper is None else self.shaper.calibration
         return {
             "phase_counts": self.phase_counts.tolist(),
             "nonfinite_count": self.nonfinite_count,
-            "selector": self.selector.state_dict(),
             # run state of the calibrated shaping: per-micro-task bounds and switch offsets
             "shaping_calibration": None if calib is None else calib.state_dict(),
         }
@@ -261,7 +265,6 @@ class VecRewardWrapper(VecEnvWrapper):
     def load_state_dict(self, state: dict) -> None:
         self.phase_counts = np.asarray(state["phase_counts"], dtype=np.int64)
         self.nonfinite_count = int(state["nonfinite_count"])
-        self.selector.load_state_dict(state["selector"])
         calib = None if self.shaper is None else self.shaper.calibration
         if calib is not None:
             saved = state.get("shaping_calibration")

@@ -69,9 +69,17 @@ def make_term(cfg: Config, reward_model=None):
 
 
 def make_selector(cfg: Config):
+    """The config's selector: the distance rule, or a (fresh) learned manager."""
+    sel = cfg.selector
+    if sel.kind == "manager":
+        from rmtl.phases.manager import ManagerSelector
+
+        return ManagerSelector(
+            cfg.n_phases, sel.hidden, sel.hold, sel.epsilon, seed=cfg.run.seed, bins=sel.bins
+        )
     from rmtl.phases.rule import RuleSelector
 
-    return RuleSelector(cfg.selector.bins)
+    return RuleSelector(sel.bins)
 
 
 def render_resolution(cfg: Config, embedder=None) -> int:
@@ -99,7 +107,7 @@ class EnvStack:
     """The training env and the pieces of it that callbacks and checkpoints need."""
 
     venv: Any  # outermost (VecNormalize or VecMonitor)
-    reward: Any  # VecRewardWrapper
+    reward: Any  # VecRewardWrapper (its .phaser is the VecPhaseWrapper)
     normalize: Any | None  # VecNormalize or None
     monitor: Any = None  # VecMonitor
 
@@ -113,11 +121,15 @@ def build_env_stack(
     difficulty=(1.0, 1.0),
     training: bool = True,
     vec_kind: str | None = None,
+    selector=None,
 ) -> EnvStack:
-    """``vec env -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs)``."""
+    """``vec env -> VecPhaseWrapper -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs)``.
+
+    ``selector`` defaults to the config's (:func:`make_selector`)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from rmtl.envs.make import make_vec_env
+    from rmtl.phases.vec_phase import VecPhaseWrapper
     from rmtl.rewards.vec_reward import VecRewardWrapper
 
     base = make_vec_env(
@@ -126,12 +138,15 @@ def build_env_stack(
         kind=vec_kind or cfg.env.vec_env,
         **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
     )
+    phaser = VecPhaseWrapper(
+        base, selector if selector is not None else make_selector(cfg), cfg.selector.bins
+    )
     reward = VecRewardWrapper(
-        base,
+        phaser,
         term,
-        make_selector(cfg),
         shaping=cfg.shaping,
         success_bonus=cfg.reward.success_bonus,
+        rule_reward=cfg.selector.kind == "manager" and cfg.selector.segment_return == "rule_reward",
     )
     venv = monitor = VecMonitor(reward, info_keywords=("rmtl/success",))
     norm = None

@@ -88,14 +88,25 @@ class MetricsCallback(BaseCallback):
     ``render_cpu_s`` is the rendering time summed over env workers (they run in parallel).
     """
 
-    def __init__(self, run_dir: Path, reward_wrapper, curriculum_cb: CurriculumCallback, run_state):
+    def __init__(
+        self,
+        run_dir: Path,
+        reward_wrapper,
+        curriculum_cb: CurriculumCallback,
+        run_state,
+        extra=None,
+    ):
         super().__init__()
+        self.extra = extra  # () -> dict of further columns (Stage 2's manager statistics)
         self.run_dir = Path(run_dir)
         self.reward = reward_wrapper
         self.curriculum_cb = curriculum_cb
         self.run_state = run_state
         self._csv_fields: list[str] | None = None
         self._t_start = time.perf_counter() - run_state.elapsed_s  # time_s spans resumes
+        from rmtl.phases.rule import phase_names
+
+        self._names = phase_names(reward_wrapper.n_phases)
         self._reset_window()
 
     def _render_seconds(self) -> float:
@@ -152,9 +163,7 @@ class MetricsCallback(BaseCallback):
             "rolling_success_100": self.curriculum_cb.rolling_success,
             "curriculum_stage": cur.stage_index,
             "curriculum_rolling_success": cur.rolling_success,
-            "share_approach": float(share[0]),
-            "share_align": float(share[1]),
-            "share_grasp": float(share[2]),
+            **{f"share_{name}": float(share[k]) for k, name in enumerate(self._names)},
             "raw_reward_mean": float(np.nanmean(self._raw)) if self._raw else None,
             "reward_mean": float(np.nanmean(self._rew)) if self._rew else None,
             "shaped_mean": float(np.mean(self._shaped)) if self._shaped else None,
@@ -173,10 +182,9 @@ class MetricsCallback(BaseCallback):
         }
         calib = getattr(self.reward.shaper, "calibration", None)
         if calib is not None:  # per-micro-task bounds and offsets of the calibrated shaping
-            from rmtl.envs.fetch_lift import PHASE_NAMES
-
-            names = PHASE_NAMES if len(PHASE_NAMES) == calib.n_phases else None
-            row.update(calib.summary(names))
+            row.update(calib.summary(self._names))
+        if self.extra is not None:
+            row.update(self.extra())
         row = {k: _plain(v) for k, v in row.items()}
         self.run_state.elapsed_s = now - self._t_start
         self.write_row(row)

@@ -9,6 +9,9 @@
 * ``state.json`` -- curriculum state, reward-wrapper counters and shaping calibration, selector
   state, trainer counters;
 * ``rng.json`` + ``rng.npz`` -- python, numpy and torch RNG states of the learner;
+* ``selector.json`` + ``selector.npz`` -- the micro-task selector (a learned manager's weights,
+  exploration RNG, input normaliser); Stage 2 adds ``stage2.json`` + ``.npz`` (the manager's
+  optimiser, open segments, freeze state);
 * ``episodes.json`` + ``episodes.npz`` -- the episodes in flight: every env's simulation state,
   step counter and RNG, the reward wrapper's per-env state, VecMonitor's running returns, PPO's
   last observation / episode-start flags;
@@ -223,9 +226,19 @@ def ppo_counters(model) -> dict:
 
 
 def save_checkpoint(
-    run_dir: Path, step: int, model, normalize, state: dict, keep: int, episodes=None
+    run_dir: Path,
+    step: int,
+    model,
+    normalize,
+    state: dict,
+    keep: int,
+    episodes=None,
+    trees: dict[str, Any] | None = None,
 ) -> Path:
-    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``)."""
+    """Write one checkpoint atomically and prune older periodic ones (keeping ``keep``).
+
+    ``trees`` are further named trees of arrays/tensors/scalars (``NAME.json`` + ``NAME.npz``):
+    the selector (a learned manager's weights, RNG), Stage 2's optimiser and segments."""
     root = Path(run_dir) / CKPT_DIR
     root.mkdir(parents=True, exist_ok=True)
     final = root / checkpoint_name(step)
@@ -257,6 +270,10 @@ def save_checkpoint(
     _write_tree(tmp, "rng", rng_state())
     if episodes is not None:
         _write_tree(tmp, "episodes", episodes)
+    for name, tree in (trees or {}).items():
+        if name in ("rng", "episodes", "state", "ppo", "manifest"):
+            raise ValueError(f"checkpoint tree name {name!r} is taken")
+        _write_tree(tmp, name, tree)
     _write_file(tmp / "state.json", json.dumps(state, indent=1).encode())
     files = {p.name: {"size": p.stat().st_size, "sha256": _sha256(p)} for p in tmp.iterdir()}
     _write_file(tmp / MANIFEST, json.dumps({"format": FORMAT, "files": files}, indent=1).encode())
@@ -286,6 +303,28 @@ def read_episodes(ckpt: Path):
     if not (Path(ckpt) / "episodes.json").is_file():
         return None
     return _read_tree(Path(ckpt), "episodes")
+
+
+def read_tree(ckpt: Path, name: str):
+    """A named tree written with ``save_checkpoint(trees=...)``, or None if absent."""
+    if not (Path(ckpt) / f"{name}.json").is_file():
+        return None
+    return _read_tree(Path(ckpt), name)
+
+
+def load_selector(cfg, ckpt: Path):
+    """The run's selector with its checkpointed state (a learned manager's weights)."""
+    from rmtl.train.build import make_selector
+
+    sel = make_selector(cfg)
+    saved = read_tree(ckpt, "selector")
+    if saved is not None:
+        sel.load_state_dict(saved)
+    elif getattr(sel, "stateful", False):
+        raise RmtlError(
+            f"{ckpt}: no selector state although the run's selector is {cfg.selector.kind}"
+        )
+    return sel
 
 
 def read_policy(ckpt: Path) -> dict:

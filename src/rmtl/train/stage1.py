@@ -85,6 +85,7 @@ class Stage1Trainer:
         self.model = None
         self.stack = None
         self.resumed_from: Path | None = None
+        self.metrics_extra: dict = {}  # merged into every metrics row (Stage 2's manager stats)
 
     # -- construction ---------------------------------------------------------------------------
     def setup(self) -> None:
@@ -136,6 +137,7 @@ class Stage1Trainer:
             term,
             self.resolution,
             difficulty=self.curriculum.d_range,
+            selector=self.make_selector(),
         )
         if ckpt and self.stack.normalize is not None:
             obs_rms, _ = ck.load_obs_rms(ckpt)
@@ -147,6 +149,9 @@ class Stage1Trainer:
         self.model = make_ppo(cfg, self.stack.venv)
         if ckpt:
             self.stack.reward.load_state_dict(state["reward"])
+            saved = ck.read_tree(ckpt, "selector")
+            if saved is not None:
+                self.stack.reward.selector.load_state_dict(saved)
             ck.restore_model(self.model, ckpt)
             ck.set_rng_state(ck.read_rng(ckpt))
             episodes = ck.read_episodes(ckpt)
@@ -157,8 +162,18 @@ class Stage1Trainer:
         else:
             self.run_state.next_eval = cfg.eval.every_steps if cfg.eval.every_steps else 0
             self.run_state.next_checkpoint = cfg.run.checkpoint_every
+        self.setup_extra(ckpt, state)
         fmt = ["csv"] + (["tensorboard"] if cfg.run.tensorboard else [])
         self.model.set_logger(configure(str(self.run_dir / "tb"), fmt))
+
+    def make_selector(self):
+        """The micro-task selector of this run's envs (Stage 2: the learned manager)."""
+        from rmtl.train.build import make_selector
+
+        return make_selector(self.cfg)
+
+    def setup_extra(self, ckpt: Path | None, state: dict) -> None:
+        """Hook after the PPO model is built and (on resume) restored; Stage 2 adds its parts."""
 
     def _episode_state(self) -> dict:
         mon = self.stack.monitor
@@ -206,9 +221,16 @@ class Stage1Trainer:
             self.checkpoint_state(),
             keep=self.cfg.run.keep_checkpoints,
             episodes=self._episode_state(),
+            trees=self.checkpoint_trees(),
         )
 
+    def checkpoint_trees(self) -> dict:
+        """Named trees of arrays saved beside ``state.json`` (Stage 2 adds its own)."""
+        return {"selector": self.stack.reward.selector.state_dict()}
+
     def evaluate(self, step: int) -> dict:
+        import copy
+
         from rmtl.eval.evaluate import evaluate
 
         e = self.cfg.eval
@@ -224,12 +246,16 @@ class Stage1Trainer:
             difficulty=e.difficulty,
             n_envs=e.n_envs,
             clip_obs=self.stack.normalize.clip_obs if self.stack.normalize else 10.0,
+            # a copy: evaluation must not touch the training envs' held choices or the RNG
+            selector=copy.deepcopy(self.stack.reward.selector),
         )
         row = {"env_steps": int(step), **result.to_dict()}
         with open(self.run_dir / "eval.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
         self.model.logger.record("eval/success_rate", result.success_rate)
         self.model.logger.record("eval/lifted_rate", result.lifted_rate)
+        if result.agreement is not None:
+            self.model.logger.record("eval/agreement", result.agreement)
         self.last_eval = row
         return row
 
@@ -276,14 +302,26 @@ class Stage1Trainer:
             file=sys.stderr,
         )
 
+    def stage_callbacks(self) -> list:
+        """Callbacks that run first each step and rollout end (Stage 2: segments, the manager's
+        update and the worker's freeze), before the metrics row is written."""
+        return []
+
     def train(self, extra_callbacks=()) -> dict:
         """Run to ``run.total_steps``; ``extra_callbacks`` (SB3 callbacks) ride along."""
         cfg = self.cfg
         if self.resumed_from is not None:
             self.truncate_logs_after(int(self.model.num_timesteps))
         cur_cb = CurriculumCallback(self.curriculum, self.run_state, on_advance=self._on_advance)
-        metrics_cb = MetricsCallback(self.run_dir, self.stack.reward, cur_cb, self.run_state)
+        metrics_cb = MetricsCallback(
+            self.run_dir,
+            self.stack.reward,
+            cur_cb,
+            self.run_state,
+            extra=lambda: self.metrics_extra,
+        )
         callbacks = [
+            *self.stage_callbacks(),
             cur_cb,
             metrics_cb,
             StopCallback(lambda: self._stop),
@@ -380,7 +418,12 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
     lock = RunLock(run_dir).acquire()  # a second train/--resume of this dir stops here
     if resume_dir is None:
         write_run_files(cfg, run_dir, argv or sys.argv)
-    trainer = Stage1Trainer(cfg, run_dir, resume=resume_dir is not None)
+    trainer_cls = Stage1Trainer
+    if cfg.selector.kind == "manager":
+        from rmtl.train.stage2 import Stage2Trainer
+
+        trainer_cls = Stage2Trainer
+    trainer = trainer_cls(cfg, run_dir, resume=resume_dir is not None)
     try:
         try:
             trainer.setup()
@@ -407,12 +450,26 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
 
 
 def train_command(args) -> int:
+    worker = getattr(args, "worker", None)
     if args.resume:
-        if args.overrides or args.config != "smoke":
-            raise RmtlError("--resume continues a run with its saved config; drop CONFIG and --set")
+        if args.overrides or args.config != "smoke" or worker:
+            raise RmtlError(
+                "--resume continues a run with its saved config; drop CONFIG, --set and --worker"
+            )
         summary = run_training(resume_dir=Path(args.resume))
+    elif worker:
+        from rmtl.train.stage2 import stage2_config
+
+        preset = "stage2" if args.config == "smoke" else args.config
+        cfg, wckpt = stage2_config(preset, Path(worker), args.overrides)
+        print(f"Stage 2 ({cfg.preset}) over the worker {wckpt}")
+        summary = run_training(cfg, argv=sys.argv)
     else:
         cfg = load_config(args.config, args.overrides)
+        if cfg.selector.kind == "manager":
+            raise RmtlError(
+                f"{args.config}: a Stage-2 preset; give the Stage-1 worker with --worker RUN_DIR"
+            )
         if cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
             print(
                 "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "

@@ -3,3 +3,5 @@ extends: ../paper/stage1_rmtl.yaml
 preset: ablations/single_prompt_6views
 scorer:
   mode: single_prompt
+env:
+  phases: false           # one prompt, one task: the worker sees no micro-task one-hot

@@ -1,0 +1,185 @@
+"""``rmtl compare RUN[@SELECTOR] ... --episodes 1000 --seed 0``: the paper's comparison table.
+
+Every run is evaluated on the *same* paired seeds (episode i starts from seed + i at difficulty
+d), so differences between rows are differences between policies, not between start states.
+A row is a run directory or checkpoint with its own selector, or ``RUN@rule`` / ``RUN@manager``
+for the same worker under another selector (e.g. a Stage-2 run's worker under the rule). The
+paper's four rows: the learned manager (a Stage-2 run), the rule (its Stage-1 worker), the
+non-hierarchical worker (``ablations/plain_ppo``) and the single prompt
+(``ablations/single_prompt_6views``).
+
+Writes ``compare.json``, ``compare.md`` and ``compare.png`` (success with its 95% interval and
+the reached / grasped / lifted breakdown per row) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from rmtl.errors import RmtlError
+
+
+def parse_target(text: str) -> tuple[Path, str]:
+    path, _, sel = text.rpartition("@") if "@" in text else (text, "", "run")
+    if sel not in ("run", "rule", "manager"):
+        raise RmtlError(f"{text}: the selector after @ is rule or manager, not {sel!r}")
+    return Path(path), sel
+
+
+def task_of(cfg) -> tuple:
+    """What must match for success rates to be comparable."""
+    return ("fetch_lift", cfg.env.max_episode_steps)
+
+
+def row_label(cfg, run_dir: Path, selector: str) -> str:
+    kind = cfg.selector.kind if selector == "run" else selector
+    what = {
+        "manager": "learned manager",
+        "rule": "rule selector" if cfg.env.phases else "non-hierarchical worker",
+    }[kind]
+    if cfg.scorer.mode == "single_prompt" and cfg.reward.mode == "vlm":
+        what = "single prompt"
+    tag = " [PRIVILEGED reward]" if cfg.privileged else ""
+    return f"{what} ({cfg.preset}, {run_dir.name}){tag}"
+
+
+def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_envs: int, warn):
+    from rmtl.eval.evaluate import evaluate, pick_selector
+    from rmtl.train.checkpoint import load_checkpoint_for_eval
+
+    loaded = []
+    for t in targets:
+        path, sel = parse_target(t)
+        if not path.exists():
+            raise RmtlError(f"{path}: no such run directory or checkpoint")
+        cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(path, warn=warn)
+        loaded.append((t, cfg, model, obs_rms, ckpt, pick_selector(cfg, ckpt, sel), sel))
+    tasks = {task_of(x[1]) for x in loaded}
+    if len(tasks) > 1:
+        raise RmtlError(
+            "runs of different tasks cannot share paired seeds: "
+            + ", ".join(f"{x[0]} {task_of(x[1])}" for x in loaded)
+        )
+    rows = []
+    for t, cfg, model, obs_rms, ckpt, selector, sel in loaded:
+        result, _ = evaluate(
+            model,
+            cfg,
+            obs_rms,
+            episodes=episodes,
+            seed=seed,
+            difficulty=difficulty,
+            n_envs=n_envs,
+            selector=selector,
+            progress=True,
+        )
+        run_dir = ckpt.parent.parent
+        rows.append(
+            {
+                "target": t,
+                "label": row_label(cfg, run_dir, sel),
+                "checkpoint": str(ckpt),
+                "preset": cfg.preset,
+                "privileged_reward": cfg.privileged,
+                **result.to_dict(),
+            }
+        )
+        print(f"  {rows[-1]['label']}: success {result.success_rate:.3f}", file=sys.stderr)
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    from rmtl.phases.rule import phase_names
+
+    lines = [
+        "| policy | success (95% CI) | reached | grasped | lifted | mean steps to success "
+        "| micro-task shares | agreement with rule |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lo, hi = r["ci95"]
+        shares = " / ".join(
+            f"{n} {s:.2f}" for n, s in zip(phase_names(len(r["phase_share"])), r["phase_share"])
+        )
+        steps = "—" if r["mean_steps_to_success"] is None else f"{r['mean_steps_to_success']:.1f}"
+        agree = "—" if r["agreement"] is None else f"{r['agreement']:.3f}"
+        lines.append(
+            f"| {r['label']} | {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] | "
+            f"{r['reached_rate']:.3f} | {r['grasped_rate']:.3f} | {r['lifted_rate']:.3f} | "
+            f"{steps} | {shares} | {agree} |"
+        )
+    r0 = rows[0]
+    lines.append("")
+    lines.append(
+        f"{r0['episodes']} paired-seed episodes per row (seeds {r0['seed']}.."
+        f"{r0['seed'] + r0['episodes'] - 1}, d = {r0['difficulty']}). Agreement: share of the "
+        "selector's decisions (greedy) equal to the distance rule's label."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    keys = ("success_rate", "reached_rate", "grasped_rate", "lifted_rate")
+    x = np.arange(len(keys))
+    w = 0.8 / max(len(rows), 1)
+    fig, ax = plt.subplots(figsize=(max(6, 2 + 1.6 * len(keys)), 4))
+    for i, r in enumerate(rows):
+        vals = [r[k] for k in keys]
+        bars = ax.bar(x + (i - (len(rows) - 1) / 2) * w, vals, w, label=r["label"])
+        lo, hi = r["ci95"]
+        b = bars[0]
+        ax.errorbar(
+            b.get_x() + b.get_width() / 2,
+            r["success_rate"],
+            yerr=[[r["success_rate"] - lo], [hi - r["success_rate"]]],
+            color="k",
+            capsize=3,
+        )
+    ax.set_xticks(x, ["success", "reached", "grasped", "lifted"])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel(f"rate over {rows[0]['episodes']} paired seeds")
+    title = "behaviour on paired seeds"
+    if any(r["privileged_reward"] for r in rows):
+        title += " (PRIVILEGED rewards marked)"
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def compare_command(args) -> int:
+    if args.episodes < 1:
+        raise RmtlError("--episodes must be >= 1")
+    if args.n_envs < 1:
+        raise RmtlError(f"--n-envs must be at least 1, got {args.n_envs}")
+    if not 0.0 <= args.difficulty <= 1.0:
+        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise RmtlError(f"--out {out}: exists and is not a folder")
+    rows = compare(
+        args.runs,
+        args.episodes,
+        args.seed,
+        args.difficulty,
+        args.n_envs,
+        warn=lambda m: print(f"rmtl compare: {m}", file=sys.stderr),
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(rows, indent=1))
+    md = markdown(rows)
+    (out / "compare.md").write_text(md)
+    plot(rows, out / "compare.png")
+    print(md, end="")
+    print(f"wrote {out / 'compare.json'}, {out / 'compare.md'}, {out / 'compare.png'}")
+    return 0

@@ -1,0 +1,309 @@
+"""Stage 2: a learned micro-task manager over a Stage-1 worker.
+
+``rmtl train stage2 --worker RUN_OR_CHECKPOINT`` starts from a Stage-1 checkpoint: the worker's
+policy and value weights and its observation normaliser (frozen from here on: the actor was
+trained on those statistics). The manager (:mod:`rmtl.phases.manager`) replaces the distance
+rule as the :class:`~rmtl.phases.base.Selector` of the same env stack, so its choice drives the
+worker's phase one-hot and the prompt that scores the step.
+
+1. BC warm start: the worker runs ``bc_episodes`` episodes guided by the rule (held for H steps),
+   at the curriculum's last stage; the manager is fitted to the rule's labels at decision states
+   (``bc_updates`` cross-entropy steps).
+2. Online: every PPO rollout feeds per-env segments; at the rollout's end one REINFORCE step on
+   the manager (z-scored segment returns, entropy bonus, KL to the rule), then PPO trains the
+   worker as in Stage 1 -- with its actor frozen (parameters untouched, critic trainable at
+   ``ppo.learning_rate``) for ``stage2.freeze_steps`` env steps, then everything at
+   ``stage2.finetune_lr``.
+
+Everything reuses Stage 1's run machinery (run directory, lock, metrics, periodic evaluation
+with the greedy manager, checkpoints, signals, exact ``--resume``); Stage 2 adds the manager,
+its optimiser, the open segments, the BC data and the freeze state to every checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from rmtl.config.load import (
+    apply_overrides,
+    config_from_dict,
+    read_yaml_with_extends,
+    resolve_preset,
+)
+from rmtl.config.schema import Config
+from rmtl.errors import RmtlError
+from rmtl.phases.manager import ManagerLearner, SegmentTracker, behaviour_clone
+from rmtl.phases.rule import GRASP, gripper_object_distance
+from rmtl.train import checkpoint as ck
+from rmtl.train.stage1 import Stage1Trainer
+
+# What Stage 2 takes from the worker's run (the reward and the worker's shape) and what from the
+# Stage-2 preset (the manager, the run).
+WORKER_KEYS = ("privileged", "env", "render", "vlm", "scorer", "shaping", "reward", "ppo")
+STAGE2_KEYS = ("preset", "selector", "stage2", "curriculum", "run", "eval")
+
+
+def _say(msg: str) -> None:
+    print(f"rmtl: {msg}", file=sys.stderr)
+
+
+def stage2_preset_for(worker_preset: str) -> str:
+    """The Stage-2 preset made for a worker's preset (``stage2`` if none is)."""
+    name = {"paper/stage1_rmtl": "paper/stage2_rmtl"}.get(worker_preset, f"stage2/{worker_preset}")
+    try:
+        resolve_preset(name)
+        return name
+    except RmtlError:
+        return "stage2"
+
+
+def stage2_config(preset: str, worker: Path, overrides: list[str]) -> tuple[Config, Path]:
+    """The Stage-2 config: the worker run's reward and shapes + the Stage-2 preset + ``--set``.
+
+    ``preset`` ``stage2`` picks the preset made for the worker's preset (``stage2/oracle``,
+    ``stage2/surrogate``, ``paper/stage2_rmtl``), else the generic ``stage2``.
+    """
+    worker = Path(worker)
+    if not worker.exists():
+        raise RmtlError(f"--worker {worker}: no such run directory or checkpoint")
+    run_dir, ckpt = ck.resolve_checkpoint(worker, warn=_say)
+    wdata = read_yaml_with_extends(run_dir / "config.yaml")
+    wcfg = config_from_dict(wdata)
+    if wcfg.selector.kind != "rule":
+        raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
+    if not wcfg.env.phases:
+        raise RmtlError(
+            f"--worker {worker}: this worker has no phase one-hot input (env.phases=false), "
+            "so a manager cannot drive it"
+        )
+    if preset == "stage2":
+        preset = stage2_preset_for(wcfg.preset)
+    path = resolve_preset(preset)
+    pdata = read_yaml_with_extends(path)
+    pdata.setdefault("preset", preset)
+    data = {k: wdata[k] for k in WORKER_KEYS if k in wdata}
+    data.update({k: pdata[k] for k in STAGE2_KEYS if k in pdata})
+    data.setdefault("selector", {"kind": "manager"})
+    data.setdefault("stage2", {})
+    data["stage2"]["worker"] = str(Path(ckpt).resolve())
+    data = apply_overrides(data, overrides)
+    cfg = config_from_dict(data)
+    if cfg.selector.kind != "manager":
+        raise RmtlError(f"{preset}: not a Stage-2 preset (selector.kind is {cfg.selector.kind})")
+    return cfg, ckpt
+
+
+class Stage2Callback(BaseCallback):
+    """Segments each step; at each rollout's end the manager's REINFORCE step, its statistics
+    into the metrics row, and the worker's unfreeze once ``freeze_steps`` are reached."""
+
+    def __init__(self, trainer: Stage2Trainer):
+        super().__init__()
+        self.t = trainer
+        self._reset()
+
+    def _reset(self):
+        self._choice: list[int] = []
+        self._rule: list[int] = []
+        self._dist: list[float] = []
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        self.t.tracker.step(self.locals["rewards"], self.locals["dones"], infos)
+        for info in infos:
+            if info.get("rmtl/decision"):
+                self._choice.append(info["rmtl/phase"])
+                self._rule.append(info["rmtl/rule_phase"])
+                self._dist.append(
+                    float(gripper_object_distance(info["rmtl/decision_state"][None])[0])
+                )
+        return True
+
+    def _on_rollout_end(self) -> None:
+        t = self.t
+        # PPO's update after this rollout is frozen while it trains on the first freeze_steps
+        if t.frozen and self.num_timesteps > t.cfg.stage2.freeze_steps:
+            t.set_frozen(False)
+            print(
+                f"rmtl train: worker actor unfrozen at {self.num_timesteps} env steps "
+                f"(lr {t.cfg.stage2.finetune_lr:g})",
+                file=sys.stderr,
+            )
+        stats = t.learner.update(t.tracker.close_all())
+        c, r, d = np.array(self._choice), np.array(self._rule), np.array(self._dist)
+        far = d > t.cfg.selector.bins[1]  # the rule says approach
+        t.metrics_extra = {
+            "manager_entropy": stats.get("entropy"),
+            "manager_kl_to_rule": stats.get("kl_to_rule"),
+            "manager_pg_loss": stats.get("pg_loss"),
+            "manager_segments": stats.get("segments", 0),
+            "segment_return_mean": stats.get("segment_return_mean"),
+            "segment_return_std": stats.get("segment_return_std"),
+            # training decisions (epsilon-greedy): share equal to the rule's label
+            "manager_agreement": float(np.mean(c == r)) if len(c) else None,
+            # the hazard: later micro-tasks chosen where the rule says approach
+            "manager_later_when_far": float(np.mean(c[far] > 0)) if far.any() else None,
+            "manager_grasp_when_far": float(np.mean(c[far] == GRASP)) if far.any() else None,
+            "worker_frozen": int(t.frozen),  # for the PPO update after this rollout
+        }
+        self._reset()
+
+
+class Stage2Trainer(Stage1Trainer):
+    """One Stage-2 run (see the module docstring)."""
+
+    frozen = False
+    bc: dict | None = None
+
+    def make_selector(self):
+        from rmtl.train.build import make_selector
+
+        return make_selector(self.cfg)
+
+    def actor_parameters(self) -> list:
+        """The worker's actor: features, policy net, action net, log std."""
+        p = self.model.policy
+        params = list(p.mlp_extractor.policy_net.parameters()) + list(p.action_net.parameters())
+        params.append(p.log_std)
+        if not p.share_features_extractor:
+            params += list(p.pi_features_extractor.parameters())
+        return params
+
+    def set_frozen(self, frozen: bool) -> None:
+        for q in self.actor_parameters():
+            q.requires_grad_(not frozen)
+        self.frozen = bool(frozen)
+
+    def _learning_rate(self, _progress: float) -> float:
+        return self.cfg.ppo.learning_rate if self.frozen else self.cfg.stage2.finetune_lr
+
+    def setup_extra(self, ckpt: Path | None, state: dict) -> None:
+        cfg = self.cfg
+        m = cfg.selector
+        self.manager = self.stack.reward.selector
+        self.learner = ManagerLearner(self.manager, m.learning_rate, m.entropy_coef, m.kl_coef)
+        self.tracker = SegmentTracker(cfg.env.n_envs, m.segment_return)
+        self.model.lr_schedule = self._learning_rate
+        if self.stack.normalize is not None:
+            self.stack.normalize.training = False  # the worker's statistics, frozen
+        if ckpt is not None:  # resume
+            saved = ck.read_tree(ckpt, "stage2")
+            if saved is None:
+                raise RmtlError(f"{ckpt}: no Stage-2 state (stage2.json) in this checkpoint")
+            self.learner.load_state_dict(saved["learner"])
+            self.tracker.load_state_dict(saved["tracker"])
+            self.bc = saved["bc"]
+            self.set_frozen(bool(saved["frozen"]))
+            return
+        self.load_worker(Path(cfg.stage2.worker))
+        self.bc = self.warm_start()
+        self.set_frozen(cfg.stage2.freeze_steps > 0)
+
+    def load_worker(self, wckpt: Path) -> None:
+        blob = ck.read_policy(wckpt)
+        try:
+            self.model.policy.load_state_dict(blob["policy"])
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[-1].strip()
+            raise RmtlError(
+                f"--worker {wckpt}: its policy does not fit this run's observation layout ({first})"
+            ) from None
+        obs_rms, clip = ck.load_obs_rms(wckpt)
+        if self.stack.normalize is not None:
+            if obs_rms is None:
+                raise RmtlError(f"--worker {wckpt}: no observation normaliser (vecnormalize.npz)")
+            self.stack.normalize.obs_rms = obs_rms
+            rms = obs_rms["observation"]
+            self.manager.set_normalizer(rms.mean, rms.var, clip)
+
+    def warm_start(self) -> dict:
+        """BC: the worker guided by the rule; fit the manager to the rule's labels."""
+        import copy
+
+        from rmtl.eval.evaluate import eval_stack
+
+        cfg, m = self.cfg, self.cfg.selector
+        if m.bc_episodes == 0 or m.bc_updates == 0:
+            return {"episodes": 0, "states": np.zeros((0, 25)), "labels": np.zeros(0, np.int64)}
+        guide = copy.deepcopy(self.manager)
+        guide.guide = "rule"
+        obs_rms = None if self.stack.normalize is None else self.stack.normalize.obs_rms
+        clip = self.stack.normalize.clip_obs if self.stack.normalize is not None else 10.0
+        venv, phaser = eval_stack(
+            cfg,
+            guide,
+            obs_rms,
+            clip,
+            seed=cfg.run.seed + 10_000_000,  # away from the evaluation seeds
+            episodes=m.bc_episodes,
+            difficulty=None,
+            n_envs=cfg.eval.n_envs,
+            record=0,
+            d_range=self.curriculum.d_range,
+        )
+        states, labels, finished, successes = [], [], 0, 0
+        try:
+            obs = venv.reset()
+            while finished < m.bc_episodes or len(states) < m.bc_min_segments:
+                actions, _ = self.model.predict(obs, deterministic=False)
+                obs, _, dones, infos = venv.step(actions)
+                for j, info in enumerate(infos):
+                    if info["rmtl/decision"]:
+                        states.append(info["rmtl/decision_state"])
+                        labels.append(info["rmtl/rule_phase"])
+                    if dones[j]:
+                        finished += 1
+                        successes += bool(info.get("rmtl/success", False))
+                if phaser.venv.next_ep > 100 * max(m.bc_episodes, 1):
+                    break  # a worker that never finishes episodes: stop collecting
+        finally:
+            venv.close()
+        x, y = np.stack(states), np.asarray(labels, dtype=np.int64)
+        acc = behaviour_clone(
+            self.manager,
+            x,
+            y,
+            m.bc_updates,
+            m.bc_batch_size,
+            m.bc_learning_rate,
+            seed=cfg.run.seed,
+            progress=cfg.run.progress,
+        )
+        info = {
+            "episodes": finished,
+            "worker_success": successes / max(finished, 1),
+            "decision_states": len(y),
+            "label_share": np.bincount(y, minlength=self.manager.n_phases) / max(len(y), 1),
+            "accuracy": acc,
+        }
+        (self.run_dir / "stage2_bc.json").write_text(
+            json.dumps(
+                {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in info.items()},
+                indent=1,
+            )
+        )
+        print(
+            f"rmtl train: BC warm start on {len(y)} decision states of {finished} rule-guided "
+            f"episodes: accuracy {acc:.3f}",
+            file=sys.stderr,
+        )
+        return {**info, "states": x, "labels": y}
+
+    def stage_callbacks(self) -> list:
+        return [Stage2Callback(self)]
+
+    def checkpoint_trees(self) -> dict:
+        return {
+            **super().checkpoint_trees(),
+            "stage2": {
+                "learner": self.learner.state_dict(),
+                "tracker": self.tracker.state_dict(),
+                "frozen": self.frozen,
+                "bc": self.bc,
+            },
+        }

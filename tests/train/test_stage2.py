@@ -1,0 +1,279 @@
+"""Stage 2 end to end with tiny budgets: CLI, freeze, resume, evaluation seam, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from rmtl.cli import main as cli_main
+from rmtl.phases.rule import RuleSelector
+from rmtl.train import checkpoint as ck
+from rmtl.train.stage1 import run_training
+from rmtl.train.stage2 import stage2_config
+from tests.train.test_train import _set_budget, rows, tiny
+
+S2 = [
+    "selector.bc_episodes=4",
+    "selector.bc_updates=30",
+    "selector.bc_min_segments=8",
+    "run.progress=false",
+    "run.tensorboard=false",
+    "eval.every_steps=0",
+    "eval.n_envs=2",
+    "eval.episodes=2",
+    "run.checkpoint_every=0",
+]
+
+
+@pytest.fixture(scope="module")
+def worker(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("worker")
+    run_training(tiny("oracle", tmp, "eval.every_steps=0"), argv=["test"])
+    return tmp / "run"
+
+
+def s2(worker, out: Path, *extra, name="s2"):
+    cfg, _ = stage2_config(
+        "stage2", worker, [*S2, f"run.out_dir={out}", f"run.name={name}", *extra]
+    )
+    return cfg
+
+
+def test_stage2_through_the_cli(worker, tmp_path, capsys):
+    sets = [*S2, f"run.out_dir={tmp_path}", "run.name=m", "run.total_steps=160"]
+    sets += ["eval.every_steps=80", "stage2.freeze_steps=80"]
+    rc = cli_main(
+        ["train", "stage2", "--worker", str(worker), *sum((["--set", s] for s in sets), [])]
+    )
+    assert rc == 0
+    run = tmp_path / "m"
+    cfg_text = (run / "config.yaml").read_text()
+    assert "kind: manager" in cfg_text and "stage2/oracle" in cfg_text  # picked for the worker
+    bc = json.loads((run / "stage2_bc.json").read_text())
+    assert bc["decision_states"] >= 8 and 0.0 <= bc["accuracy"] <= 1.0
+    m = rows(run / "metrics.jsonl")
+    for key in (
+        "manager_entropy",
+        "manager_agreement",
+        "manager_later_when_far",
+        "segment_return_mean",
+    ):
+        assert key in m[-1], key
+    assert [r["worker_frozen"] for r in m] == [1, 0]  # the update at 80 frozen, at 160 not
+    ev = rows(run / "eval.jsonl")
+    assert ev and ev[-1]["selector"] == "ManagerSelector" and ev[-1]["agreement"] is not None
+    ckpt = ck.latest_checkpoint(run)
+    assert ck.read_tree(ckpt, "selector") is not None and ck.read_tree(ckpt, "stage2") is not None
+    # rmtl eval: the run's manager by default, the rule on request
+    assert cli_main(["eval", str(run), "--episodes", "2", "--n-envs", "2"]) == 0
+    assert "agreement with the rule" in capsys.readouterr().out
+    assert (
+        cli_main(["eval", str(run), "--episodes", "2", "--n-envs", "2", "--selector", "rule"]) == 0
+    )
+
+
+def _actor_critic(model):
+    p = model.policy
+    actor = [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(), p.log_std]
+    critic = [*p.mlp_extractor.value_net.parameters(), *p.value_net.parameters()]
+    return [a.detach().clone() for a in actor], [c.detach().clone() for c in critic]
+
+
+def test_the_freeze_freezes_the_actor_and_unfreezes_at_its_step(worker, tmp_path):
+    from rmtl.train.stage2 import Stage2Trainer
+
+    w_actor, w_critic = _actor_critic(ck.load_checkpoint_for_eval(worker)[1])
+    cfg = s2(worker, tmp_path, "run.total_steps=160", "stage2.freeze_steps=80")
+    cfg_dir = tmp_path / "s2"
+    cfg_dir.mkdir()
+    t = Stage2Trainer(cfg, cfg_dir)
+    t.setup()
+    try:
+        assert t.frozen and t.model.lr_schedule(1.0) == cfg.ppo.learning_rate
+        t.cfg.run.total_steps = 80  # one rollout (2 envs x 40 steps): inside the freeze
+        t.train()
+        actor, critic = _actor_critic(t.model)
+        for a, b in zip(actor, w_actor):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)  # bitwise equal
+        assert any(not torch.equal(a, b) for a, b in zip(critic, w_critic))  # the critic trained
+        assert t.frozen  # the update on the first 80 steps was inside the freeze
+        t.cfg.run.total_steps = 160
+        t.train()
+        assert not t.frozen
+        assert all(g["lr"] == pytest.approx(1e-4) for g in t.model.policy.optimizer.param_groups)
+        actor2, _ = _actor_critic(t.model)
+        assert any(not torch.equal(a, b) for a, b in zip(actor2, w_actor))
+    finally:
+        t.close()
+
+
+def test_default_freeze_and_rates_are_the_papers():
+    from rmtl.config.load import load_config
+
+    cfg = load_config("paper/stage2_rmtl")
+    assert cfg.stage2.freeze_steps == 50_000 and cfg.stage2.finetune_lr == 1e-4
+    sel = cfg.selector
+    assert (sel.hold, sel.epsilon, sel.entropy_coef, sel.kl_coef) == (3, 0.2, 0.01, 0.30)
+    assert sel.hidden == (128, 128) and sel.bc_episodes == 250 and sel.bc_updates == 3500
+
+
+def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path):
+    common = ["stage2.freeze_steps=80", "env.max_episode_steps=35"]
+    a = s2(worker, tmp_path / "a", *common, "run.total_steps=240")
+    run_training(a, argv=["test"])
+    b = s2(worker, tmp_path / "b", *common, "run.total_steps=160")
+    run_training(b, argv=["test"])
+    _set_budget(tmp_path / "b" / "s2", 240)
+    run_training(resume_dir=tmp_path / "b" / "s2")
+    ca = ck.latest_checkpoint(tmp_path / "a" / "s2")
+    cb = ck.latest_checkpoint(tmp_path / "b" / "s2")
+    ma, mb = ck.load_checkpoint_for_eval(ca)[1], ck.load_checkpoint_for_eval(cb)[1]
+    assert ma.num_timesteps == mb.num_timesteps == 240
+    for pa, pb in zip(ma.policy.parameters(), mb.policy.parameters()):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+    sa, sb = ck.read_tree(ca, "selector"), ck.read_tree(cb, "selector")
+    for k in sa["net"]:
+        np.testing.assert_array_equal(np.asarray(sa["net"][k]), np.asarray(sb["net"][k]))
+    assert sa["rng"] == sb["rng"]
+    ra, rb = (
+        rows(tmp_path / "a" / "s2" / "metrics.jsonl"),
+        rows(tmp_path / "b" / "s2" / "metrics.jsonl"),
+    )
+    for key in ("reward_mean", "manager_entropy", "manager_agreement", "segment_return_mean"):
+        assert [r[key] for r in ra] == [r[key] for r in rb], key
+
+
+class SpySelector(RuleSelector):
+    """The rule, recording every batch it is asked about."""
+
+    def __init__(self):
+        super().__init__()
+        self.batches: list[int] = []
+        self.choices: list[np.ndarray] = []
+
+    def select(self, states, episode_start):
+        self.batches.append(len(states))
+        out = super().select(states, episode_start)
+        self.choices.append(out)
+        return out
+
+
+def test_evaluation_chooses_on_the_training_seam_with_a_fixed_batch(worker):
+    from rmtl.eval.evaluate import evaluate
+    from rmtl.phases.vec_phase import VecPhaseWrapper
+    from rmtl.train.build import build_env_stack, make_term
+
+    cfg, model, obs_rms, _ = ck.load_checkpoint_for_eval(worker)
+    spy = SpySelector()
+    res, _ = evaluate(
+        model, cfg, obs_rms, episodes=5, seed=0, difficulty=1.0, n_envs=2, selector=spy
+    )
+    assert res.episodes == 5
+    assert set(spy.batches) == {2}  # never a shrinking batch: a stateful selector stays keyed
+    # the training stack chooses through the same wrapper class
+    stack = build_env_stack(cfg, 1, 0, make_term(cfg), 16, vec_kind="dummy")
+    try:
+        assert type(stack.reward.phaser) is VecPhaseWrapper
+    finally:
+        stack.venv.close()
+
+
+def test_eval_choices_match_the_selector_on_the_states_it_saw(worker):
+    """Every micro-task the evaluation acted under is the selector's answer for that state."""
+    from rmtl.eval.evaluate import eval_stack
+
+    cfg, model, obs_rms, _ = ck.load_checkpoint_for_eval(worker)
+    venv, phaser = eval_stack(cfg, RuleSelector(), obs_rms, 10.0, 0, 4, 1.0, 2, 0)
+    try:
+        obs = venv.reset()
+        for _ in range(50):
+            raw = phaser.venv.buf_obs["observation"].copy()
+            want = RuleSelector().select(raw, np.zeros(2, bool))
+            actions, _ = model.predict(obs, deterministic=True)
+            obs, _, _, infos = venv.step(actions)
+            assert [i["rmtl/phase"] for i in infos] == want.tolist()
+    finally:
+        venv.close()
+
+
+def test_bad_workers_are_one_line_errors(worker, tmp_path, capsys):
+    import shutil
+
+    # a worker without the phase one-hot, a corrupt checkpoint, nothing at all
+    plain = tmp_path / "plain"
+    run_training(tiny("oracle", plain, "eval.every_steps=0", "env.phases=false"), argv=["test"])
+    broken = tmp_path / "broken"
+    shutil.copytree(worker, broken)
+    for c in ck.list_checkpoints(broken):
+        (c / "policy.pt").write_bytes(b"garbage")
+    cases = [
+        (tmp_path / "nothing", "no such run"),
+        (plain / "run", "phase one-hot"),
+        (ck.list_checkpoints(broken)[-1], "checkpoint"),
+    ]
+    capsys.readouterr()
+    for target, msg in cases:
+        rc = cli_main(
+            ["train", "stage2", "--worker", str(target), "--set", f"run.out_dir={tmp_path}"]
+        )
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and msg in err[0], (target, err)
+
+
+def test_a_worker_whose_policy_does_not_fit_is_refused(worker, tmp_path, capsys):
+    other = tmp_path / "other"
+    run_training(tiny("oracle", other, "eval.every_steps=0", "ppo.net_arch=[16,16]"), argv=["test"])
+    capsys.readouterr()
+    sets = [*S2, f"run.out_dir={tmp_path}", "ppo.net_arch=[32,32]", "run.total_steps=80"]
+    rc = cli_main(
+        ["train", "stage2", "--worker", str(other / "run"), *sum((["--set", s] for s in sets), [])]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "does not fit" in err[0], err
+
+
+def test_compare_refuses_runs_of_different_tasks(worker, tmp_path, capsys):
+    other = tmp_path / "other"
+    run_training(
+        tiny("oracle", other, "eval.every_steps=0", "env.max_episode_steps=30"), argv=["test"]
+    )
+    capsys.readouterr()
+    rc = cli_main(
+        [
+            "compare",
+            str(worker),
+            str(other / "run"),
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "different tasks" in err[0], err
+    assert cli_main(["compare", f"{worker}@boss", "--out", str(tmp_path / "c")]) == 2
+
+
+def test_compare_writes_the_table(worker, tmp_path, capsys):
+    rc = cli_main(
+        [
+            "compare",
+            str(worker),
+            f"{worker}@rule",
+            "--episodes",
+            "3",
+            "--n-envs",
+            "2",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
+    assert rc == 0
+    rows_ = json.loads((tmp_path / "c" / "compare.json").read_text())
+    assert len(rows_) == 2 and rows_[0]["success_rate"] == rows_[1]["success_rate"]  # same seeds
+    assert (tmp_path / "c" / "compare.png").stat().st_size > 0
+    assert "PRIVILEGED" in (tmp_path / "c" / "compare.md").read_text()
