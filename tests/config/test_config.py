@@ -149,7 +149,7 @@ def test_any_valid_config_runs_and_any_invalid_one_fails_in_one_line(keys, data)
     import yaml
 
     from rmtl.errors import ConfigError
-    from rmtl.train.build import build_env_stack, make_term
+    from rmtl.run.build import build_env_stack, make_term
 
     over = [
         f"{k}={yaml.safe_dump(data.draw(_PROBES[k]), default_flow_style=True).strip().removesuffix('...').strip()}"

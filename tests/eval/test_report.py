@@ -12,7 +12,7 @@ from rmtl.config.load import load_config
 @pytest.fixture(scope="module")
 def surrogate_episodes():
     from rmtl.eval.report import record_episodes
-    from rmtl.train.build import make_embedder, make_reward_model
+    from rmtl.run.build import make_embedder, make_reward_model
 
     cfg = load_config("surrogate")
     emb = make_embedder(cfg)

@@ -14,8 +14,8 @@ import pytest
 
 from rmtl.cli import main as cli_main
 from rmtl.errors import RmtlError
-from rmtl.train import checkpoint as ck
-from rmtl.train.lock import RunLock
+from rmtl.run import checkpoint as ck
+from rmtl.run.lock import RunLock
 from rmtl.train.stage1 import run_training
 from tests.train.test_train import rows, tiny
 
@@ -158,7 +158,7 @@ def test_a_run_dir_is_owned_by_one_process(trained, tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys, time; from rmtl.train.lock import RunLock; "
+            "import sys, time; from rmtl.run.lock import RunLock; "
             f"RunLock({str(run)!r}).acquire(); print('held', flush=True); time.sleep(60)",
         ],
         stdout=subprocess.PIPE,

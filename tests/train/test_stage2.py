@@ -11,7 +11,7 @@ import torch
 
 from rmtl.cli import main as cli_main
 from rmtl.phases.rule import RuleSelector
-from rmtl.train import checkpoint as ck
+from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import run_training
 from rmtl.train.stage2 import stage2_config
 from tests.train.test_train import _set_budget, rows, tiny
@@ -165,7 +165,7 @@ class SpySelector(RuleSelector):
 def test_evaluation_chooses_on_the_training_seam_with_a_fixed_batch(worker):
     from rmtl.eval.evaluate import evaluate
     from rmtl.phases.vec_phase import VecPhaseWrapper
-    from rmtl.train.build import build_env_stack, make_term
+    from rmtl.run.build import build_env_stack, make_term
 
     cfg, model, obs_rms, _ = ck.load_checkpoint_for_eval(worker)
     spy = SpySelector()

@@ -17,7 +17,7 @@ import yaml
 
 from rmtl.cli import main as cli_main
 from rmtl.config.load import load_config
-from rmtl.train import checkpoint as ck
+from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import Stage1Trainer, run_training
 
 TINY = [

@@ -127,7 +127,7 @@ def test_surrogate_needs_no_frames_but_can_render_for_timing():
     from rmtl.config.load import load_config
     from rmtl.phases.rule import RuleSelector
     from rmtl.rewards.vec_reward import VecRewardWrapper
-    from rmtl.train.build import make_embedder, make_reward_model, make_term
+    from rmtl.run.build import make_embedder, make_reward_model, make_term
     from tests.fakes import FakeLiftEnv
 
     for render in (False, True):

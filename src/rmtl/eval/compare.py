@@ -47,7 +47,7 @@ def row_label(cfg, run_dir: Path, selector: str) -> str:
 
 def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_envs: int, warn):
     from rmtl.eval.evaluate import evaluate, pick_selector
-    from rmtl.train.checkpoint import load_checkpoint_for_eval
+    from rmtl.run.checkpoint import load_checkpoint_for_eval
 
     loaded = []
     for t in targets:

@@ -184,7 +184,7 @@ def evaluate(
         record_frames: Record ``front`` camera frames of the first N episodes.
         progress: Show a progress bar.
     """
-    from rmtl.train.build import make_selector
+    from rmtl.run.build import make_selector
 
     selector = selector or make_selector(cfg)
     was_training = getattr(selector, "training", None)
@@ -262,7 +262,7 @@ def evaluate(
 def pick_selector(cfg, ckpt, which: str):
     """``run``: the run's own selector (a Stage-2 run's manager); ``rule``: the distance rule."""
     from rmtl.phases.rule import RuleSelector
-    from rmtl.train.checkpoint import load_selector
+    from rmtl.run.checkpoint import load_selector
 
     if which == "rule":
         return RuleSelector(cfg.selector.bins)
@@ -272,7 +272,7 @@ def pick_selector(cfg, ckpt, which: str):
 
 
 def eval_command(args) -> int:
-    from rmtl.train.checkpoint import load_checkpoint_for_eval
+    from rmtl.run.checkpoint import load_checkpoint_for_eval
 
     if args.episodes < 1:
         raise RmtlError("--episodes must be >= 1")

@@ -69,7 +69,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
     from rmtl.envs.scripted import make_picker
     from rmtl.phases.rule import OBJECT_POS, OBJECT_REL_POS, RuleSelector
     from rmtl.rewards.terms import StepBatch, oracle_progress
-    from rmtl.train.build import env_kwargs, render_resolution
+    from rmtl.run.build import env_kwargs, render_resolution
 
     needs_frames = not reward_model.from_states
     kwargs = env_kwargs(
@@ -547,7 +547,7 @@ def reward_report(
     embedder=None,
 ) -> dict:
     """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures."""
-    from rmtl.train.build import make_embedder, make_reward_model
+    from rmtl.run.build import make_embedder, make_reward_model
 
     t0 = time.perf_counter()
     if cfg.reward.mode != "vlm":

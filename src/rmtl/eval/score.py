@@ -24,7 +24,7 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
     from rmtl.envs.scripted import ScriptedPicker
     from rmtl.phases.rule import OBJECT_REL_POS
     from rmtl.rewards.vec_reward import VecRewardWrapper
-    from rmtl.train.build import (
+    from rmtl.run.build import (
         env_kwargs,
         make_embedder,
         make_reward_model,

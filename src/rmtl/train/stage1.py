@@ -27,7 +27,7 @@ import numpy as np
 from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
-from rmtl.train import checkpoint as ck
+from rmtl.run import checkpoint as ck
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -94,7 +94,7 @@ class Stage1Trainer:
 
         from rmtl.envs.cameras import ensure_gl_backend
         from rmtl.envs.curriculum import Curriculum, sync_envs
-        from rmtl.train.build import (
+        from rmtl.run.build import (
             build_env_stack,
             check_gl,
             make_embedder,
@@ -168,7 +168,7 @@ class Stage1Trainer:
 
     def make_selector(self):
         """The micro-task selector of this run's envs (Stage 2: the learned manager)."""
-        from rmtl.train.build import make_selector
+        from rmtl.run.build import make_selector
 
         return make_selector(self.cfg)
 
@@ -413,7 +413,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         run_dir = resume_dir
     else:
         run_dir = new_run_dir(cfg)
-    from rmtl.train.lock import RunLock
+    from rmtl.run.lock import RunLock
 
     lock = RunLock(run_dir).acquire()  # a second train/--resume of this dir stops here
     if resume_dir is None:

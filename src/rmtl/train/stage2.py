@@ -39,7 +39,7 @@ from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
 from rmtl.phases.manager import ManagerLearner, SegmentTracker, behaviour_clone
 from rmtl.phases.rule import GRASP, gripper_object_distance
-from rmtl.train import checkpoint as ck
+from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import Stage1Trainer
 
 # What Stage 2 takes from the worker's run (the reward and the worker's shape) and what from the
@@ -161,7 +161,7 @@ class Stage2Trainer(Stage1Trainer):
     bc: dict | None = None
 
     def make_selector(self):
-        from rmtl.train.build import make_selector
+        from rmtl.run.build import make_selector
 
         return make_selector(self.cfg)
 

@@ -314,7 +314,7 @@ def read_tree(ckpt: Path, name: str):
 
 def load_selector(cfg, ckpt: Path):
     """The run's selector with its checkpointed state (a learned manager's weights)."""
-    from rmtl.train.build import make_selector
+    from rmtl.run.build import make_selector
 
     sel = make_selector(cfg)
     saved = read_tree(ckpt, "selector")
@@ -399,7 +399,7 @@ def resolve_checkpoint(target: Path, warn: Callable[[str], None] | None = None):
 def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = None):
     """Config, PPO model, normaliser statistics and checkpoint path of a run or checkpoint."""
     from rmtl.config.load import config_from_dict, read_yaml_with_extends
-    from rmtl.train.build import make_ppo, spaces_env
+    from rmtl.run.build import make_ppo, spaces_env
 
     run_dir, ckpt = resolve_checkpoint(target, warn)
     cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
