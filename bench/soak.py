@@ -77,7 +77,7 @@ def main() -> None:
     write_run_files(cfg, run_dir, sys.argv)
     trainer = Stage1Trainer(cfg, run_dir)
     trainer.setup()
-    procs = getattr(trainer.stack.reward.venv, "processes", [])
+    procs = getattr(trainer.stack.reward.phaser.venv, "processes", [])  # the SubprocVecEnv
     sampler = Sampler([p.pid for p in procs])
     t0 = time.perf_counter()
     try:

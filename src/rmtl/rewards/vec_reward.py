@@ -242,7 +242,19 @@ class VecRewardWrapper(VecEnvWrapper):
             for i, s in enumerate(state["envs"])
         ]
         obs = {k: np.stack([o[k] for o in per_env]) for k in per_env[0]}
-        self.phaser.set_episode_state(state["phaser"])
+        if "phaser" in state:
+            self.phaser.set_episode_state(state["phaser"])
+        else:  # a Stage-1 checkpoint written before the phase wrapper: the rule's last choice
+            n = self.num_envs
+            self.phaser.set_episode_state(
+                {
+                    "phase": state["phase"],
+                    "decision": np.ones(n, dtype=bool),
+                    "logp": np.zeros(n),
+                    "state": obs["observation"],
+                    "selector": {},
+                }
+            )
         if self.shaper is not None and state["shaper"] is not None:
             self.shaper.load_state_dict(state["shaper"])
         self._last_finite = np.asarray(state["last_finite"], dtype=np.float64)
