@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from rmtl.config.schema import ShapingConfig
 from rmtl.phases.base import Selector
-from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper, one_hot  # noqa: F401
+from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper
 from rmtl.rewards.shaping import RewardShaper
 from rmtl.rewards.terms import RewardTerm, StepBatch
 

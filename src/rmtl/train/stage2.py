@@ -159,11 +159,7 @@ class Stage2Trainer(Stage1Trainer):
 
     frozen = False
     bc: dict | None = None
-
-    def make_selector(self):
-        from rmtl.run.build import make_selector
-
-        return make_selector(self.cfg)
+    # the selector is the config's (selector.kind: manager): Stage1Trainer.make_selector
 
     def actor_parameters(self) -> list:
         """The worker's actor: features, policy net, action net, log std."""
