@@ -6,6 +6,9 @@
 #   bash bench/learnability.sh                       # every cell: 4 settings x 3 shapings
 #   CELLS="easy:calibrated default:calibrated zero_signal:calibrated" bash bench/learnability.sh
 #   STEPS=150000 bash bench/learnability.sh          # a shorter budget
+#   THREADS=1 bash bench/learnability.sh             # one torch thread (when something else
+#                                                    # shares the cores: oversubscribed torch
+#                                                    # threads made two runs 8x slower here)
 #
 # Settings: easy, default, hard, zero_signal (presets surrogate, surrogate/*); shapings: calibrated
 # (default), banded (leans on the rule's staircase), literal (the first formula: bonus only).
@@ -38,7 +41,7 @@ for cell in $CELLS; do
   else
     .venv/bin/rmtl train "$(preset "$setting")" --set run.name="$name" --set run.out_dir="$OUT" \
       --set shaping.mode="$shaping" --set run.total_steps="$STEPS" --set eval.every_steps=50000 \
-      --set run.progress=false
+      --set run.progress=false ${THREADS:+--set run.threads=$THREADS}
   fi
   .venv/bin/rmtl eval "$OUT/$name" --episodes 200 --seed 0 --difficulty 1 \
     --json "$OUT/$name/final_eval.json" > /dev/null
