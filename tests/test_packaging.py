@@ -31,7 +31,15 @@ def test_wheel_ships_presets_and_they_load_from_another_directory(tmp_path):
     )
     (wheel,) = (tmp_path / "whl").glob("rmtl-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for preset in ("smoke", "oracle", "surrogate", "surrogate/easy", "paper/stage1_rmtl"):
+    for preset in (
+        "smoke",
+        "oracle",
+        "surrogate",
+        "surrogate/easy",
+        "paper/stage1_rmtl",
+        "paper/stage2_rmtl",
+        "stage2/oracle",
+    ):
         assert f"rmtl/configs/{preset}.yaml" in names, preset
     site = tmp_path / "site"
     subprocess.run(
