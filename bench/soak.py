@@ -56,6 +56,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--warmup", type=int, default=2000)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the learner")
     args = ap.parse_args()
 
     from rmtl.config.load import load_config
@@ -71,6 +72,7 @@ def main() -> None:
             "run.progress=false",
             "eval.every_steps=2000",
             "run.checkpoint_every=2000",
+            f"run.threads={args.threads}",
         ],
     )
     run_dir = new_run_dir(cfg)
