@@ -35,6 +35,7 @@ import json
 import os
 import random
 import shutil
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -405,7 +406,9 @@ def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = 
     cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
     venv = spaces_env(cfg)
     try:
-        model = make_ppo(cfg, venv, device="cpu")
+        with warnings.catch_warnings():  # a 1-env shell: SB3's batch-size advice does not apply
+            warnings.filterwarnings("ignore", message=".*mini-batch size.*")
+            model = make_ppo(cfg, venv, device="cpu")
         restore_model(model, ckpt)
     finally:
         venv.close()
