@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from rmtl.config.schema import ShapingConfig
@@ -179,3 +180,32 @@ def test_nonfinite_bonus_never_reaches_ppo():
     with pytest.warns(RuntimeWarning, match="non-finite"):  # nan * 0 is nan: every step
         rewards = [w.step(np.zeros((1, 4)))[1][0] for _ in range(2)]
     assert rewards == [0.0, 0.0] and w.nonfinite_count == 2
+
+
+def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
+    """Stage 2's choice-invariant return: the same term under the rule's micro-task."""
+    from rmtl.phases.manager import ManagerSelector
+    from rmtl.phases.rule import GRASP, rule_phase
+    from rmtl.rewards.terms import OracleTerm, StepBatch
+
+    venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=6, start_x=0.3) for _ in range(2)])
+    m = ManagerSelector(epsilon=0.0, hold=1, seed=0)
+    m.training = False
+    with torch.no_grad():  # a manager that always says grasp, far from the cube
+        m.net.net[-1].weight.zero_()
+        m.net.net[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))
+    w = VecRewardWrapper(venv, OracleTerm(), m, rest_height=0.0, rule_reward=True)
+    w.reset()
+    for _ in range(3):
+        before = w.phaser._state.copy()
+        _, rew, _, infos = w.step(np.zeros((2, 4)))
+        for i, info in enumerate(infos):
+            assert info["rmtl/phase"] == GRASP
+            rule = int(rule_phase(np.linalg.norm(before[i, 6:9]))[()])
+            assert info["rmtl/rule_phase"] == rule != GRASP
+        states = np.stack([w.venv.venv.envs[i]._obs()["observation"] for i in range(2)])
+        batch = StepBatch(states, np.array([rule, rule]), None, 0.0, np.zeros(2, bool))
+        want, _ = OracleTerm()(batch)
+        got = [i["rmtl/rule_reward"] for i in infos]
+        np.testing.assert_allclose(got, want, rtol=1e-6)
+        assert (np.asarray(got) < rew).all()  # grasp's band pays more: what the hazard exploits
