@@ -39,6 +39,8 @@ def test_wheel_ships_presets_and_they_load_from_another_directory(tmp_path):
         "paper/stage1_rmtl",
         "paper/stage2_rmtl",
         "stage2/oracle",
+        "sweeps/oracle_150k",
+        "sweeps/paper_grid",
     ):
         assert f"rmtl/configs/{preset}.yaml" in names, preset
     site = tmp_path / "site"

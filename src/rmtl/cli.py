@@ -2,7 +2,7 @@
 
 Subcommands: ``render`` (look at the cameras and the visual domain), ``score`` (the VLM reward
 along a scripted pick), ``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
-(the 4-way table), ``config`` (print
+(the 4-way table), ``sweep`` (a grid of runs on Ray Tune), ``config`` (print
 a resolved preset). A bad argument or config value is one line on stderr and exit code 2.
 """
 
@@ -172,6 +172,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="compare", help="output folder")
 
     p = sub.add_parser(
+        "sweep",
+        help="run a grid of runs (presets x seeds) on Ray Tune, resumable, with one report",
+        description="Run a sweep file's trials (each an ordinary run directory inside the "
+        "sweep directory) on a local Ray instance or an existing cluster (--address). "
+        "Interrupted (Ctrl-C), it resumes with --resume: finished trials are not rerun, "
+        "unfinished ones continue from their checkpoints. --report (also written at the end) "
+        "prints the success table over seeds and writes the success-vs-steps figure.",
+    )
+    p.add_argument(
+        "target",
+        help="sweep file (or a shipped one: oracle_grid, surrogate_grid, paper_grid); a sweep "
+        "directory with --resume or --report",
+    )
+    p.add_argument("--address", default=None, help="Ray cluster to join (default: a local one)")
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="parent folder of the sweep directory (default: the sweep file's out_dir)",
+    )
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    p.add_argument("--report", action="store_true", help="write the report of a sweep directory")
+
+    p = sub.add_parser(
         "config",
         help="print a resolved config",
         description="Print a preset after --set overrides, as YAML; with --docs, every key with "
@@ -215,6 +239,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.compare import compare_command
 
             return compare_command(args)
+        if args.command == "sweep":
+            from rmtl.sweep.run import sweep_command
+
+            return sweep_command(args)
         if args.command == "config":
             from rmtl.config.load import config_docs, dump_config, load_config
 

@@ -6,7 +6,11 @@ import pytest
 from rmtl.config.load import CONFIG_DIR, load_config, parse_override
 from rmtl.errors import ConfigError
 
-PRESETS = sorted(str(p.relative_to(CONFIG_DIR).with_suffix("")) for p in CONFIG_DIR.rglob("*.yaml"))
+PRESETS = sorted(
+    str(p.relative_to(CONFIG_DIR).with_suffix(""))
+    for p in CONFIG_DIR.rglob("*.yaml")
+    if p.parent.name != "sweeps"  # sweep files (rmtl sweep), not presets
+)
 
 
 @pytest.mark.parametrize("preset", PRESETS)

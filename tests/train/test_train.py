@@ -340,3 +340,38 @@ def _set_budget(run, total):
     cfg = yaml.safe_load(p.read_text())
     cfg["run"]["total_steps"] = total
     p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+
+
+def test_a_run_driven_from_another_thread_trains_and_stops_with_a_checkpoint(tmp_path):
+    """Off the main thread (a Ray Tune function trainable, a notebook executor) no signal handler
+    can be installed; the run still trains, and request_stop() ends it with a checkpoint."""
+    import threading
+
+    from rmtl.train.stage1 import new_run_dir
+
+    cfg = tiny("oracle", tmp_path, "run.total_steps=100000", "run.checkpoint_every=0")
+    trainer = Stage1Trainer(cfg, new_run_dir(cfg))
+    out, errors = {}, []
+
+    def run():
+        try:
+            trainer.setup()
+            out["summary"] = trainer.train()
+        except BaseException as exc:  # noqa: BLE001 - reported by the assertion below
+            errors.append(exc)
+        finally:
+            trainer.close()
+
+    t = threading.Thread(target=run)
+    t.start()
+    deadline = time.time() + 120
+    while time.time() < deadline and (trainer.model is None or trainer.model.num_timesteps < 160):
+        time.sleep(0.05)
+    trainer.request_stop()
+    t.join(timeout=120)
+    assert not errors, errors
+    summary = out["summary"]
+    assert summary["interrupted"] and 160 <= summary["env_steps"] < 100000
+    assert (
+        ck.read_state(ck.latest_checkpoint(tmp_path / "run"))["env_steps"] == summary["env_steps"]
+    )

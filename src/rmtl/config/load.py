@@ -31,16 +31,23 @@ def resolve_preset(name_or_path: str | Path) -> Path:
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
     for cand in (CONFIG_DIR / p, CONFIG_DIR / f"{p}.yaml"):
-        if cand.is_file():
+        if cand.is_file() and not _is_sweep_file(cand):
             return cand
     if p.is_file():
         return p
     if p.is_dir():
         raise ConfigError(f"config '{name_or_path}' is a folder, not a YAML file or preset name")
     presets = sorted(
-        str(q.relative_to(CONFIG_DIR).with_suffix("")) for q in CONFIG_DIR.rglob("*.yaml")
+        str(q.relative_to(CONFIG_DIR).with_suffix(""))
+        for q in CONFIG_DIR.rglob("*.yaml")
+        if not _is_sweep_file(q)
     )
     raise ConfigError(f"config '{name_or_path}' not found; presets: {', '.join(presets)}")
+
+
+def _is_sweep_file(path: Path) -> bool:
+    """Sweep files (``rmtl sweep``) ship beside the presets, in ``configs/sweeps/``."""
+    return path.resolve().parent == (CONFIG_DIR / "sweeps").resolve()
 
 
 def read_yaml_with_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:

@@ -130,8 +130,30 @@ class SurrogateConfig(_Section):
     the simulator state)."""
 
 
+class SharedScorerConfig(_Section):
+    """The shared VLM scorer (``vlm.backend: ray``): one Ray actor per node (CPU) or per GPU holds
+    the model once and embeds the frames of every run on it, batching requests across runs."""
+
+    address: str | None = None
+    """Ray cluster to join: ``null`` joins the one in ``RAY_ADDRESS`` (set inside ``rmtl sweep``
+    trials) or starts a local one; ``auto`` or ``HOST:PORT`` for an existing cluster."""
+    batch_wait_ms: float = Field(2.0, ge=0.0, le=1000.0)
+    """How long the actor waits for requests from other runs before a forward pass (0: no
+    wait; requests that arrive during a pass are still batched into the next)."""
+    max_batch: int = Field(256, ge=1)
+    """Most images in one forward pass of the shared model (requests are never split)."""
+    threads: int | None = Field(None, ge=1)
+    """Torch CPU threads of the actor (null: torch's default)."""
+
+
 class VLMConfig(_Section):
     """The frozen open_clip backbone (or the privileged surrogate)."""
+
+    backend: Literal["local", "ray"] = "local"
+    """``local``: this process loads the model; ``ray``: frames go to one shared scorer actor per
+    node or GPU (``vlm.ray``; needs the ``rmtl[ray]`` extra), which loads it once for all runs."""
+    ray: SharedScorerConfig = Field(default_factory=SharedScorerConfig)
+    """Knobs of ``backend: ray`` (ignored otherwise)."""
 
     model: str = "PE-Core-bigG-14-448"
     """open_clip architecture name, ``hf-hub:org/repo``, or ``surrogate`` (PRIVILEGED stand-in:
@@ -498,6 +520,11 @@ class Config(_Section):
             raise ValueError(
                 "selector.kind: the manager drives the worker's phase one-hot; it needs "
                 "env.phases=true"
+            )
+        if self.vlm.is_surrogate and self.vlm.backend == "ray":
+            raise ValueError(
+                "vlm.backend: ray shares an open_clip model between runs; the surrogate has none "
+                "(it computes embeddings from simulator state): use vlm.backend=local"
             )
         if self.vlm.is_surrogate and not self.privileged:
             raise ValueError(

@@ -20,6 +20,11 @@ def make_embedder(cfg: Config):
 
         return SurrogateVLM(cfg.vlm.surrogate, cfg.scorer, cfg.run.seed, cfg.n_phases)
 
+    if cfg.vlm.backend == "ray":  # one model per node/GPU, shared with the other runs there
+        from rmtl.vlm.shared import RayEmbedder
+
+        return RayEmbedder(cfg.vlm, cfg.run.seed)
+
     from rmtl.vlm.embedder import OpenClipEmbedder
 
     # Random weights (smoke runs) are drawn from run.seed, in a forked RNG: the same run -- and

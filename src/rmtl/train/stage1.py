@@ -19,6 +19,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -302,6 +303,10 @@ class Stage1Trainer:
             file=sys.stderr,
         )
 
+    def request_stop(self) -> None:
+        """Stop at the next env step, saving a checkpoint (what SIGINT/SIGTERM do); thread-safe."""
+        self._stop = True
+
     def stage_callbacks(self) -> list:
         """Callbacks that run first each step and rollout end (Stage 2: segments, the manager's
         update and the worker's freeze), before the metrics row is written."""
@@ -334,7 +339,14 @@ class Stage1Trainer:
             callbacks.append(ProgressCallback(cfg.run.total_steps, cur_cb, desc=cfg.preset))
         callbacks += list(extra_callbacks)
         remaining = cfg.run.total_steps - self.model.num_timesteps
-        old = {s: signal.signal(s, self._handle_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        # Signal handlers can only be installed from the main thread; a run driven from another
+        # thread (a Ray Tune function trainable, a notebook executor) is stopped with
+        # request_stop() instead, which saves a checkpoint the same way.
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            old = {
+                s: signal.signal(s, self._handle_signal) for s in (signal.SIGINT, signal.SIGTERM)
+            }
         t0 = time.perf_counter()
         steps0 = self.model.num_timesteps
         try:

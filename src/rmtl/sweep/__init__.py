@@ -1,0 +1,1 @@
+"""Sweeps of rmtl runs on Ray Tune (``rmtl sweep``)."""

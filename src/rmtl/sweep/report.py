@@ -1,0 +1,234 @@
+"""The sweep's results: one table per group (preset + overrides) over its seeds, and the
+success-vs-env-steps figure.
+
+Two intervals for final success, because they answer different questions:
+
+* **across seeds** -- a t interval on the per-seed success rates (mean +- t(0.975, n-1) s / sqrt(n)):
+  how much the *training outcome* varies from seed to seed. With 2 seeds t = 12.71, so it is wide;
+  that is what two seeds can say.
+* **across episodes** -- the Wilson interval of all evaluation episodes of all seeds pooled: how
+  precisely those particular policies were measured. It ignores seed-to-seed variation.
+
+Groups whose reward reads simulator state are marked PRIVILEGED in the table and the figure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from rmtl.eval.evaluate import wilson_interval
+from rmtl.sweep.run import read_state, trial_status
+from rmtl.sweep.spec import Trial
+
+# t(0.975, df) for df = 1..30 (two-sided 95%); beyond, a few anchors and 1.96.
+_T975 = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+]  # fmt: skip
+
+
+def t975(df: int) -> float:
+    """The 0.975 quantile of Student's t with ``df`` degrees of freedom."""
+    if df < 1:
+        raise ValueError("t quantile needs df >= 1")
+    if df <= 30:
+        return _T975[df - 1]
+    for d, t in ((40, 2.021), (60, 2.000), (120, 1.980)):
+        if df <= d:
+            return t
+    return 1.960
+
+
+def seed_interval(values: list[float]) -> tuple[float, float, float]:
+    """Mean and 95% t interval (clipped to [0, 1]) of per-seed rates; NaN bounds for one seed."""
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) == 0:
+        return (math.nan, math.nan, math.nan)
+    m = float(x.mean())
+    if len(x) < 2:
+        return (m, math.nan, math.nan)
+    half = t975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
+    return (m, max(0.0, m - half), min(1.0, m + half))
+
+
+def pooled_interval(successes: list[int], episodes: list[int]) -> tuple[float, float, float]:
+    """Pooled success rate and its 95% Wilson interval over all episodes of all seeds."""
+    k, n = int(sum(successes)), int(sum(episodes))
+    if n == 0:
+        return (math.nan, math.nan, math.nan)
+    lo, hi = wilson_interval(k, n)
+    return (k / n, lo, hi)
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            continue
+    return out
+
+
+def collect(sweep_dir: Path) -> list[dict]:
+    """One record per trial: status, final eval, curve, steps to the last stage, wall time."""
+    sweep_dir = Path(sweep_dir)
+    trials = [Trial.model_validate(t) for t in json.loads((sweep_dir / "trials.json").read_text())]
+    out = []
+    for t in trials:
+        run = t.run_dir(sweep_dir)
+        rec: dict = {"name": t.name, "group": t.group, "seed": t.seed, "preset": t.preset}
+        rec["status"] = trial_status(sweep_dir, t)
+        cfg = {}
+        if (run / "config.yaml").is_file():
+            cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
+        rec["privileged"] = bool(cfg.get("privileged", False))
+        n_stages = len((cfg.get("curriculum") or {}).get("stages") or [None])
+        cur = _rows(run / "curriculum.jsonl")
+        reached = [c["env_steps"] for c in cur if c.get("stage") == n_stages - 1]
+        rec["steps_to_last_stage"] = 0 if n_stages == 1 else (reached[0] if reached else None)
+        rec["curve"] = [(r["env_steps"], r["success_rate"]) for r in _rows(run / "eval.jsonl")]
+        final = run / "final_eval.json"
+        if final.is_file():
+            e = json.loads(final.read_text())
+            rec["success_rate"] = float(e["success_rate"])
+            rec["episodes"] = int(e["episodes"])
+            rec["successes"] = int(round(e["success_rate"] * e["episodes"]))
+        metrics = _rows(run / "metrics.jsonl")
+        rec["env_steps"] = int(metrics[-1]["env_steps"]) if metrics else 0
+        attempts = read_state(sweep_dir, t.name).get("attempts", [])
+        rec["wall_s"] = round(sum(a.get("train_s", 0) + a.get("eval_s", 0) for a in attempts), 1)
+        rec["attempts"] = len(attempts)
+        out.append(rec)
+    return out
+
+
+def summarise(records: list[dict]) -> list[dict]:
+    """Per group: final success over seeds (two intervals), steps to the last stage, wall."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["group"], []).append(r)
+    table = []
+    for g, rs in groups.items():
+        done = [r for r in rs if "success_rate" in r]
+        m, lo, hi = seed_interval([r["success_rate"] for r in done])
+        pm, plo, phi = pooled_interval(
+            [r["successes"] for r in done], [r["episodes"] for r in done]
+        )
+        steps = [r["steps_to_last_stage"] for r in rs if r["steps_to_last_stage"] is not None]
+        table.append(
+            {
+                "group": g,
+                "privileged": any(r["privileged"] for r in rs),
+                "seeds": len(rs),
+                "seeds_done": len(done),
+                "per_seed": [round(r["success_rate"], 4) for r in done],
+                "success_mean": m,
+                "success_ci_seeds": [lo, hi],
+                "success_pooled": pm,
+                "success_ci_episodes": [plo, phi],
+                "episodes": sum(r["episodes"] for r in done),
+                "steps_to_last_stage": float(np.mean(steps)) if steps else None,
+                "reached_last_stage": f"{len(steps)}/{len(rs)}",
+                "wall_s_mean": float(np.mean([r["wall_s"] for r in rs])),
+                "wall_s_total": float(sum(r["wall_s"] for r in rs)),
+            }
+        )
+    return table
+
+
+def _fmt(x, spec=".3f") -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
+    lines = [
+        "| group | seeds | success (mean over seeds) | 95% CI across seeds | 95% CI across "
+        "episodes (pooled) | per seed | steps to last stage (mean; reached) | wall per trial |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        name = r["group"] + (" (PRIVILEGED)" if r["privileged"] else "")
+        lo, hi = r["success_ci_seeds"]
+        plo, phi = r["success_ci_episodes"]
+        steps = r["steps_to_last_stage"]
+        lines.append(
+            f"| {name} | {r['seeds_done']}/{r['seeds']} | {_fmt(r['success_mean'])} | "
+            f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(r['success_pooled'])} [{_fmt(plo)}, {_fmt(phi)}] "
+            f"({r['episodes']} ep.) | {', '.join(f'{v:.3f}' for v in r['per_seed']) or '—'} | "
+            f"{_fmt(steps, ',.0f')} ({r['reached_last_stage']}) | {r['wall_s_mean']:.0f} s |"
+        )
+    text = "\n".join(lines) + "\n"
+    if any(r["privileged"] for r in table):
+        text += (
+            "\nPRIVILEGED groups read simulator state (oracle reward or surrogate VLM): they "
+            "measure the machinery, not a VLM method.\n"
+        )
+    if sweep_wall_s is not None:
+        total = sum(r["wall_s_total"] for r in table)
+        text += (
+            f"\nSweep wall time {sweep_wall_s:.0f} s (all sessions); the trials' own wall times "
+            f"add up to {total:.0f} s.\n"
+        )
+    return text
+
+
+def plot(records: list[dict], table: list[dict], out: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    priv = {r["group"]: r["privileged"] for r in table}
+    for g in [r["group"] for r in table]:
+        curves = [r["curve"] for r in records if r["group"] == g and r["curve"]]
+        if not curves:
+            continue
+        end = min(c[-1][0] for c in curves)
+        grid = np.array(sorted({s for c in curves for s, _ in c if s <= end}), dtype=float)
+        ys = np.array([np.interp(grid, [s for s, _ in c], [v for _, v in c]) for c in curves])
+        label = g + (" (PRIVILEGED)" if priv[g] else "") + f", {len(curves)} seeds"
+        (line,) = ax.plot(grid, ys.mean(0), label=label)
+        if len(curves) > 1:
+            ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("eval success (d = 1)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title + "\n(line: mean over seeds; band: min to max over seeds)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def write_report(sweep_dir: Path) -> dict:
+    """Write report.json, report.md and success_vs_steps.png into the sweep directory."""
+    sweep_dir = Path(sweep_dir)
+    records = collect(sweep_dir)
+    table = summarise(records)
+    sessions = _rows(sweep_dir / "sessions.jsonl")
+    wall = sum(s.get("wall_s", 0.0) for s in sessions) if sessions else None
+    md = markdown(table, wall)
+    title = f"sweep {sweep_dir.name}"
+    (sweep_dir / "report.md").write_text(f"# {title}\n\n{md}")
+    (sweep_dir / "report.json").write_text(
+        json.dumps({"groups": table, "trials": records, "sweep_wall_s": wall}, indent=1)
+    )
+    png = plot(records, table, sweep_dir / "success_vs_steps.png", title)
+    return {
+        "md": sweep_dir / "report.md",
+        "json": sweep_dir / "report.json",
+        "png": png,
+        "markdown_text": md,
+    }

@@ -1,0 +1,90 @@
+"""`rmtl sweep` end to end on a local Ray instance: interrupted with SIGINT, resumed without
+rerunning the finished trial, reported. And its one-line errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("ray.tune")
+
+from rmtl.cli import main  # noqa: E402
+
+SMALL = (
+    "{run.threads: 1, env.n_envs: 4, ppo.batch_size: 32, eval.every_steps: 0, "
+    "run.checkpoint_every: 320}"
+)
+
+
+def _state(sweep, name):
+    p = sweep / "state" / f"{name}.json"
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+@pytest.mark.slow
+def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
+    f = tmp_path / "mini.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0]\nset: {SMALL}\nresources: {{cpu: 1}}\n"
+        "max_concurrent: 2\neval: {episodes: 4, n_envs: 2}\n"
+        "trials:\n"
+        "  - {name: short, preset: oracle, set: {run.total_steps: 320}}\n"
+        "  - {name: long, preset: oracle, set: {run.total_steps: 8000}}\n"
+    )
+    sweep = tmp_path / "mini"
+    cmd = [sys.executable, "-m", "rmtl.cli", "sweep", str(f)]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+    deadline = time.time() + 400
+    long_ck = sweep / "trials" / "long-seed0" / "checkpoints"
+    while time.time() < deadline and proc.poll() is None:
+        done = _state(sweep, "short-seed0").get("status") == "done"
+        if done and long_ck.is_dir() and any(long_ck.iterdir()):
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
+    assert _state(sweep, "long-seed0").get("status") == "running"
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=300)[0].decode()
+    assert proc.returncode == 130, out[-3000:]
+    assert "--resume" in out
+    assert _state(sweep, "short-seed0")["status"] == "done"
+    assert _state(sweep, "long-seed0")["status"] == "interrupted"
+
+    res = subprocess.run(
+        [*cmd[:-1], str(sweep), "--resume"], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    assert "1 done, 1 to resume, 0 new" in res.stdout
+    short, long = _state(sweep, "short-seed0"), _state(sweep, "long-seed0")
+    assert len(short["attempts"]) == 1  # not rerun
+    assert len(long["attempts"]) == 2 and long["attempts"][1]["resumed"]
+    assert "resuming" in (sweep / "logs" / "long-seed0.log").read_text()
+    metrics = (sweep / "trials" / "long-seed0" / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(metrics[-1])["env_steps"] >= 8000
+    assert (sweep / "report.md").is_file() and (sweep / "success_vs_steps.png").is_file()
+    assert "short (PRIVILEGED)" in res.stdout and "long (PRIVILEGED)" in res.stdout
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert main(["sweep", "no_such_sweep"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "not found" in err
+    assert main(["sweep", str(tmp_path), "--report"]) == 2
+    assert "not a sweep directory" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("trials: [{preset: oracle, set: [ppo.learning_rate=.nan]}]\n")
+    assert main(["sweep", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "trials[0]" in err and "ppo.learning_rate" in err
