@@ -40,6 +40,23 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True)
 
 
+class _Named(_Strict):
+    """A ``name`` that is one folder name and a ``set`` of overrides (mapping or KEY=VALUE list);
+    the subclasses declare both fields with their own meaning."""
+
+    @field_validator("set", mode="before", check_fields=False)
+    @classmethod
+    def _set(cls, v):
+        return _as_overrides(v, "set")
+
+    @field_validator("name", check_fields=False)
+    @classmethod
+    def _name(cls, v):
+        if v is not None and not _RUN_NAME.match(v):
+            raise ValueError("one folder name: letters, digits and . _ + = - (no / or ..)")
+        return v
+
+
 def _as_overrides(value: Any, key: str) -> list[str]:
     if value is None:
         return []
@@ -72,7 +89,7 @@ class EvalSpec(_Strict):
     n_envs: int = Field(8, ge=1)
 
 
-class TrialSpec(_Strict):
+class TrialSpec(_Named):
     """One entry of ``trials``: a preset with overrides, run once per seed."""
 
     preset: str
@@ -86,24 +103,12 @@ class TrialSpec(_Strict):
     seeds: list[int] | None = None
     """This entry's seeds (default: the sweep's)."""
 
-    @field_validator("set", mode="before")
-    @classmethod
-    def _set(cls, v):
-        return _as_overrides(v, "set")
-
-    @field_validator("name")
-    @classmethod
-    def _name(cls, v):
-        if v is not None and not _RUN_NAME.match(v):
-            raise ValueError("one folder name: letters, digits and . _ + = - (no / or ..)")
-        return v
-
     @property
     def label(self) -> str:
         return self.name or self.preset.removesuffix(".yaml").replace("/", "-")
 
 
-class SweepSpec(_Strict):
+class SweepSpec(_Named):
     """A whole sweep file."""
 
     name: str | None = None
@@ -122,18 +127,6 @@ class SweepSpec(_Strict):
     """The final evaluation of each trial (null: none)."""
     trials: list[TrialSpec] = Field(min_length=1)
     """The presets of the grid."""
-
-    @field_validator("set", mode="before")
-    @classmethod
-    def _set(cls, v):
-        return _as_overrides(v, "set")
-
-    @field_validator("name")
-    @classmethod
-    def _name(cls, v):
-        if v is not None and not _RUN_NAME.match(v):
-            raise ValueError("one folder name: letters, digits and . _ + = - (no / or ..)")
-        return v
 
 
 class Trial(BaseModel):
