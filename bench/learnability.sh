@@ -9,6 +9,9 @@
 #   THREADS=1 bash bench/learnability.sh             # one torch thread (when something else
 #                                                    # shares the cores: oversubscribed torch
 #                                                    # threads made two runs 8x slower here)
+#   SET="env.vec_env=dummy" bash bench/learnability.sh   # more overrides for every cell (the
+#                                                    # surrogate renders nothing, so in-process
+#                                                    # envs save 16 worker processes' memory)
 #
 # Settings: easy, default, hard, zero_signal (presets surrogate, surrogate/*); shapings: calibrated
 # (default), banded (leans on the rule's staircase), literal (the first formula: bonus only).
@@ -41,7 +44,8 @@ for cell in $CELLS; do
   else
     .venv/bin/rmtl train "$(preset "$setting")" --set run.name="$name" --set run.out_dir="$OUT" \
       --set shaping.mode="$shaping" --set run.total_steps="$STEPS" --set eval.every_steps=50000 \
-      --set run.progress=false ${THREADS:+--set run.threads=$THREADS}
+      --set run.progress=false ${THREADS:+--set run.threads=$THREADS} \
+      $(for o in ${SET:-}; do printf -- '--set %s ' "$o"; done)
   fi
   .venv/bin/rmtl eval "$OUT/$name" --episodes 200 --seed 0 --difficulty 1 \
     --json "$OUT/$name/final_eval.json" > /dev/null

@@ -6,7 +6,7 @@
 # whole machine: torch's default threads), each evaluated the same way. Prints the sweep's report,
 # both wall times and their ratio (sweep / one after another).
 #
-#   bash bench/sweep.sh                   # ~40 min on 2 cores
+#   bash bench/sweep.sh                   # ~56 min on 2 cores
 #   OUT=/tmp/sweep-bench bash bench/sweep.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,14 +19,15 @@ if [ -e "$SW" ] || [ -e "$OUT/sequential" ]; then
   exit 2
 fi
 mkdir -p "$OUT"
-halfway() {  # the first two trials done and one more with a checkpoint
+halfway() {  # the first two trials done and an unfinished one with a checkpoint
   $PY - "$SW" <<'PY'
 import json, sys
 from pathlib import Path
 sw = Path(sys.argv[1])
-done = sum(1 for p in (sw / "state").glob("*.json") if json.loads(p.read_text()).get("status") == "done")
-ck = sum(1 for p in (sw / "trials").glob("*/checkpoints/step_*"))
-sys.exit(0 if done >= 2 and ck >= 3 else 1)
+status = {p.stem: json.loads(p.read_text()).get("status") for p in (sw / "state").glob("*.json")}
+done = [n for n, s in status.items() if s == "done"]
+ck = [n for n, s in status.items() if s != "done" and any((sw / "trials" / n / "checkpoints").glob("step_*"))]
+sys.exit(0 if len(done) >= 2 and ck else 1)
 PY
 }
 t0=$(date +%s)
@@ -62,7 +63,7 @@ for t in json.loads((sw / "trials.json").read_text()):
 PY
 t3=$(date +%s)
 while read -r line; do
-  eval "$R $line" > /dev/null
+  eval "$R $line" > /dev/null 2>> "$OUT/sequential.err"
 done < "$OUT/sequential.cmds"
 t4=$(date +%s)
 for d in "$OUT"/sequential/*/; do

@@ -482,9 +482,9 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
             while any(is_locked(r) for r in runs) and time.time() < deadline:
                 time.sleep(1.0)
         _close_interrupted_attempts(sweep_dir, [t.name for t in todo])
-        with contextlib.suppress(Exception):
-            stop_shared_embedders()
-        if started_here:
+        if started_here:  # on a cluster we joined, other sweeps may share the scorers
+            with contextlib.suppress(Exception):
+                stop_shared_embedders()
             ray.shutdown()
     return interrupted
 

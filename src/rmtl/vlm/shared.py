@@ -13,7 +13,8 @@ arrive within ``vlm.ray.batch_wait_ms`` (or while a forward pass runs) into one 
   weights, the run's seed (random weights are drawn from ``run.seed``, so two seeds are two
   different models and get two actors).
 * The actor is detached: it outlives the run that created it and lives as long as the Ray
-  cluster (``rmtl sweep`` stops its actors at the end; :func:`stop_shared_embedders`).
+  cluster (a sweep that started its own local Ray instance stops them at the end; on a cluster
+  it joined, they stay for other sweeps: :func:`stop_shared_embedders` removes them).
 * It asks Ray for no CPU or GPU of its own, so it never blocks a trial from being scheduled; its
   work is done while the runs that asked for it wait on the answer.
 * It embeds images only; each run keeps the tiny text embeddings and the projection scorer, so a
