@@ -40,7 +40,16 @@ from pathlib import Path
 import yaml
 
 from rmtl.errors import ConfigError, RmtlError
-from rmtl.sweep.spec import SPEC_NAME, SweepSpec, Trial, expand, load_sweep, parse_sweep
+from rmtl.sweep.spec import (
+    SPEC_NAME,
+    SweepSpec,
+    Trial,
+    dump_spec,
+    expand,
+    load_sweep,
+    parse_sweep,
+    sweep_dir_of,
+)
 
 PROGRESS_EVERY_S = 30.0
 _KEEP_CHILDREN = {
@@ -124,8 +133,6 @@ def prepare(
         spec, _ = load_sweep(target)
         if out is not None:
             spec.out_dir = str(out)
-        from rmtl.sweep.spec import sweep_dir_of
-
         sweep_dir = sweep_dir_of(spec)
         stored = sweep_dir / SPEC_NAME
         if resume:
@@ -145,7 +152,7 @@ def prepare(
     (sweep_dir / "trials").mkdir(parents=True, exist_ok=True)
     (sweep_dir / "logs").mkdir(exist_ok=True)
     if not stored.is_file():
-        stored.write_text(yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False))
+        stored.write_text(dump_spec(spec))
     (sweep_dir / "trials.json").write_text(
         json.dumps([t.model_dump(mode="json") for t in trials], indent=1)
     )
@@ -312,7 +319,7 @@ def _close_interrupted_attempts(sweep_dir: Path, names: list[str]) -> None:
 
 
 # -- the driver ----------------------------------------------------------------------------------
-def _progress_callback(trials: list[Trial], totals: dict[str, tuple[int, int]]):
+def _progress_callback(totals: dict[str, tuple[int, int]]):
     from ray.tune import Callback
 
     class OneLine(Callback):
@@ -462,7 +469,7 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
             name="tune",
             storage_path=str((sweep_dir / "ray").resolve()),
             verbose=0,
-            callbacks=[_progress_callback(todo, totals)],
+            callbacks=[_progress_callback(totals)],
             failure_config=tune.FailureConfig(max_failures=0),
         ),
     )
