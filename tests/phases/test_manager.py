@@ -9,10 +9,13 @@ import pytest
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from rmtl.errors import RmtlError
 from rmtl.phases.manager import (
     ManagerLearner,
     ManagerSelector,
+    Segment,
     SegmentTracker,
+    ValueBaseline,
     behaviour_clone,
     manager_loss,
     zscore,
@@ -160,8 +163,6 @@ def test_bc_reaches_high_accuracy_on_rule_labels():
 def test_reinforce_step_moves_probability_toward_the_better_choice():
     m = ManagerSelector(seed=0, epsilon=0.0)
     learner = ManagerLearner(m, lr=1e-2, entropy_coef=0.0, kl_coef=0.0)
-    from rmtl.phases.manager import Segment
-
     s = np.zeros(25)
     segs = [Segment(s, 2, 0, ret=1.0), Segment(s, 0, 0, ret=0.0)] * 8
     p0 = m.probs(s[None])[0]
@@ -169,6 +170,82 @@ def test_reinforce_step_moves_probability_toward_the_better_choice():
         learner.update(segs)
     p1 = m.probs(s[None])[0]
     assert p1[2] > p0[2] and p1[0] < p0[0]
+
+
+class FixedValues:
+    """A stand-in baseline with known values, recording what it is fitted to."""
+
+    def __init__(self, values):
+        self.values = np.asarray(values, dtype=np.float64)
+        self.fitted = None
+
+    def __call__(self, x):
+        return self.values
+
+    def fit(self, x, returns):
+        self.fitted = np.asarray(returns)
+        return 0.0
+
+
+def test_the_value_baseline_advantage_is_the_zscore_of_return_minus_value():
+    m = ManagerSelector(seed=0)
+    rets, values, acts = [3.0, 1.0, 2.0], [2.5, 0.0, 2.0], [0, 1, 2]
+    rng = np.random.default_rng(0)
+    segs = [Segment(rng.normal(size=25), a, 0, ret=r) for a, r in zip(acts, rets)]
+    states = np.stack([s.state for s in segs])
+    with torch.no_grad():
+        logp = torch.log_softmax(m.logits(states), -1).numpy()
+    base = FixedValues(values)
+    out = ManagerLearner(m, lr=1e-3, entropy_coef=0.0, kl_coef=0.0, baseline=base).update(segs)
+    resid = np.array(rets) - np.array(values)  # [0.5, 1.0, 0.0]
+    adv = (resid - resid.mean()) / resid.std()
+    by_hand = -np.mean(logp[np.arange(3), acts] * adv)
+    assert out["pg_loss"] == pytest.approx(by_hand, rel=1e-5)
+    # and not the paper's advantage (z-score of the returns alone)
+    paper = -np.mean(logp[np.arange(3), acts] * zscore(rets))
+    assert abs(by_hand - paper) > 1e-3
+    np.testing.assert_array_equal(base.fitted, rets)  # V is fitted to the segment returns
+    ev = 1 - np.var(resid) / np.var(rets)
+    assert out["baseline_explained_variance"] == pytest.approx(ev)
+
+
+def test_the_value_baseline_learns_a_state_dependent_return():
+    rng = np.random.default_rng(1)
+    states = rng.normal(size=(256, 25))
+    rets = 2.0 * states[:, 0] + 1.0  # the return is a function of the state alone
+    b = ValueBaseline(hidden=(32, 32), lr=1e-2, updates=20, seed=0)
+    x = torch.as_tensor(states, dtype=torch.float32)
+    first = b.fit(x, rets)
+    for _ in range(10):
+        last = b.fit(x, rets)
+    assert last < 0.05 * first
+    resid = rets - b(x)
+    assert 1 - resid.var() / rets.var() > 0.95
+
+
+def test_learner_with_a_baseline_round_trips_and_continues_identically():
+    rng = np.random.default_rng(3)
+    segs = [
+        Segment(rng.normal(size=25), int(a), 0, ret=float(r))
+        for a, r in zip(rng.integers(0, 3, 12), rng.normal(size=12))
+    ]
+
+    def make(seed):
+        m = ManagerSelector(seed=seed)
+        return ManagerLearner(m, 1e-2, 0.01, 0.3, ValueBaseline((16,), 1e-2, 3, seed=seed))
+
+    a = make(0)
+    a.update(segs)
+    saved_m, saved_l = a.manager.state_dict(), a.state_dict()
+    b = make(7)
+    b.manager.load_state_dict(saved_m)
+    b.load_state_dict(saved_l)
+    for _ in range(3):
+        assert a.update(segs) == b.update(segs)
+    for pa, pb in zip(a.baseline.net.parameters(), b.baseline.net.parameters()):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+    with pytest.raises(RmtlError, match="no value baseline"):
+        make(0).load_state_dict(ManagerLearner(ManagerSelector(), 1e-2, 0.0, 0.0).state_dict())
 
 
 def test_manager_state_round_trip_continues_identically():

@@ -121,8 +121,9 @@ def test_default_freeze_and_rates_are_the_papers():
     assert sel.hidden == (128, 128) and sel.bc_episodes == 250 and sel.bc_updates == 3500
 
 
-def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path):
-    common = ["stage2.freeze_steps=80", "env.max_episode_steps=35"]
+@pytest.mark.parametrize("baseline", ["none", "value"])
+def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path, baseline):
+    common = ["stage2.freeze_steps=80", "env.max_episode_steps=35", f"selector.baseline={baseline}"]
     a = s2(worker, tmp_path / "a", *common, "run.total_steps=240")
     run_training(a, argv=["test"])
     b = s2(worker, tmp_path / "b", *common, "run.total_steps=160")
@@ -143,7 +144,15 @@ def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path)
         rows(tmp_path / "a" / "s2" / "metrics.jsonl"),
         rows(tmp_path / "b" / "s2" / "metrics.jsonl"),
     )
-    for key in ("reward_mean", "manager_entropy", "manager_agreement", "segment_return_mean"):
+    keys = ["reward_mean", "manager_entropy", "manager_agreement", "segment_return_mean"]
+    if baseline == "value":
+        keys += ["manager_baseline_mse", "manager_baseline_explained_variance"]
+        assert all(r["manager_baseline_mse"] is not None for r in ra)
+        la = ck.read_tree(ca, "stage2")["learner"]["baseline"]["net"]
+        lb = ck.read_tree(cb, "stage2")["learner"]["baseline"]["net"]
+        for k in la:
+            np.testing.assert_array_equal(np.asarray(la[k]), np.asarray(lb[k]))
+    for key in keys:
         assert [r[key] for r in ra] == [r[key] for r in rb], key
 
 

@@ -352,6 +352,12 @@ class ManagerSelectorConfig(_Section):
     """What a segment returns: ``reward`` (the paper: the worker's rewards under the manager's
     choice) or ``rule_reward`` (the same reward scored under the rule's micro-task for each
     state, so the return cannot depend on the manager's own choice)."""
+    baseline: Literal["none", "value"] = "none"
+    """Advantage of a segment: ``none`` (the paper: z-score of the segment returns in the
+    rollout) or ``value`` (z-score of R_seg - V(s), V a learned state value, so segments are
+    not credited for the state they started in)."""
+    baseline_updates: int = Field(10, ge=1)
+    """Full-batch Adam steps (at ``learning_rate``) of V on each rollout's segments."""
     bc_episodes: int = Field(250, ge=0)
     """BC warm start: rule-guided episodes of the Stage-1 worker (0: no warm start)."""
     bc_updates: int = Field(3500, ge=0)

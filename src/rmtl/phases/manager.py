@@ -16,16 +16,23 @@ Training (docs/method.md, "Stage 2"):
   ``-mean(log pi(a|s) * A) - c_H * mean(H[pi(.|s)]) + c_KL * mean(-log pi(rule label | s))``
   with A the z-score of R_seg within the rollout (A = R - mean when the std is below 1e-8); the
   log-probability is that of pi_M for the executed choice, recomputed with gradient.
+
+That z-score compares segments of *different* states: a segment near the cube returns more than
+one far from it whatever was chosen. ``selector.baseline: value`` (not the paper's) subtracts a
+learned state value first, A = z(R_seg - V(s)), with V an MLP of the manager's widths fitted to
+the segment returns by ``baseline_updates`` full-batch Adam steps per rollout (after A is taken).
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
 
+from rmtl.errors import RmtlError
 from rmtl.phases.rule import N_PHASES, gripper_object_distance, rule_phase
 
 OBS_DIM = 25
@@ -287,21 +294,97 @@ class SegmentTracker:
         self.closed = [dec(x) for x in state["closed"]]
 
 
-class ManagerLearner:
-    """The manager's optimiser and its REINFORCE update (one Adam step per rollout)."""
+class ValueBaseline:
+    """V(s) for the manager's advantages: an MLP over the normalised state, fitted by MSE to
+    segment returns (``selector.baseline: value``)."""
 
-    def __init__(self, manager: ManagerSelector, lr: float, entropy_coef: float, kl_coef: float):
+    def __init__(self, hidden=(128, 128), lr: float = 3e-4, updates: int = 10, seed: int = 0):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed + 1)  # not the manager's initial weights
+            self.net = ManagerNet(OBS_DIM, 1, tuple(hidden))
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
+        self.updates = int(updates)
+
+    def __call__(self, x: torch.Tensor) -> np.ndarray:
+        with torch.no_grad():
+            return self.net(x).squeeze(-1).double().numpy()
+
+    def fit(self, x: torch.Tensor, returns: np.ndarray) -> float:
+        """``updates`` full-batch Adam steps; returns the MSE before them."""
+        y = torch.as_tensor(returns, dtype=torch.float32)
+        first = float("nan")
+        for i in range(self.updates):
+            loss = nn.functional.mse_loss(self.net(x).squeeze(-1), y)
+            if i == 0:
+                first = float(loss.detach())
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+        return first
+
+    def state_dict(self) -> dict:
+        return {
+            "net": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
+            "opt": _opt_state(self.opt),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.net.load_state_dict({k: torch.as_tensor(v) for k, v in state["net"].items()})
+        _load_opt_state(self.opt, state["opt"])
+
+
+def _opt_state(opt: torch.optim.Optimizer) -> dict:
+    # a copy (the optimiser's own tensors change in place with every step); its per-parameter
+    # state is keyed by int: store str keys
+    sd = copy.deepcopy(opt.state_dict())
+    return {"state": {str(k): v for k, v in sd["state"].items()}, "groups": sd["param_groups"]}
+
+
+def _load_opt_state(opt: torch.optim.Optimizer, state: dict) -> None:
+    opt.load_state_dict(
+        {"state": {int(k): v for k, v in state["state"].items()}, "param_groups": state["groups"]}
+    )
+
+
+class ManagerLearner:
+    """The manager's optimiser and its REINFORCE update (one Adam step per rollout), with an
+    optional learned state-value baseline (:class:`ValueBaseline`)."""
+
+    def __init__(
+        self,
+        manager: ManagerSelector,
+        lr: float,
+        entropy_coef: float,
+        kl_coef: float,
+        baseline: ValueBaseline | None = None,
+    ):
         self.manager = manager
         self.opt = torch.optim.Adam(manager.net.parameters(), lr=lr)
         self.entropy_coef = float(entropy_coef)
         self.kl_coef = float(kl_coef)
+        self.baseline = baseline
         self.updates = 0
 
     def update(self, segments: list[Segment]) -> dict[str, float]:
         if not segments:
             return {}
         states = np.stack([s.state for s in segments])
-        adv = zscore(np.array([s.ret for s in segments]))
+        rets = np.array([s.ret for s in segments])
+        extra: dict[str, float] = {}
+        if self.baseline is None:
+            adv = zscore(rets)
+        else:
+            x = torch.as_tensor(self.manager.normalise(states), dtype=torch.float32)
+            values = self.baseline(x)
+            adv = zscore(rets - values)
+            var = rets.var()
+            extra = {
+                "baseline_mse": self.baseline.fit(x, rets),
+                # share of the returns' variance the state value explains (before the fit)
+                "baseline_explained_variance": (
+                    float(1 - np.var(rets - values) / var) if var > 0 else float("nan")
+                ),
+            }
         logits = self.manager.logits(states)
         loss, info = manager_loss(
             logits,
@@ -315,10 +398,10 @@ class ManagerLearner:
         loss.backward()
         self.opt.step()
         self.updates += 1
-        rets = np.array([s.ret for s in segments])
         agree = float(np.mean([s.action == s.rule for s in segments]))
         return {
             **info,
+            **extra,
             "segments": len(segments),
             "segment_return_mean": float(rets.mean()),
             "segment_return_std": float(rets.std()),
@@ -326,21 +409,20 @@ class ManagerLearner:
         }
 
     def state_dict(self) -> dict:
-        opt = self.opt.state_dict()  # its per-parameter state is keyed by int: store str keys
-        return {
-            "opt": {
-                "state": {str(k): v for k, v in opt["state"].items()},
-                "groups": opt["param_groups"],
-            },
-            "updates": self.updates,
-        }
+        out = {"opt": _opt_state(self.opt), "updates": self.updates}
+        if self.baseline is not None:
+            out["baseline"] = self.baseline.state_dict()
+        return out
 
     def load_state_dict(self, state: dict) -> None:
-        opt = state["opt"]
-        self.opt.load_state_dict(
-            {"state": {int(k): v for k, v in opt["state"].items()}, "param_groups": opt["groups"]}
-        )
+        _load_opt_state(self.opt, state["opt"])
         self.updates = int(state["updates"])
+        if self.baseline is not None:
+            if "baseline" not in state:
+                raise RmtlError(
+                    "this checkpoint's manager has no value baseline (selector.baseline)"
+                )
+            self.baseline.load_state_dict(state["baseline"])
 
 
 def behaviour_clone(

@@ -37,7 +37,7 @@ from rmtl.config.load import (
 )
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
-from rmtl.phases.manager import ManagerLearner, SegmentTracker, behaviour_clone
+from rmtl.phases.manager import ManagerLearner, SegmentTracker, ValueBaseline, behaviour_clone
 from rmtl.phases.rule import GRASP, gripper_object_distance
 from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import Stage1Trainer
@@ -151,6 +151,11 @@ class Stage2Callback(BaseCallback):
             "manager_grasp_when_far": float(np.mean(c[far] == GRASP)) if far.any() else None,
             "worker_frozen": int(t.frozen),  # for the PPO update after this rollout
         }
+        if t.learner.baseline is not None:
+            t.metrics_extra["manager_baseline_mse"] = stats.get("baseline_mse")
+            t.metrics_extra["manager_baseline_explained_variance"] = stats.get(
+                "baseline_explained_variance"
+            )
         self._reset()
 
 
@@ -182,7 +187,12 @@ class Stage2Trainer(Stage1Trainer):
         cfg = self.cfg
         m = cfg.selector
         self.manager = self.stack.reward.selector
-        self.learner = ManagerLearner(self.manager, m.learning_rate, m.entropy_coef, m.kl_coef)
+        baseline = None
+        if m.baseline == "value":
+            baseline = ValueBaseline(m.hidden, m.learning_rate, m.baseline_updates, cfg.run.seed)
+        self.learner = ManagerLearner(
+            self.manager, m.learning_rate, m.entropy_coef, m.kl_coef, baseline
+        )
         self.tracker = SegmentTracker(cfg.env.n_envs, m.segment_return)
         self.model.lr_schedule = self._learning_rate
         if self.stack.normalize is not None:

@@ -16,6 +16,7 @@ selector:
   entropy_coef: 0.01
   kl_coef: 0.30
   segment_return: reward       # the paper's recipe (docs/method.md, "Stage 2": the hazard)
+  baseline: none               # the paper's z-scored returns; `value`: minus a learned V(s)
   bc_episodes: 250
   bc_updates: 3500
   bc_batch_size: 64
