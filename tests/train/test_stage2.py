@@ -121,6 +121,20 @@ def test_default_freeze_and_rates_are_the_papers():
     assert sel.hidden == (128, 128) and sel.bc_episodes == 250 and sel.bc_updates == 3500
 
 
+def test_value_baseline_on_the_choice_dependent_return_warns(worker, tmp_path, capsys):
+    for ret, warned in (("reward", True), ("rule_reward", False)):
+        cfg = s2(
+            worker,
+            tmp_path / ret,
+            "run.total_steps=80",
+            "selector.baseline=value",
+            f"selector.segment_return={ret}",
+        )
+        run_training(cfg, argv=["test"])
+        err = capsys.readouterr().err
+        assert ("warning: selector.baseline=value with" in err) is warned, ret
+
+
 @pytest.mark.parametrize("baseline", ["none", "value"])
 def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path, baseline):
     common = ["stage2.freeze_steps=80", "env.max_episode_steps=35", f"selector.baseline={baseline}"]

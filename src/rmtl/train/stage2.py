@@ -188,6 +188,14 @@ class Stage2Trainer(Stage1Trainer):
         m = cfg.selector
         self.manager = self.stack.reward.selector
         baseline = None
+        if m.baseline == "value" and m.segment_return == "reward":
+            print(
+                "warning: selector.baseline=value with selector.segment_return=reward: the value "
+                "baseline removes the state's credit and leaves the reward's dependence on the "
+                "manager's own choice as the signal (on the oracle it drove the manager to later "
+                "micro-tasks far from the cube); pair it with segment_return=rule_reward",
+                file=sys.stderr,
+            )
         if m.baseline == "value":
             baseline = ValueBaseline(m.hidden, m.learning_rate, m.baseline_updates, cfg.run.seed)
         self.learner = ManagerLearner(
