@@ -365,12 +365,12 @@ class ManagerLearner:
         self.baseline = baseline
         self.updates = 0
 
-    def update(self, segments: list[Segment]) -> dict[str, float]:
+    def update(self, segments: list[Segment]) -> dict[str, float | None]:
         if not segments:
             return {}
         states = np.stack([s.state for s in segments])
         rets = np.array([s.ret for s in segments])
-        extra: dict[str, float] = {}
+        extra: dict[str, float | None] = {}
         if self.baseline is None:
             adv = zscore(rets)
         else:
@@ -382,7 +382,7 @@ class ManagerLearner:
                 "baseline_mse": self.baseline.fit(x, rets),
                 # share of the returns' variance the state value explains (before the fit)
                 "baseline_explained_variance": (
-                    float(1 - np.var(rets - values) / var) if var > 0 else float("nan")
+                    float(1 - np.var(rets - values) / var) if var > 0 else None
                 ),
             }
         logits = self.manager.logits(states)
