@@ -24,7 +24,9 @@ from rmtl.sweep.spec import Trial
 
 def test_t_quantiles():
     assert report.t975(1) == 12.706 and report.t975(2) == 4.303 and report.t975(30) == 2.042
-    assert report.t975(10**6) == 1.96
+    # between anchors the one at or below df (t(31) = 2.040 exactly: never narrower)
+    assert report.t975(31) == 2.042 and report.t975(40) == 2.021 and report.t975(59) == 2.021
+    assert report.t975(120) == 1.980 and report.t975(10**6) == 1.980
     with pytest.raises(ValueError):
         report.t975(0)
 

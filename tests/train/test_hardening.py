@@ -245,3 +245,12 @@ def test_hf_hub_name_is_not_doubled_in_the_offline_hint():
 
     assert "download timm/PE-Core-bigG-14-448)" in _how_to_fix("hf-hub:timm/PE-Core-bigG-14-448")
     assert "download timm/PE-Core-T-16-384)" in _how_to_fix("PE-Core-T-16-384")
+
+
+def test_read_jsonl_drops_blank_torn_and_non_object_lines(tmp_path):
+    from rmtl.run.logs import read_jsonl
+
+    p = tmp_path / "m.jsonl"
+    p.write_text('{"env_steps": 1}\n\n[1, 2]\n{"env_steps": 2}\n{"env_st')
+    assert read_jsonl(p) == [{"env_steps": 1}, {"env_steps": 2}]
+    assert read_jsonl(tmp_path / "missing.jsonl") == []

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-
-def _rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+from rmtl.run.logs import read_jsonl
 
 
 def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> Path:
@@ -20,8 +15,8 @@ def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> P
     import matplotlib.pyplot as plt
 
     run_dir = Path(run_dir)
-    ev = _rows(run_dir / "eval.jsonl")
-    mt = _rows(run_dir / "metrics.jsonl")
+    ev = read_jsonl(run_dir / "eval.jsonl")
+    mt = read_jsonl(run_dir / "metrics.jsonl")
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     ax = axes[0]
     if ev:

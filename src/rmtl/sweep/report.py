@@ -22,10 +22,12 @@ import numpy as np
 import yaml
 
 from rmtl.eval.evaluate import wilson_interval
+from rmtl.run.logs import read_jsonl
 from rmtl.sweep.run import read_state, trial_status
 from rmtl.sweep.spec import Trial
 
-# t(0.975, df) for df = 1..30 (two-sided 95%); beyond, a few anchors and 1.96.
+# t(0.975, df) for df = 1..30 (two-sided 95%); beyond, the anchor at or below df (t falls with
+# df, so the interval is never narrower than the exact one).
 _T975 = [
     12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
     2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
@@ -39,10 +41,12 @@ def t975(df: int) -> float:
         raise ValueError("t quantile needs df >= 1")
     if df <= 30:
         return _T975[df - 1]
-    for d, t in ((40, 2.021), (60, 2.000), (120, 1.980)):
-        if df <= d:
+    t = _T975[-1]
+    for d, td in ((40, 2.021), (60, 2.000), (120, 1.980)):
+        if df < d:
             return t
-    return 1.960
+        t = td
+    return t
 
 
 def seed_interval(values: list[float]) -> tuple[float, float, float]:
@@ -66,18 +70,6 @@ def pooled_interval(successes: list[int], episodes: list[int]) -> tuple[float, f
     return (k / n, lo, hi)
 
 
-def _rows(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except ValueError:
-            continue
-    return out
-
-
 def collect(sweep_dir: Path) -> list[dict]:
     """One record per trial: status, final eval, curve, steps to the last stage, wall time."""
     sweep_dir = Path(sweep_dir)
@@ -92,17 +84,17 @@ def collect(sweep_dir: Path) -> list[dict]:
             cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
         rec["privileged"] = bool(cfg.get("privileged", False))
         n_stages = len((cfg.get("curriculum") or {}).get("stages") or [None])
-        cur = _rows(run / "curriculum.jsonl")
+        cur = read_jsonl(run / "curriculum.jsonl")
         reached = [c["env_steps"] for c in cur if c.get("stage") == n_stages - 1]
         rec["steps_to_last_stage"] = 0 if n_stages == 1 else (reached[0] if reached else None)
-        rec["curve"] = [(r["env_steps"], r["success_rate"]) for r in _rows(run / "eval.jsonl")]
+        rec["curve"] = [(r["env_steps"], r["success_rate"]) for r in read_jsonl(run / "eval.jsonl")]
         final = run / "final_eval.json"
         if final.is_file():
             e = json.loads(final.read_text())
             rec["success_rate"] = float(e["success_rate"])
             rec["episodes"] = int(e["episodes"])
             rec["successes"] = int(round(e["success_rate"] * e["episodes"]))
-        metrics = _rows(run / "metrics.jsonl")
+        metrics = read_jsonl(run / "metrics.jsonl")
         rec["env_steps"] = int(metrics[-1]["env_steps"]) if metrics else 0
         attempts = read_state(sweep_dir, t.name).get("attempts", [])
         rec["wall_s"] = round(sum(a.get("train_s", 0) + a.get("eval_s", 0) for a in attempts), 1)
@@ -217,7 +209,7 @@ def write_report(sweep_dir: Path) -> dict:
     sweep_dir = Path(sweep_dir)
     records = collect(sweep_dir)
     table = summarise(records)
-    sessions = _rows(sweep_dir / "sessions.jsonl")
+    sessions = read_jsonl(sweep_dir / "sessions.jsonl")
     wall = sum(s.get("wall_s", 0.0) for s in sessions) if sessions else None
     md = markdown(table, wall)
     title = f"sweep {sweep_dir.name}"

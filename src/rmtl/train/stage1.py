@@ -29,6 +29,7 @@ from rmtl.config.load import config_from_dict, dump_config, load_config, read_ya
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
 from rmtl.run import checkpoint as ck
+from rmtl.run.logs import read_jsonl
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -266,13 +267,7 @@ class Stage1Trainer:
             path = self.run_dir / name
             if not path.exists():
                 continue
-            rows = []
-            for line in path.read_text().splitlines():
-                try:
-                    rows.append(json.loads(line))
-                except ValueError:  # a line torn by a kill or a full disk: drop it
-                    continue
-            keep = [r for r in rows if isinstance(r, dict) and r.get("env_steps", 1e18) <= step]
+            keep = [r for r in read_jsonl(path) if r.get("env_steps", 1e18) <= step]
             path.write_text("".join(json.dumps(r) + "\n" for r in keep))
         csv_path = self.run_dir / "metrics.csv"
         if csv_path.exists():
