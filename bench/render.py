@@ -20,8 +20,9 @@ import time
 import numpy as np
 
 import rmtl  # noqa: F401  (sets MUJOCO_GL=egl)
-from rmtl.envs.cameras import DEFAULT_CAMERAS
-from rmtl.envs.fetch_lift import FetchLiftEnv
+from rmtl.envs.fetch import FetchTaskEnv
+from rmtl.tasks import get_task
+from rmtl.tasks.fetch_common import FETCH_CAMERAS as DEFAULT_CAMERAS
 
 
 def run_block(env, plain: bool, actions, seed: int) -> float:
@@ -45,8 +46,10 @@ def main() -> None:
     print(f"{'px':>5} {'path':>6} {'steps/s':>9} {'ms/step':>9}")
     rows = []
     for res in [int(r) for r in args.resolutions.split(",")]:
-        fast = FetchLiftEnv(cameras=names, width=res)
-        plain = FetchLiftEnv(cameras=names, width=res, render_mode="rgb_array", fast_render=False)
+        fast = FetchTaskEnv(get_task(), cameras=names, width=res)
+        plain = FetchTaskEnv(
+            get_task(), cameras=names, width=res, render_mode="rgb_array", fast_render=False
+        )
         run_block(fast, False, actions[:3], 0)  # warm-up: contexts, shaders
         run_block(plain, True, actions[:3], 0)
         t_fast = t_plain = 0.0

@@ -69,7 +69,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 255, size=(args.envs, args.views, S, S, 3), dtype=np.uint8)
     rm = VLMRewardModel(emb, PROMPTS, "a robot gripper and a red cube on a table", 0.9, args.batch)
-    shaper = RewardShaper(ShapingConfig(), args.envs)
+    shaper = RewardShaper(ShapingConfig(), args.envs, 3)
     phases = rng.integers(0, 3, size=args.envs)
     pre = preprocess_frames(
         torch.from_numpy(frames.reshape(n_img, S, S, 3)).to(dev), emb.preprocess

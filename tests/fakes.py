@@ -92,3 +92,11 @@ class FakeEmbedder:
         v = np.zeros((len(frames), self.dim))
         v[:, 0], v[:, 1] = np.cos(angle), np.sin(angle)
         return torch.tensor(v, dtype=torch.float32)
+
+
+def FetchLiftEnv(**kwargs):
+    """The real MuJoCo env of the paper's task (``fetch_lift``), for env-level tests."""
+    from rmtl.envs.fetch import FetchTaskEnv
+    from rmtl.tasks import get_task
+
+    return FetchTaskEnv(get_task("fetch_lift"), **kwargs)

@@ -1,4 +1,5 @@
-"""Package layering: run machinery below training and evaluation, no train <-> eval cycle."""
+"""Package layering: envs at the bottom, run machinery below training and evaluation, no train
+<-> eval cycle, and no task fact outside ``rmtl.tasks``."""
 
 from __future__ import annotations
 
@@ -25,3 +26,57 @@ def test_eval_and_run_never_import_train():
     d = _deps()
     assert "train" not in d["eval"], d["eval"]
     assert "train" not in d["run"] and "eval" not in d["run"], d["run"]
+
+
+def test_envs_import_nothing_above_them():
+    """``rmtl.envs`` is the lowest room: tasks, rewards, phases... are all built on it."""
+    got = _deps()["envs"]
+    assert got <= {"envs", "errors"}, sorted(got)
+
+
+def _task_facts(tree: ast.AST) -> list[str]:
+    """Observation indices (integer slices, ``slice(...)``), micro-task counts (an ``n_phases``
+    default, the old module constants) written in a module."""
+    found = []
+    old = {"N_PHASES", "PHASE_NAMES", "OBS_DIM", "APPROACH", "ALIGN", "GRASP", "GRIP_POS"}
+    old |= {"OBJECT_POS", "OBJECT_REL_POS", "FINGERS", "SUCCESS_DISTANCE", "CENTRE_TOL"}
+    for node in ast.walk(tree):
+        line = getattr(node, "lineno", "?")
+        if isinstance(node, ast.Slice):
+            ends = (node.lower, node.upper)
+            if all(isinstance(e, ast.Constant) and isinstance(e.value, int) for e in ends):
+                found.append(f"line {line}: slice {node.lower.value}:{node.upper.value}")
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "slice":
+            found.append(f"line {line}: slice(...)")
+        if isinstance(node, ast.Name) and node.id in old:
+            found.append(f"line {line}: {node.id}")
+        if isinstance(node, ast.arguments):
+            args = node.args[len(node.args) - len(node.defaults) :]
+            for a, d in zip([*args, *node.kwonlyargs], [*node.defaults, *node.kw_defaults]):
+                named = a.arg in ("n_phases", "obs_dim", "bins")
+                if (
+                    named
+                    and isinstance(d, ast.Constant | ast.Tuple)
+                    and getattr(d, "value", 0) is not None
+                ):
+                    found.append(f"line {line}: default {a.arg}")
+    return found
+
+
+def test_no_task_fact_outside_tasks():
+    """Every observation index, micro-task count and rule threshold lives in ``rmtl.tasks``."""
+    bad = {}
+    for f in SRC.rglob("*.py"):
+        rel = f.relative_to(SRC)
+        if rel.parts[0] == "tasks":
+            continue
+        facts = _task_facts(ast.parse(f.read_text()))
+        if facts:
+            bad[str(rel)] = facts
+    assert not bad, bad
+
+
+def test_the_fact_scan_finds_facts():
+    """The scan above can fail: it flags each kind of fact it looks for."""
+    src = "x = s[..., 6:9]\ny = slice(0, 3)\nk = N_PHASES\ndef f(n_phases=3): ...\n"
+    assert len(_task_facts(ast.parse(src))) == 4

@@ -1,7 +1,7 @@
 """The ``rmtl`` command line.
 
-Subcommands: ``render`` (look at the cameras and the visual domain), ``score`` (the VLM reward
-along a scripted pick), ``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
+Subcommands: ``tasks`` (the tasks, their micro-tasks, prompts, rule and success), ``render``
+(look at the cameras and the visual domain), ``score`` (the VLM reward along a scripted episode), ``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
 (the 4-way table), ``sweep`` (a grid of runs on Ray Tune), ``config`` (print
 a resolved preset). A bad argument or config value is one line on stderr and exit code 2.
 """
@@ -49,6 +49,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser(
+        "tasks",
+        help="list the tasks: micro-tasks, prompts, rule, success",
+        description="Every task rmtl knows (the config key `task`), with its micro-tasks and "
+        "their prompts, the rule that picks the active one, success and horizon.",
+    )
+    p.add_argument("name", nargs="?", default=None, help="show only this task")
+
+    p = sub.add_parser(
         "render",
         help="write the camera views of one reset (PNG) or an episode (GIF/MP4)",
         description="Render every configured view of one reset side by side, labelled; with "
@@ -66,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="render a whole episode driven by the scripted picker or random actions",
     )
     p.add_argument("--resolution", type=int, default=224, help="per-view size in pixels")
-    p.add_argument("--views", default=None, help="comma-separated camera names (default: all six)")
+    p.add_argument(
+        "--views", default=None, help="comma-separated camera names (default: the task's views)"
+    )
+    p.add_argument("--task", default=None, help="task to render (default: fetch_lift; rmtl tasks)")
     p.add_argument("--no-visual-domain", action="store_true", help="stock Fetch appearance")
 
     p = sub.add_parser(
@@ -208,6 +219,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def describe_task(task) -> str:
+    """``rmtl tasks``' block for one task."""
+    lines = [f"{task.name}: {task.title}", f"  env: {task.base_env.split(':')[-1]}"]
+    lines.append(f"  micro-tasks (K = {task.n_phases}):")
+    for i, m in enumerate(task.micro_tasks):
+        what = f" -- {m.description}" if m.description else ""
+        lines.append(f"    {i} {m.name}{what}")
+        lines.append(f'      prompt: "{m.prompt}"')
+    lines.append(f'  baseline prompt: "{task.baseline_prompt}"')
+    lines.append(f'  single prompt: "{task.single_prompt}"')
+    lines.append(f"  rule (selector.bins = {list(task.rule_bins)}): {task.describe_rule()}")
+    lines.append(
+        f"  success: {task.success_text}, for {task.success_streak} consecutive steps; "
+        f"horizon {task.horizon} steps"
+    )
+    lines.append(f"  outcomes: {', '.join(task.outcome_keys)}")
+    lines.append(
+        f"  curriculum: {len(task.curriculum)} stages; views: {', '.join(task.default_views)}"
+    )
+    return "\n".join(lines)
+
+
+def tasks_command(args) -> int:
+    from rmtl.tasks import UnknownTaskError, get_task, task_names
+
+    names = [args.name] if args.name else task_names()
+    try:
+        blocks = [describe_task(get_task(n)) for n in names]
+    except UnknownTaskError as exc:
+        raise RmtlError(str(exc)) from None
+    print("\n\n".join(blocks))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -215,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
+        if args.command == "tasks":
+            return tasks_command(args)
         if args.command == "render":
             from rmtl.eval.render import render_command
 

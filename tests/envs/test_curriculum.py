@@ -3,13 +3,14 @@ import pytest
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from rmtl.envs.curriculum import (
-    PAPER_STAGES,
     Curriculum,
     CurriculumStage,
     should_advance,
     sync_envs,
 )
 from rmtl.envs.make import make_vec_env
+from rmtl.tasks import get_task
+from rmtl.tasks.fetch_common import PAPER_STAGES
 
 
 def test_paper_stages():
@@ -85,7 +86,7 @@ def test_state_dict_roundtrip_is_exact():
 
 
 def test_curriculum_stage_visible_in_subprocess_envs():
-    venv = make_vec_env(2, seed=0, kind="subproc", cameras=[])
+    venv = make_vec_env(2, seed=0, kind="subproc", task=get_task(), cameras=[])
     assert isinstance(venv, SubprocVecEnv)
     c = Curriculum(PAPER_STAGES)
     c.stage_index = 2

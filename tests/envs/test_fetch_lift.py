@@ -2,9 +2,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from rmtl.envs import fetch_lift as fl
-from rmtl.envs.fetch_lift import FetchLiftEnv
-from rmtl.envs.scripted import ScriptedPicker
+from rmtl.envs import fetch as fenv
+from rmtl.tasks import fetch_common as fl
+from rmtl.tasks import fetch_lift as lift
+from rmtl.tasks.fetch_common import ScriptedPicker
+from tests.fakes import FetchLiftEnv
 
 
 @pytest.fixture(scope="module")
@@ -139,15 +141,15 @@ def test_success_needs_two_consecutive_steps_and_pays_bonus(env):
     # success exactly at the second consecutive reached+lifted step
     first = next(i for i in range(1, len(both)) if both[i] and both[i - 1])
     assert len(both) - 1 == first
-    assert rewards[-1] == fl.SUCCESS_BONUS and all(r == 0.0 for r in rewards[:-1])
+    assert rewards[-1] == fenv.SUCCESS_BONUS and all(r == 0.0 for r in rewards[:-1])
     assert info["rmtl/grasped"]
 
 
 def test_success_parts():
     grip = np.array([1.3, 0.75, 0.47])
-    assert fl.success_parts(grip, grip + [0, 0, 0.02], 0.425)[2:] == (True, True)
-    assert fl.success_parts(grip, grip + [0, 0, 0.026], 0.425)[2] is False
-    assert fl.success_parts(grip, np.array([1.3, 0.75, 0.444]), 0.425)[3] is False
+    assert lift.success_parts(grip, grip + [0, 0, 0.02], 0.425)[2:] == (True, True)
+    assert lift.success_parts(grip, grip + [0, 0, 0.026], 0.425)[2] is False
+    assert lift.success_parts(grip, np.array([1.3, 0.75, 0.444]), 0.425)[3] is False
 
 
 def test_truncation_at_40(env):

@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from rmtl.envs.cameras import DEFAULT_CAMERAS, check_not_blank
-from rmtl.envs.fetch_lift import FetchLiftEnv
-from rmtl.envs.scripted import ScriptedPicker
+from rmtl.envs.cameras import check_not_blank
 from rmtl.errors import RenderError
+from rmtl.tasks.fetch_common import FETCH_CAMERAS as DEFAULT_CAMERAS
+from rmtl.tasks.fetch_common import ScriptedPicker
+from tests.fakes import FetchLiftEnv
 
 VIEWS = ["wide_view", "front", "close_up"]
 

@@ -1,7 +1,7 @@
 import numpy as np
 
-from rmtl.envs.fetch_lift import FetchLiftEnv
 from rmtl.envs.visual import wood_texture
+from tests.fakes import FetchLiftEnv
 
 
 def test_visual_domain_leaves_physics_identical():

@@ -20,7 +20,7 @@ def surrogate_episodes():
 
 
 def test_episode_kinds_and_reversal(surrogate_episodes):
-    from rmtl.phases.rule import rule_phase
+    from rmtl.tasks.fetch_lift import distance_phase as rule_phase
 
     cfg, _, eps = surrogate_episodes
     kinds = [e.kind for e in eps]

@@ -20,8 +20,9 @@ from rmtl.phases.manager import (
     manager_loss,
     zscore,
 )
-from rmtl.phases.rule import RuleSelector, rule_phase
+from rmtl.phases.rule import RuleSelector
 from rmtl.phases.vec_phase import VecPhaseWrapper
+from rmtl.tasks.fetch_lift import distance_phase as rule_phase
 from tests.fakes import FakeLiftEnv
 
 

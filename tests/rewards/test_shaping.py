@@ -70,7 +70,7 @@ def test_none_mode_is_running_episode_minmax():
 
 
 def test_shaper_resets_per_env():
-    sh = RewardShaper(CFG, 2)
+    sh = RewardShaper(CFG, 2, 3)
     sh.step(0, 0.9)
     sh.step(0, 0.9)
     sh.step(1, 0.6)
@@ -78,7 +78,7 @@ def test_shaper_resets_per_env():
     sh.reset(0)
     assert sh.states[0].hi == 0.70 and len(sh.states[0].raw) == 0
     assert len(sh.states[1].raw) == 1
-    restored = RewardShaper(CFG, 2)
+    restored = RewardShaper(CFG, 2, 3)
     restored.load_state_dict(sh.state_dict())
     assert restored.step(1, 0.5) == sh.step(1, 0.5)
 

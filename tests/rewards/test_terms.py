@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 
-from rmtl.phases.rule import ALIGN, APPROACH, GRASP, RuleSelector, rule_phase
-from rmtl.rewards.terms import ORACLE_BANDS, DenseTerm, OracleTerm, StepBatch
+from rmtl.phases.rule import RuleSelector
+from rmtl.rewards.terms import DenseTerm, OracleTerm, StepBatch
+from rmtl.tasks.fetch_lift import ALIGN, APPROACH, GRASP, ORACLE_BANDS
+from rmtl.tasks.fetch_lift import distance_phase as rule_phase
 
 
 def state(grip, obj, fingers=(0.05, 0.05)):

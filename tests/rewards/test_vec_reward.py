@@ -185,8 +185,9 @@ def test_nonfinite_bonus_never_reaches_ppo():
 def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
     """Stage 2's choice-invariant return: the same term under the rule's micro-task."""
     from rmtl.phases.manager import ManagerSelector
-    from rmtl.phases.rule import GRASP, rule_phase
     from rmtl.rewards.terms import OracleTerm, StepBatch
+    from rmtl.tasks.fetch_lift import GRASP
+    from rmtl.tasks.fetch_lift import distance_phase as rule_phase
 
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=6, start_x=0.3) for _ in range(2)])
     m = ManagerSelector(epsilon=0.0, hold=1, seed=0)

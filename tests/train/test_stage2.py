@@ -300,3 +300,47 @@ def test_compare_writes_the_table(worker, tmp_path, capsys):
     assert len(rows_) == 2 and rows_[0]["success_rate"] == rows_[1]["success_rate"]  # same seeds
     assert (tmp_path / "c" / "compare.png").stat().st_size > 0
     assert "PRIVILEGED" in (tmp_path / "c" / "compare.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def pick_place_worker(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pp-worker")
+    run_training(tiny("pick_place/oracle", tmp, "eval.every_steps=0"), argv=["test"])
+    return tmp / "run"
+
+
+def test_stage2_on_pick_place_has_a_four_way_manager_over_the_goal_state(
+    pick_place_worker, tmp_path
+):
+    cfg = s2(pick_place_worker, tmp_path)
+    assert cfg.task == "fetch_pick_place" and cfg.preset == "stage2/pick_place/oracle"
+    assert tuple(cfg.selector.bins) == (0.04, 0.15, 0.02)
+    run_training(cfg, argv=["test"])
+    m = rows(tmp_path / "s2" / "metrics.jsonl")
+    assert "share_transport" in m[-1] and m[-1]["manager_segments"] > 0
+    sel = ck.read_tree(ck.latest_checkpoint(tmp_path / "s2"), "selector")
+    assert np.asarray(sel["obs_mean"]).shape == (28,)  # observation + goal, normalised
+
+
+def test_a_worker_of_another_task_and_rows_of_different_tasks_are_one_line(
+    worker, pick_place_worker, tmp_path, capsys
+):
+    capsys.readouterr()
+    rc = cli_main(
+        [
+            "train",
+            "stage2/oracle",
+            "--worker",
+            str(pick_place_worker),
+            "--set",
+            f"run.out_dir={tmp_path}",
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "a fetch_pick_place worker" in err[0] and "for task fetch_lift" in err[0]
+    rc = cli_main(
+        ["compare", str(worker), str(pick_place_worker), "--episodes", "2", "--out", str(tmp_path)]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "different tasks" in err[0], err

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from rmtl.config.schema import ScorerConfig, SurrogateConfig
+from rmtl.config.schema import Config, SurrogateConfig
 from rmtl.vlm.reward_model import VLMRewardModel
 from rmtl.vlm.surrogate import SurrogateVLM
 
-SC = ScorerConfig()
+SC = Config().scorer  # the default task's prompts
 VIEWS = ["wide_view", "front", "side"]
 
 

@@ -12,8 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from rmtl.envs.cameras import DEFAULT_CAMERAS, LOOKAT
-from rmtl.phases.rule import N_PHASES
+from rmtl.tasks import DEFAULT_TASK, UnknownTaskError, get_task
 
 SURROGATE = "surrogate"
 
@@ -44,19 +43,19 @@ class CameraConfig(_Section):
     """Degrees; negative looks down."""
     distance: float = Field(gt=0)
     """Metres from ``lookat``."""
-    lookat: tuple[float, float, float] = LOOKAT
-    """World point the camera looks at."""
+    lookat: tuple[float, float, float] | None = None
+    """World point the camera looks at (null: the task's look-at point)."""
 
 
 class EnvConfig(_Section):
-    """The Fetch grasp-and-lift task."""
+    """The environment of the task (``task``)."""
 
     n_envs: int = Field(16, ge=1, le=256)
     """Parallel environments per learner (paper: 16)."""
     vec_env: Literal["auto", "subproc", "dummy"] = "auto"
     """``auto``: SubprocVecEnv for more than one env, DummyVecEnv for one."""
-    max_episode_steps: int = Field(40, ge=1)
-    """Episode length (truncation)."""
+    max_episode_steps: int | None = Field(None, ge=1)
+    """Episode length (truncation); null: the task's horizon."""
     visual_domain: bool = True
     """Red cube, wooden table, grey background, contrast lighting (same for every method)."""
     phases: bool = True
@@ -66,17 +65,9 @@ class EnvConfig(_Section):
 class RenderConfig(_Section):
     """Which views are rendered every step, and how large."""
 
-    views: list[str] = Field(
-        default_factory=lambda: [
-            "wide_view",
-            "front",
-            "front_side",
-            "isometric",
-            "side",
-            "close_up",
-        ]
-    )
-    """Camera names, from the built-in bank or ``render.extra_cameras``; the reward averages them."""
+    views: list[str] | None = None
+    """Camera names, from the task's bank or ``render.extra_cameras``; the reward averages them
+    (null: the task's default views)."""
     resolution: int | Literal["model"] = "model"
     """Square render size in px; ``model`` renders at the VLM's input size (fast default; the
     paper rendered 720 and resized)."""
@@ -85,8 +76,8 @@ class RenderConfig(_Section):
 
     @field_validator("views")
     @classmethod
-    def _views_unique(cls, v: list[str]) -> list[str]:
-        if len(set(v)) != len(v):
+    def _views_unique(cls, v: list[str] | None) -> list[str] | None:
+        if v is not None and len(set(v)) != len(v):
             raise ValueError("views must not repeat")
         return v
 
@@ -184,18 +175,12 @@ class ScorerConfig(_Section):
     """``micro_task``: score the active micro-task's prompt; ``single_prompt``: the global prompt."""
     alpha: float = Field(0.9, ge=0.0, le=1.0)
     """Projection mix: 0 = cosine form, 1 = pure projection on the target-baseline axis."""
-    baseline_prompt: str = "a robot gripper and a red cube on a table"
-    """The no-progress prompt b."""
-    prompts: list[str] = Field(
-        default_factory=lambda: [
-            "a two-finger robot gripper with open jaws centered above a red cube",
-            "a robot gripper pinching a red cube between two fingers",
-            "a robot gripper lifting a red cube between its fingers",
-        ]
-    )
-    """One target prompt per micro-task, in phase order (approach, align, grasp)."""
-    single_prompt: str = "a robot gripper lifting a red cube"
-    """The global prompt p_G of the single-prompt baseline."""
+    baseline_prompt: str | None = None
+    """The no-progress prompt b (null: the task's)."""
+    prompts: list[str] | None = None
+    """One target prompt per micro-task, in the task's micro-task order (null: the task's)."""
+    single_prompt: str | None = None
+    """The global prompt p_G of the single-prompt baseline (null: the task's)."""
     negative_prompt: str | None = None
     """Optional distractor prompt; its cosine similarity is subtracted with ``negative_weight``."""
     negative_weight: float = Field(0.0, ge=0.0)
@@ -203,6 +188,8 @@ class ScorerConfig(_Section):
 
     @model_validator(mode="after")
     def _prompts_usable(self):
+        if self.prompts is None or self.baseline_prompt is None or self.single_prompt is None:
+            return self  # filled in from the task by Config
         named = [("baseline_prompt", self.baseline_prompt), ("single_prompt", self.single_prompt)]
         named += [(f"prompts[{i}]", p) for i, p in enumerate(self.prompts)]
         for key, p in named:
@@ -294,17 +281,15 @@ class CurriculumStageConfig(_Section):
     """Episodes at this stage before it may advance."""
 
 
-def _paper_stages() -> list[CurriculumStageConfig]:
-    from rmtl.envs.curriculum import PAPER_STAGES
-
+def _stage_dicts(task) -> list[dict]:
     return [
-        CurriculumStageConfig(
-            difficulty=s.difficulty,
-            d_range=(s.d_min, s.d_max),
-            threshold=s.threshold,
-            min_episodes=s.min_episodes,
-        )
-        for s in PAPER_STAGES
+        {
+            "difficulty": st.difficulty,
+            "d_range": (st.d_min, st.d_max),
+            "threshold": st.threshold,
+            "min_episodes": st.min_episodes,
+        }
+        for st in task.curriculum
     ]
 
 
@@ -315,17 +300,18 @@ class CurriculumConfig(_Section):
     """False: start and stay at the last stage (the no-curriculum ablation)."""
     window: int = Field(100, ge=1)
     """Rolling window (episodes) of the success rate."""
-    stages: list[CurriculumStageConfig] = Field(default_factory=_paper_stages)
-    """Levels, easiest first."""
+    stages: list[CurriculumStageConfig] | None = None
+    """Levels, easiest first (null: the task's default stages)."""
 
 
 class RuleSelectorConfig(_Section):
-    """Stage 1's selector: the gripper-object distance rule."""
+    """Stage 1's selector: the task's rule (``rmtl tasks`` says each task's)."""
 
     kind: Literal["rule"] = "rule"
-    """``rule``: gripper-object distance bins (Stage 1)."""
-    bins: tuple[float, float] = (0.04, 0.15)
-    """Distance edges: (0, a] -> grasp, (a, b] -> align, (b, inf) -> approach."""
+    """``rule``: the task's rule (Stage 1)."""
+    bins: tuple[float, ...] | None = None
+    """The rule's thresholds, in the task's order (fetch_lift: the gripper-object distance edges
+    (0, a] -> grasp, (a, b] -> align, (b, inf) -> approach); null: the task's."""
 
 
 class ManagerSelectorConfig(_Section):
@@ -334,8 +320,8 @@ class ManagerSelectorConfig(_Section):
 
     kind: Literal["manager"] = "manager"
     """``manager``: the learned micro-task manager (Stage 2)."""
-    bins: tuple[float, float] = (0.04, 0.15)
-    """The rule's distance edges: its labels are the BC targets and the KL anchor."""
+    bins: tuple[float, ...] | None = None
+    """The rule's thresholds: its labels are the BC targets and the KL anchor (null: the task's)."""
     hidden: tuple[int, ...] = (128, 128)
     """Hidden layer widths of the manager MLP."""
     hold: int = Field(3, ge=1)
@@ -489,6 +475,10 @@ class RunConfig(_Section):
 class Config(_Section):
     """A whole rmtl run."""
 
+    task: str = DEFAULT_TASK
+    """The task (``rmtl tasks`` lists them): every task fact -- micro-tasks and prompts, the
+    rule, success, horizon, start states, cameras -- comes from its spec; keys left null here
+    take the task's values."""
     preset: str = "custom"
     """Name of the preset the config came from (for run names and plots)."""
     privileged: bool = False
@@ -506,9 +496,59 @@ class Config(_Section):
     eval: EvalConfig = Field(default_factory=EvalConfig)
     run: RunConfig = Field(default_factory=RunConfig)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _task_defaults(cls, data):
+        """Fill every task-dependent key left unset (or null) from the task's spec."""
+        if not isinstance(data, dict):
+            return data
+        name = data.get("task", DEFAULT_TASK)
+        if not isinstance(name, str):
+            raise ValueError(f"task: a task name is a string, got {name!r}")
+        try:
+            task = get_task(name)
+        except UnknownTaskError as exc:
+            raise ValueError(f"task: {exc}") from None
+        data = dict(data)
+
+        def section(key: str) -> dict:
+            v = data.get(key)
+            if isinstance(v, BaseModel):
+                v = v.model_dump()
+            return dict(v) if isinstance(v, dict) else ({} if v is None else v)
+
+        def fill(key: str, defaults: dict) -> None:
+            sec = section(key)
+            if not isinstance(sec, dict):
+                return  # not a mapping: the field's own validation names the key
+            for k, v in defaults.items():
+                if sec.get(k) is None:
+                    sec[k] = v
+            data[key] = sec
+
+        fill("env", {"max_episode_steps": task.horizon})
+        fill("render", {"views": list(task.default_views)})
+        fill(
+            "scorer",
+            {
+                "prompts": task.prompts,
+                "baseline_prompt": task.baseline_prompt,
+                "single_prompt": task.single_prompt,
+            },
+        )
+        fill("selector", {"kind": "rule", "bins": tuple(task.rule_bins)})
+        fill("curriculum", {"stages": _stage_dicts(task)})
+        return data
+
+    @property
+    def task_spec(self):
+        """The :class:`~rmtl.tasks.base.TaskSpec` of ``task``."""
+        return get_task(self.task)
+
     @model_validator(mode="after")
     def _cross_checks(self):
-        known = set(DEFAULT_CAMERAS) | set(self.render.extra_cameras)
+        task = self.task_spec
+        known = set(task.cameras) | set(self.render.extra_cameras)
         unknown = [v for v in self.render.views if v not in known]
         if unknown:
             raise ValueError(
@@ -517,10 +557,11 @@ class Config(_Section):
             )
         if self.reward.mode == "vlm" and not self.render.views:
             raise ValueError("render.views: the vlm reward needs at least one view")
-        if self.scorer.mode == "micro_task" and len(self.scorer.prompts) != N_PHASES:
+        K = task.n_phases
+        if len(self.scorer.prompts) != K:
             raise ValueError(
-                f"scorer.prompts: the Fetch lift task has {N_PHASES} micro-tasks; give "
-                f"{N_PHASES} prompts"
+                f"scorer.prompts: task {task.name} has {K} micro-tasks "
+                f"({', '.join(task.phase_names)}); give {K} prompts, got {len(self.scorer.prompts)}"
             )
         if self.selector.kind == "manager" and not self.env.phases:
             raise ValueError(
@@ -542,9 +583,9 @@ class Config(_Section):
                 "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "
                 f"{self.ppo.n_steps * self.env.n_envs})"
             )
-        lo, hi = self.selector.bins
-        if not 0 < lo < hi:
-            raise ValueError("selector.bins: need 0 < grasp edge < align edge")
+        problem = task.check_bins(tuple(self.selector.bins))
+        if problem:
+            raise ValueError(f"selector.bins: {problem} (task {task.name}: {task.rule_text})")
         stages = self.curriculum.stages
         if not stages:
             raise ValueError("curriculum.stages: at least one stage is needed")
@@ -574,16 +615,18 @@ class Config(_Section):
 
     @property
     def n_phases(self) -> int:
-        """Number of micro-tasks (one target prompt each)."""
-        return len(self.scorer.prompts)
+        """Number of micro-tasks of the task (one target prompt each)."""
+        return self.task_spec.n_phases
 
     def camera_specs(self):
         """The configured views as :class:`rmtl.envs.cameras.CameraSpec`, in order."""
         from rmtl.envs.cameras import CameraSpec
 
-        bank = dict(DEFAULT_CAMERAS)
+        task = self.task_spec
+        bank = dict(task.cameras)
         for name, c in self.render.extra_cameras.items():
-            bank[name] = CameraSpec(name, c.azimuth, c.elevation, c.distance, tuple(c.lookat))
+            lookat = tuple(c.lookat) if c.lookat is not None else tuple(task.lookat)
+            bank[name] = CameraSpec(name, c.azimuth, c.elevation, c.distance, lookat)
         return [bank[v] for v in self.render.views]
 
     def curriculum_stages(self):

@@ -1,4 +1,4 @@
 """Task environment, visual domain, camera bank and curriculum start states.
 
-Import the submodules directly (``rmtl.envs.fetch_lift``); they pull in mujoco.
+Import the submodules directly (``rmtl.envs.fetch``); they pull in mujoco.
 """

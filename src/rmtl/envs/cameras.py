@@ -1,6 +1,7 @@
 """The camera bank and the multi-view renderer.
 
-Cameras are MuJoCo *free* cameras given by (azimuth, elevation, distance, lookat), as in the paper.
+Cameras are MuJoCo *free* cameras given by (azimuth, elevation, distance, lookat), as in the paper;
+each task names its bank (``rmtl.tasks``; the Fetch tasks share the paper's six views).
 :class:`MultiViewRenderer` draws every configured view of one MuJoCo model into a single offscreen
 buffer (one viewport per view, laid out in a grid) and reads it back with one ``glReadPixels``:
 on software GL (Mesa llvmpipe under EGL) the per-call overhead of reading back each view separately
@@ -16,13 +17,11 @@ import math
 import os
 import sys
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from rmtl.errors import RenderError
-
-LOOKAT = (1.3, 0.75, 0.42)
 
 # Renderers still open at interpreter exit are closed before module teardown: freed later by the
 # garbage collector, their EGL contexts raise noisy errors once the EGL bindings are gone.
@@ -52,21 +51,7 @@ class CameraSpec:
     azimuth: float
     elevation: float
     distance: float
-    lookat: tuple[float, float, float] = field(default=LOOKAT)
-
-
-# The paper's six views (docs/method.md, "Environment"), in the paper's order.
-DEFAULT_CAMERAS: dict[str, CameraSpec] = {
-    c.name: c
-    for c in (
-        CameraSpec("wide_view", 132.0, -14.0, 1.5),
-        CameraSpec("front", 180.0, -20.0, 1.1),
-        CameraSpec("front_side", 45.0, -30.0, 1.2),
-        CameraSpec("isometric", 225.0, -35.0, 1.1),
-        CameraSpec("side", 90.0, -15.0, 1.2),
-        CameraSpec("close_up", 135.0, -25.0, 0.8),
-    )
-}
+    lookat: tuple[float, float, float]
 
 
 def ensure_gl_backend() -> None:

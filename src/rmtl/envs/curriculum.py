@@ -1,7 +1,8 @@
 """The scalar reverse curriculum (docs/method.md, "Reverse curriculum").
 
-Difficulty ``d`` in [0, 1] interpolates the gripper's start between just above the cube (0) and a
-full random workspace draw (1). The learner owns one :class:`Curriculum` for all parallel envs; the
+Difficulty ``d`` in [0, 1] moves a task's start states from its easiest (0; for the lift task the
+gripper just above the cube) to the full random draw (1); each task says what d means and gives
+its default stages. The learner owns one :class:`Curriculum` for all parallel envs; the
 envs only hold the current stage's ``[d_min, d_max]`` range and are told when it changes (see
 ``rmtl.train.callbacks.CurriculumCallback``). Gating is a pure function of the outcomes played at
 the current stage, so it can be tested against hand-worked sequences.
@@ -37,16 +38,6 @@ class CurriculumStage:
             raise ValueError(f"stage range must satisfy 0 <= d_min <= d_max <= 1, got {self}")
 
 
-# The paper's five stages (appendix "Reverse-curriculum thresholds").
-PAPER_STAGES: tuple[CurriculumStage, ...] = (
-    CurriculumStage(0.0, 0.0, 0.08, 0.5, 50),
-    CurriculumStage(0.15, 0.08, 0.25, 0.5, 80),
-    CurriculumStage(0.4, 0.25, 0.50, 0.45, 120),
-    CurriculumStage(0.65, 0.50, 0.75, 0.4, 150),
-    CurriculumStage(1.0, 0.75, 1.0, None, 0),
-)
-
-
 def should_advance(stage: CurriculumStage, outcomes: Sequence[bool], window: int) -> bool:
     """Whether a stage is passed, given the outcomes of the episodes played at it (oldest first).
 
@@ -74,7 +65,7 @@ class Curriculum:
 
     def __init__(
         self,
-        stages: Sequence[CurriculumStage] = PAPER_STAGES,
+        stages: Sequence[CurriculumStage],
         window: int = 100,
         enabled: bool = True,
     ):

@@ -1,4 +1,4 @@
-"""Factories for single and vectorised Fetch lift envs."""
+"""Factories for single and vectorised task envs (the task spec is passed in)."""
 
 from __future__ import annotations
 
@@ -9,18 +9,21 @@ from rmtl.envs.cameras import CameraSpec
 
 
 def make_env(
+    task,
     cameras: Sequence[CameraSpec | str] = (),
     resolution: int = 224,
     visual_domain: bool = True,
     phases: bool = True,
     difficulty_range: tuple[float, float] = (1.0, 1.0),
-    max_episode_steps: int = 40,
+    max_episode_steps: int | None = None,
     seed: int | None = None,
 ):
-    """One :class:`~rmtl.envs.fetch_lift.FetchLiftEnv`, reset once with ``seed`` if given."""
-    from rmtl.envs.fetch_lift import FetchLiftEnv
+    """One :class:`~rmtl.envs.fetch.FetchTaskEnv` of ``task`` (a
+    :class:`~rmtl.tasks.base.TaskSpec`), reset once with ``seed`` if given."""
+    from rmtl.envs.fetch import FetchTaskEnv
 
-    env = FetchLiftEnv(
+    env = FetchTaskEnv(
+        task,
         cameras=cameras,
         width=resolution,
         visual_domain=visual_domain,
@@ -57,7 +60,7 @@ def make_vec_env(
         n_envs: Number of envs.
         seed: Seed of env 0.
         kind: ``auto`` (subprocesses for more than one env), ``subproc`` or ``dummy``.
-        **env_kwargs: Passed to :func:`make_env`.
+        **env_kwargs: Passed to :func:`make_env` (``task`` among them).
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 

@@ -2,8 +2,9 @@
 
 Applied when the model is compiled (via ``mujoco.MjSpec``): saturated red cube, procedural wood
 texture on the table, neutral grey floor and sky, a key light from the front-left plus a softer
-fill, and the goal marker hidden (this is a lift task; a floating red sphere would only confuse the
-VLM), and the mocap crosshair hidden. Only textures, materials, lights and site colours change, so the compiled physics is
+fill, and the mocap crosshair hidden. The goal marker is hidden unless the task shows it
+(:class:`~rmtl.envs.types.VisualEdits`: a lift task has no goal, and a floating red sphere would
+only confuse the VLM; a place or push task shows it in its own colour). Only textures, materials, lights and site colours change, so the compiled physics is
 identical (``tests/envs/test_visual.py`` checks same seed + same actions -> same states).
 """
 
@@ -40,9 +41,14 @@ def wood_texture(width: int = 256, height: int = 256, seed: int = 0) -> np.ndarr
     return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
-def apply_visual_domain(spec) -> None:
-    """Edit a Fetch ``mujoco.MjSpec`` in place to the RMTL visual domain (appearance only)."""
+def apply_visual_domain(spec, visual=None) -> None:
+    """Edit a Fetch ``mujoco.MjSpec`` in place to the RMTL visual domain (appearance only), with a
+    task's :class:`~rmtl.envs.types.VisualEdits` (None: none; the goal marker hidden)."""
     import mujoco
+
+    from rmtl.envs.types import VisualEdits
+
+    visual = visual or VisualEdits()
 
     mats = {m.name: m for m in spec.materials}
     mats["block_mat"].rgba = CUBE_RGBA
@@ -79,7 +85,12 @@ def apply_visual_domain(spec) -> None:
 
     for site in spec.sites:
         if site.name == "target0":
-            site.rgba = (0.0, 0.0, 0.0, 0.0)
+            if not visual.show_goal:
+                site.rgba = (0.0, 0.0, 0.0, 0.0)
+            else:
+                site.rgba = visual.goal_rgba
+                if visual.goal_size is not None:
+                    site.size = (visual.goal_size, visual.goal_size, visual.goal_size)
 
     # Lighting for contrast: dim the overhead light, add a key light from the front-left.
     for light in spec.lights:
@@ -99,10 +110,10 @@ def apply_visual_domain(spec) -> None:
     spec.visual.headlight.diffuse = (0.25, 0.25, 0.25)
 
 
-def compile_visual_model(xml_path: str):
-    """Compile the Fetch XML at ``xml_path`` with the visual domain applied."""
+def compile_visual_model(xml_path: str, visual=None):
+    """Compile the Fetch XML at ``xml_path`` with the visual domain (and a task's edits) applied."""
     import mujoco
 
     spec = mujoco.MjSpec.from_file(xml_path)
-    apply_visual_domain(spec)
+    apply_visual_domain(spec, visual)
     return spec.compile()

@@ -9,7 +9,8 @@ non-hierarchical worker (``ablations/plain_ppo``) and the single prompt
 (``ablations/single_prompt_6views``).
 
 Writes ``compare.json``, ``compare.md`` and ``compare.png`` (success with its 95% interval and
-the reached / grasped / lifted breakdown per row) into ``--out``.
+the task's outcome breakdown per row -- lift: reached / grasped / lifted) into ``--out``. Runs
+of different tasks (or horizons) are refused: they cannot share paired seeds.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ def parse_target(text: str) -> tuple[Path, str]:
 
 def task_of(cfg) -> tuple:
     """What must match for success rates to be comparable."""
-    return ("fetch_lift", cfg.env.max_episode_steps)
+    return (cfg.task, cfg.env.max_episode_steps)
 
 
 def row_label(cfg, run_dir: Path, selector: str) -> str:
@@ -76,9 +77,13 @@ def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_e
             progress=True,
         )
         run_dir = ckpt.parent.parent
+        task = cfg.task_spec
         rows.append(
             {
                 "target": t,
+                "task": task.name,
+                "outcome_keys": list(task.outcome_keys),
+                "phase_names": list(task.phase_names),
                 "label": row_label(cfg, run_dir, sel),
                 "checkpoint": str(ckpt),
                 "preset": cfg.preset,
@@ -90,32 +95,37 @@ def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_e
     return rows
 
 
-def markdown(rows: list[dict]) -> str:
-    from rmtl.phases.rule import phase_names
+def _outcome_keys(rows: list[dict]) -> list[str]:
+    # rows written before tasks were data are the lift task's
+    return list(rows[0].get("outcome_keys", ("reached", "grasped", "lifted")))
 
+
+def markdown(rows: list[dict]) -> str:
+    keys = _outcome_keys(rows)
     lines = [
-        "| policy | success (95% CI) | reached | grasped | lifted | mean steps to success "
-        "| micro-task shares | agreement with rule |",
-        "|---|---|---|---|---|---|---|---|",
+        "| policy | success (95% CI) | "
+        + " | ".join(keys)
+        + " | mean steps to success | micro-task shares | agreement with rule |",
+        "|---|---|" + "---|" * len(keys) + "---|---|---|",
     ]
     for r in rows:
         lo, hi = r["ci95"]
-        shares = " / ".join(
-            f"{n} {s:.2f}" for n, s in zip(phase_names(len(r["phase_share"])), r["phase_share"])
-        )
+        names = r.get("phase_names") or [f"phase{i}" for i in range(len(r["phase_share"]))]
+        shares = " / ".join(f"{n} {s:.2f}" for n, s in zip(names, r["phase_share"]))
         steps = "—" if r["mean_steps_to_success"] is None else f"{r['mean_steps_to_success']:.1f}"
         agree = "—" if r["agreement"] is None else f"{r['agreement']:.3f}"
         lines.append(
             f"| {r['label']} | {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] | "
-            f"{r['reached_rate']:.3f} | {r['grasped_rate']:.3f} | {r['lifted_rate']:.3f} | "
-            f"{steps} | {shares} | {agree} |"
+            + "".join(f"{r[k + '_rate']:.3f} | " for k in keys)
+            + f"{steps} | {shares} | {agree} |"
         )
     r0 = rows[0]
     lines.append("")
     lines.append(
         f"{r0['episodes']} paired-seed episodes per row (seeds {r0['seed']}.."
-        f"{r0['seed'] + r0['episodes'] - 1}, d = {r0['difficulty']}). Agreement: share of the "
-        "selector's decisions (greedy) equal to the distance rule's label."
+        f"{r0['seed'] + r0['episodes'] - 1}, d = {r0['difficulty']}; task "
+        f"{r0.get('task', 'fetch_lift')}). Agreement: share of the selector's decisions (greedy) "
+        "equal to the task rule's label."
     )
     return "\n".join(lines) + "\n"
 
@@ -127,7 +137,8 @@ def plot(rows: list[dict], out: Path) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    keys = ("success_rate", "reached_rate", "grasped_rate", "lifted_rate")
+    outcomes = _outcome_keys(rows)
+    keys = ("success_rate", *(f"{k}_rate" for k in outcomes))
     x = np.arange(len(keys))
     w = 0.8 / max(len(rows), 1)
     fig, ax = plt.subplots(figsize=(max(6, 2 + 1.6 * len(keys)), 4))
@@ -143,16 +154,17 @@ def plot(rows: list[dict], out: Path) -> Path:
             color="k",
             capsize=3,
         )
-    ax.set_xticks(x, ["success", "reached", "grasped", "lifted"])
+    ax.set_xticks(x, ["success", *outcomes])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel(f"rate over {rows[0]['episodes']} paired seeds")
     title = "behaviour on paired seeds"
     if any(r["privileged_reward"] for r in rows):
         title += " (PRIVILEGED rewards marked)"
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    # below the axes: inside, the legend covered groups of bars
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=1, frameon=False)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out
 

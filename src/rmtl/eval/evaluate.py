@@ -26,9 +26,9 @@ class EvalResult:
     episodes: int
     success_rate: float
     ci95: tuple[float, float]
-    reached_rate: float
-    grasped_rate: float
-    lifted_rate: float
+    outcome_rates: dict[str, float]
+    """Per outcome key of the task (lift: reached, grasped, lifted): share of episodes in which
+    it was ever true."""
     mean_steps_to_success: float | None
     mean_episode_length: float
     difficulty: float
@@ -40,9 +40,18 @@ class EvalResult:
     decisions: int = 0
 
     def to_dict(self) -> dict:
+        """Flat: each outcome as ``<key>_rate`` after ``ci95`` (the keys earlier files have)."""
         d = asdict(self)
-        d["ci95"] = list(self.ci95)
-        return d
+        rates = d.pop("outcome_rates")
+        out = {}
+        for k, v in d.items():
+            out[k] = list(self.ci95) if k == "ci95" else v
+            if k == "ci95":
+                out.update({f"{name}_rate": r for name, r in rates.items()})
+        return out
+
+    def rate(self, key: str) -> float:
+        return self.outcome_rates[key]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -128,9 +137,14 @@ def eval_stack(
     from rmtl.envs.make import make_env
     from rmtl.phases.vec_phase import VecPhaseWrapper
 
+    task = cfg.task_spec
+
     def fn(j):
         return lambda: make_env(
-            cameras=["front"] if (record and j == 0) else [],
+            task,
+            cameras=[cfg.render.views[0] if "front" not in task.cameras else "front"]
+            if (record and j == 0)
+            else [],
             resolution=160,
             visual_domain=cfg.env.visual_domain,
             phases=cfg.env.phases,
@@ -139,7 +153,7 @@ def eval_stack(
         )
 
     base = PairedSeedVecEnv([fn(j) for j in range(n_envs)], seed, episodes, difficulty)
-    venv = phaser = VecPhaseWrapper(base, selector, cfg.selector.bins)
+    venv = phaser = VecPhaseWrapper(base, selector, cfg.selector.bins, task=task)
     if obs_rms is not None:
         venv = VecNormalize(
             phaser,
@@ -181,7 +195,8 @@ def evaluate(
         clip_obs: VecNormalize's clip.
         selector: Micro-task selector (default: the config's rule). A learned manager is put in
             evaluation mode (greedy) for the run and restored afterwards.
-        record_frames: Record ``front`` camera frames of the first N episodes.
+        record_frames: Record ``front`` camera frames (or the first configured view's, where the
+            task has no ``front``) of the first N episodes.
         progress: Show a progress bar.
     """
     from rmtl.run.build import make_selector
@@ -195,6 +210,7 @@ def evaluate(
         cfg, selector, obs_rms, clip_obs, seed, episodes, difficulty, n_envs, record_frames
     )
     k_phases = int(selector.n_phases)
+    flags = (*cfg.task_spec.outcome_keys, "success")
     stats: dict[int, dict] = {}
     phase_counts = np.zeros(k_phases)
     decisions = agree = 0
@@ -214,11 +230,9 @@ def evaluate(
                 ep = info["rmtl/episode"]
                 if ep < 0:
                     continue
-                s = stats.setdefault(
-                    ep, {**dict.fromkeys(("reached", "grasped", "lifted", "success"), False)}
-                )
+                s = stats.setdefault(ep, dict.fromkeys(flags, False))
                 s["steps"] = s.get("steps", 0) + 1
-                for k in ("reached", "grasped", "lifted", "success"):
+                for k in flags:
                     s[k] = s[k] or bool(info[f"rmtl/{k}"])
                 phase_counts[info["rmtl/phase"]] += 1
                 if info["rmtl/decision"]:
@@ -244,9 +258,9 @@ def evaluate(
         episodes=n,
         success_rate=k / n,
         ci95=wilson_interval(k, n),
-        reached_rate=float(np.mean([s["reached"] for s in stats])),
-        grasped_rate=float(np.mean([s["grasped"] for s in stats])),
-        lifted_rate=float(np.mean([s["lifted"] for s in stats])),
+        outcome_rates={
+            k: float(np.mean([s[k] for s in stats])) for k in cfg.task_spec.outcome_keys
+        },
         mean_steps_to_success=float(np.mean(steps_to_success)) if steps_to_success else None,
         mean_episode_length=float(np.mean([s["steps"] for s in stats])),
         difficulty=difficulty,
@@ -260,12 +274,12 @@ def evaluate(
 
 
 def pick_selector(cfg, ckpt, which: str):
-    """``run``: the run's own selector (a Stage-2 run's manager); ``rule``: the distance rule."""
+    """``run``: the run's own selector (a Stage-2 run's manager); ``rule``: the task's rule."""
     from rmtl.phases.rule import RuleSelector
     from rmtl.run.checkpoint import load_selector
 
     if which == "rule":
-        return RuleSelector(cfg.selector.bins)
+        return RuleSelector(cfg.task_spec, cfg.selector.bins)
     if which == "manager" and cfg.selector.kind != "manager":
         raise RmtlError(f"--selector manager: {ckpt} is a {cfg.selector.kind}-selector run")
     return load_selector(cfg, ckpt)
@@ -312,8 +326,8 @@ def eval_command(args) -> int:
         f"paired-seed episodes (seeds {args.seed}..{args.seed + result.episodes - 1}, d={args.difficulty})"
     )
     print(
-        f"reached {result.reached_rate:.3f}  grasped {result.grasped_rate:.3f}  lifted "
-        f"{result.lifted_rate:.3f}  mean steps to success {result.mean_steps_to_success}"
+        "  ".join(f"{k} {v:.3f}" for k, v in result.outcome_rates.items())
+        + f"  mean steps to success {result.mean_steps_to_success}"
     )
     if getattr(selector, "stateful", False):
         print(f"selector {result.selector}: agreement with the rule {result.agreement:.3f}")

@@ -1,4 +1,4 @@
-"""``rmtl render``: the six views of one reset, or an animation of one episode."""
+"""``rmtl render``: the task's views of one reset, or an animation of one episode."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rmtl.envs.cameras import DEFAULT_CAMERAS
 from rmtl.errors import RmtlError
 
 
@@ -34,7 +33,13 @@ def render_command(args) -> int:
 
     from rmtl.config.schema import MAX_RESOLUTION, MIN_RESOLUTION
     from rmtl.envs.make import make_env
-    from rmtl.envs.scripted import ScriptedPicker
+    from rmtl.tasks import UnknownTaskError, get_task
+
+    try:
+        task = get_task(getattr(args, "task", None))
+    except UnknownTaskError as exc:
+        raise RmtlError(f"--task: {exc}") from None
+    bank = task.cameras
 
     if not 0.0 <= args.difficulty <= 1.0:
         raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
@@ -42,12 +47,10 @@ def render_command(args) -> int:
         raise RmtlError(
             f"--resolution must be in {MIN_RESOLUTION}..{MAX_RESOLUTION} px, got {args.resolution}"
         )
-    names = args.views.split(",") if args.views else list(DEFAULT_CAMERAS)
-    unknown = [n for n in names if n not in DEFAULT_CAMERAS]
+    names = args.views.split(",") if args.views else list(task.default_views)
+    unknown = [n for n in names if n not in bank]
     if unknown:
-        raise RmtlError(
-            f"--views: unknown camera(s) {unknown}; known: {', '.join(DEFAULT_CAMERAS)}"
-        )
+        raise RmtlError(f"--views: unknown camera(s) {unknown}; known: {', '.join(bank)}")
     out = Path(args.out)
     if args.episode is None and out.suffix.lower() != ".png":
         raise RmtlError(
@@ -57,6 +60,7 @@ def render_command(args) -> int:
         raise RmtlError(f"--out {out}: an episode is written as .gif or .mp4")
     out.parent.mkdir(parents=True, exist_ok=True)
     env = make_env(
+        task,
         cameras=names,
         resolution=args.resolution,
         visual_domain=not args.no_visual_domain,
@@ -64,12 +68,12 @@ def render_command(args) -> int:
     )
     try:
         obs, info = env.reset(seed=args.seed, options={"difficulty": args.difficulty})
-        title = f"seed {args.seed}  d={args.difficulty:.2f}"
+        title = f"{task.name}  seed {args.seed}  d={args.difficulty:.2f}"
         if args.episode is None:
             imageio.imwrite(out, label_views(env.render_views(), names, title))
             print(f"wrote {out} ({len(names)} views at {args.resolution} px)")
             return 0
-        picker = ScriptedPicker()
+        picker = task.make_expert("expert")
         rng = np.random.default_rng(args.seed)
         frames = [label_views(env.render_views(), names, f"{title}  t=0")]
         for t in range(1, env.max_episode_steps + 1):

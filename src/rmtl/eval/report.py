@@ -1,8 +1,9 @@
 """``rmtl reward-report``: is this VLM reward learnable? Measured before any training.
 
-Scripted expert picks (known phases), failed picks (closing beside the cube, or dropping it, from
-the same start states) and the expert picks played backwards go through the training reward path:
-the same env and renderer, the rule choosing the active micro-task on the state acted in, the
+The task's scripted expert episodes (known phases), its failure variants (lift: closing beside the
+cube, or dropping it) from the same start states, and the expert episodes played backwards go
+through the training reward path: the same env and renderer, the task's rule choosing the active
+micro-task on the state acted in, the
 same embedder (frames rendered inside ``step``; the surrogate embeds state), the projection scorer,
 the multi-view mean and the shaping (:class:`~rmtl.rewards.shaping.RewardShaper`). Frames are
 rendered and embedded once; every variant (prompt set, views, alpha, shaping mode) re-scores the
@@ -22,7 +23,6 @@ from rmtl.errors import RmtlError
 from rmtl.eval import quality as q
 
 ALPHAS = tuple(round(0.1 * i, 1) for i in range(11))
-FAILURE_KINDS = ("miss", "drop")
 
 
 @dataclass
@@ -31,13 +31,13 @@ class Episode:
 
     kind: str  # expert | failed | reversed
     seed: int
-    states: np.ndarray  # (T, 25) resulting states
+    states: np.ndarray  # (T, S) resulting task states
     phases: np.ndarray  # (T,) active micro-task (rule on the state acted in)
     progress: np.ndarray  # (T, K) privileged progress of every micro-task, resulting state
     embeddings: np.ndarray  # (T, V, D)
     success: bool
-    distance: np.ndarray  # (T,) gripper-object distance
-    lift: np.ndarray  # (T,) cube height above rest
+    dense: np.ndarray  # (T,) the task's dense distance (lift: gripper-object distance)
+    features: dict[str, np.ndarray]  # label -> (T,): what the state sweep bins by
 
     @property
     def active_progress(self) -> np.ndarray:
@@ -56,8 +56,8 @@ class Episode:
             self.progress[::-1].copy(),
             self.embeddings[::-1].copy(),
             False,
-            self.distance[::-1].copy(),
-            self.lift[::-1].copy(),
+            self.dense[::-1].copy(),
+            {k: v[::-1].copy() for k, v in self.features.items()},
         )
 
 
@@ -66,8 +66,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
     from tqdm import tqdm
 
     from rmtl.envs.make import make_env
-    from rmtl.envs.scripted import make_picker
-    from rmtl.phases.rule import OBJECT_POS, OBJECT_REL_POS, RuleSelector
+    from rmtl.phases.rule import RuleSelector
     from rmtl.rewards.terms import StepBatch, oracle_progress
     from rmtl.run.build import env_kwargs, render_resolution
 
@@ -78,14 +77,16 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
         needs_frames,
         (difficulty, difficulty),
     )
+    task = cfg.task_spec
     env = make_env(**kwargs)
-    # the report judges the Stage-1 reward path: micro-tasks from the distance rule
-    selector = RuleSelector(cfg.selector.bins)
+    # the report judges the Stage-1 reward path: micro-tasks from the task's rule
+    selector = RuleSelector(task, cfg.selector.bins)
     selector.reset(1)
     rest = env.rest_height
     out: list[Episode] = []
     jobs = [("expert", "expert", seed + i) for i in range(n)]
-    jobs += [("failed", FAILURE_KINDS[i % len(FAILURE_KINDS)], seed + i) for i in range(n)]
+    kinds = task.failure_kinds
+    jobs += [("failed", kinds[i % len(kinds)], seed + i) for i in range(n)]
     import sys
 
     bar = tqdm(
@@ -99,14 +100,14 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
     try:
         for kind, picker_kind, s in bar:
             obs, _ = env.reset(seed=s)
-            picker = make_picker(picker_kind)
+            picker = task.make_expert(picker_kind)
             states, phases, grasped, frames = [], [], [], []
             success = False
             for _ in range(cfg.env.max_episode_steps):
-                phase = int(selector.select(obs["observation"][None], np.ones(1, bool))[0])
+                phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
                 env.set_phase(phase)
                 obs, _, term, trunc, info = env.step(picker(obs))
-                states.append(np.array(obs["observation"], dtype=np.float64))
+                states.append(task.state_of(obs))
                 phases.append(phase)
                 grasped.append(bool(info["rmtl/grasped"]))
                 if needs_frames:
@@ -117,7 +118,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
             S = np.stack(states)
             P = np.asarray(phases, dtype=np.int64)
             batch = StepBatch(S, P, np.stack(frames) if frames else None, rest, np.asarray(grasped))
-            _, prog = oracle_progress(batch)
+            _, prog = oracle_progress(batch, task)
             x = reward_model.embed_batch(batch).cpu().numpy()
             out.append(
                 Episode(
@@ -128,8 +129,8 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
                     prog,
                     x,
                     success,
-                    np.linalg.norm(S[:, OBJECT_REL_POS], axis=-1),
-                    S[:, OBJECT_POS][:, 2] - rest,
+                    np.asarray(task.dense(batch), dtype=np.float64),
+                    dict(task.report_features(S, rest)),
                 )
             )
     finally:
@@ -235,11 +236,10 @@ def _mean_or_nan(vals) -> float:
 
 def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
     """Every metric of one variant (``docs/reward_report.md``)."""
-    from rmtl.phases.rule import PHASE_NAMES
     from rmtl.rewards.shaping import RewardShaper
 
     K = rs.K
-    names = PHASE_NAMES if len(PHASE_NAMES) == K else tuple(str(k) for k in range(K))
+    names = cfg.task_spec.phase_names
     vix = rs.view_index(var.views)
     shaping_cfg = cfg.shaping.model_copy(update={"mode": var.shaping})
     shaper = RewardShaper(shaping_cfg, 1, K)
@@ -397,9 +397,7 @@ def _ci(d) -> str:
 
 
 def write_markdown(report: dict, path: Path) -> None:
-    from rmtl.phases.rule import PHASE_NAMES
-
-    names = [n for n in PHASE_NAMES if n in report["variants"]["base"]["voc"]]
+    names = [n for n in report["variants"]["base"]["voc"] if n != "overall"]
     lines = [
         f"# Reward report — {report['model']}",
         "",
@@ -461,8 +459,8 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rmtl.eval.score import PHASE_COLOURS
-
+    task = cfg.task_spec
+    PHASE_COLOURS = task.colours
     single = cfg.scorer.mode == "single_prompt"
     expert = [e for e in episodes if e.kind == "expert"]
     ep = expert[0]
@@ -489,15 +487,17 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     files.append("alpha_timeseries.png")
 
     pool = [e for e in episodes if e.kind in ("expert", "failed")]
-    dist = np.concatenate([e.distance for e in pool])
-    lift = np.concatenate([e.lift for e in pool])
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    d_edges = np.quantile(dist, np.linspace(0, 1, 11))
-    l_edges = np.linspace(min(lift.min(), 0.0), max(lift.max(), 0.06), 9)
+    labels = list(pool[0].features)
+    feats = [np.concatenate([e.features[k] for e in pool]) for k in labels]
+    fig, axes = plt.subplots(1, len(labels), figsize=(5 * len(labels), 4), squeeze=False)
+    axes = axes[0]
+    # the first feature in deciles; the others (heights, distances in metres) on a fixed grid
+    edges_all = [np.quantile(feats[0], np.linspace(0, 1, 11))]
+    edges_all += [np.linspace(min(x.min(), 0.0), max(x.max(), 0.06), 9) for x in feats[1:]]
     for i, a in enumerate(alphas):
         s = np.concatenate([rs.per_view(e, single, a).mean(1) for e in pool])
         c = cmap(i / max(len(alphas) - 1, 1))
-        for ax, x, edges in ((axes[0], dist, d_edges), (axes[1], lift, l_edges)):
+        for ax, x, edges in zip(axes, feats, edges_all):
             b = np.clip(np.digitize(x, edges[1:-1]), 0, len(edges) - 2)
             centres = 0.5 * (edges[:-1] + edges[1:])
             m = np.array(
@@ -505,8 +505,8 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
             )
             ok = np.isfinite(m)
             ax.plot(centres[ok], _rescale(m[ok]), "-o", ms=3, color=c, label=f"α={a:g}")
-    axes[0].set_xlabel("gripper–object distance (m)")
-    axes[1].set_xlabel("cube lift above rest (m)")
+    for ax, label in zip(axes, labels):
+        ax.set_xlabel(label)
     for ax in axes:
         ax.set_ylabel("mean score per bin (rescaled)")
     axes[0].legend(fontsize=7, ncol=2)
@@ -522,7 +522,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     ax.plot(t, _rescale(pv.mean(1)), "k", lw=2, label=f"mean of {pv.shape[1]} views")
     if "wide_view" in rs.views:
         ax.plot(t, _rescale(pv[:, rs.views.index("wide_view")]), "C0", lw=1.3, label="wide_view")
-    ax.plot(t, _rescale(-ep.distance), "C2--", lw=1.3, label="−‖g − o‖ (dense reference)")
+    ax.plot(t, _rescale(-ep.dense), "C2--", lw=1.3, label=f"{task.dense_text} (dense reference)")
     ax.set_ylabel("rescaled to [0, 1]")
     ax.set_xlabel("env step (background: active micro-task)")
     ax.legend(fontsize=8)

@@ -1,4 +1,5 @@
-"""``rmtl score``: the VLM reward along one scripted pick, through the training reward path.
+"""``rmtl score``: the VLM reward along one scripted expert episode of the task, through the
+training reward path.
 
 The episode runs in a one-env vec env under the same :class:`VecRewardWrapper` training uses, so
 the plotted scores, shaping terms and micro-task switches are exactly what PPO would receive.
@@ -13,16 +14,13 @@ import numpy as np
 
 from rmtl.errors import RmtlError
 
-PHASE_COLOURS = ("#dbe9f6", "#fde7c8", "#f6d5d5")
-
 
 def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict:
-    """Roll out the scripted picker once; return per-step series (lists) for plotting/analysis."""
+    """Roll out the task's scripted expert once; return per-step series (lists) for plotting."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from rmtl.envs.make import make_env
-    from rmtl.envs.scripted import ScriptedPicker
-    from rmtl.phases.rule import OBJECT_REL_POS
+    from rmtl.rewards.terms import StepBatch
     from rmtl.rewards.vec_reward import VecRewardWrapper
     from rmtl.run.build import (
         env_kwargs,
@@ -46,7 +44,8 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
         venv, term, make_selector(cfg), cfg.shaping, cfg.reward.success_bonus
     )
     obs = wrapper.reset()
-    picker = ScriptedPicker()
+    task = cfg.task_spec
+    picker = task.make_expert("expert")
     series: dict[str, list] = {
         k: []
         for k in (
@@ -62,18 +61,21 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
     }
     try:
         for _ in range(cfg.env.max_episode_steps):
-            action = picker({"observation": obs["observation"][0]})
+            action = picker({k: v[0] for k, v in obs.items()})
             obs, rew, dones, infos = wrapper.step(action[None])
             info = infos[0]
-            state = (
-                info["terminal_observation"]["observation"] if dones[0] else obs["observation"][0]
+            state = task.state_of(
+                info["terminal_observation"] if dones[0] else {k: v[0] for k, v in obs.items()}
+            )
+            one = StepBatch(
+                state[None], np.zeros(1, np.int64), None, wrapper.rest_height, np.zeros(1, bool)
             )
             series["per_view"].append(np.asarray(info["rmtl/per_view"]).tolist())
             series["raw"].append(info["rmtl/raw_reward"])
             series["shaped"].append(info["rmtl/shaping"]["shaped"])
             series["reward"].append(float(rew[0]))
             series["phase"].append(info["rmtl/phase"])
-            series["dense"].append(-float(np.linalg.norm(state[OBJECT_REL_POS])))
+            series["dense"].append(-float(task.dense(one)[0]))
             series["script_phase"].append(picker.phase)
             series["success"].append(bool(info["rmtl/success"]))
             if dones[0]:
@@ -81,6 +83,9 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
     finally:
         wrapper.close()
     series["views"] = list(cfg.render.views)
+    series["phase_names"] = list(task.phase_names)
+    series["colours"] = list(task.colours)
+    series["dense_text"] = task.dense_text
     series["model"] = cfg.vlm.model
     series["pretrained"] = cfg.vlm.pretrained
     return series
@@ -92,8 +97,7 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rmtl.phases.rule import PHASE_NAMES
-
+    PHASE_COLOURS = series["colours"]
     t = np.arange(1, len(series["raw"]) + 1)
     per_view = np.array(series["per_view"])
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
@@ -117,12 +121,12 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
     ax.legend(fontsize=8, loc="lower right")
     ax = axes[2]
     bands(ax)
-    ax.plot(t, series["dense"], "C2", lw=2, label="dense reference -||g - o||")
+    ax.plot(t, series["dense"], "C2", lw=2, label=f"dense reference {series['dense_text']}")
     ax.set_ylabel("metres")
     ax.set_xlabel("env step")
     handles = [
         matplotlib.patches.Patch(color=PHASE_COLOURS[i], label=f"active: {n}")
-        for i, n in enumerate(PHASE_NAMES)
+        for i, n in enumerate(series["phase_names"])
     ]
     ax.legend(handles=[*ax.get_legend_handles_labels()[0], *handles], fontsize=8, loc="lower right")
     fig.suptitle(title, fontsize=10)
@@ -149,7 +153,8 @@ def score_command(args) -> int:
     )
     title = (
         f"{cfg.vlm.model} ({weights})\nscorer={cfg.scorer.mode}, alpha={cfg.scorer.alpha}, "
-        f"{len(cfg.render.views)} views; scripted pick, seed {args.seed}, d={args.difficulty}"
+        f"{len(cfg.render.views)} views; {cfg.task} scripted expert, seed {args.seed}, "
+        f"d={args.difficulty}"
     )
     plot_scored_episode(series, out, title)
     out.with_suffix(".json").write_text(json.dumps(series))

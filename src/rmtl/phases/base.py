@@ -1,11 +1,11 @@
 """The selector interface: who decides which micro-task is active.
 
-A selector sees the raw (unnormalised) 25-D state of every env and returns one micro-task index
+A selector sees the raw (unnormalised) task state of every env (``TaskSpec.state_of``) and returns one micro-task index
 per env. :class:`~rmtl.phases.vec_phase.VecPhaseWrapper` -- the one owner of the choice, in
 training and in evaluation alike -- calls :meth:`Selector.select` once per step on the state the
 worker is about to act in; that choice is shown to the worker (``"phase"`` one-hot), indexes the
 prompt that scores the step's resulting frames, and is reported in ``info["rmtl/phase"]``.
-Stage 1 uses :class:`~rmtl.phases.rule.RuleSelector`; Stage 2's learned manager
+Stage 1 uses the task's rule (:class:`~rmtl.phases.rule.RuleSelector`); Stage 2's learned manager
 (:class:`~rmtl.phases.manager.ManagerSelector`) implements the same interface.
 """
 
@@ -28,7 +28,7 @@ class Selector(Protocol):
         """Forget all per-env state (a new vec env)."""
 
     def select(self, states: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
-        """Active micro-task per env for ``states`` ``(n, 25)``; may keep per-env state."""
+        """Active micro-task per env for task states ``(n, S)``; may keep per-env state."""
 
     def peek(self, states: np.ndarray, env_idx: np.ndarray) -> np.ndarray:
         """The choice for terminal ``states`` of envs ``env_idx``, changing no state (a stateful

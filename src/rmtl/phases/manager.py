@@ -1,6 +1,6 @@
 """Stage 2's learned micro-task manager, its REINFORCE loss, segments and BC warm start.
 
-The manager is an MLP (default [128, 128], tanh) over the worker's *normalised* 25-D state with a
+The manager is an MLP (default [128, 128], tanh) over the worker's *normalised* task state with a
 softmax over the K micro-tasks. It decides at every episode start and then every H steps, holding
 its choice in between; that choice drives both the worker's phase one-hot and the prompt that
 scores the step (it is a :class:`~rmtl.phases.base.Selector`).
@@ -33,16 +33,14 @@ import torch
 from torch import nn
 
 from rmtl.errors import RmtlError
-from rmtl.phases.rule import N_PHASES, gripper_object_distance, rule_phase
 
-OBS_DIM = 25
 ZSCORE_EPS = 1e-8
 
 
 class ManagerNet(nn.Module):
     """MLP + softmax logits over micro-tasks."""
 
-    def __init__(self, obs_dim: int = OBS_DIM, n_phases: int = N_PHASES, hidden=(128, 128)):
+    def __init__(self, obs_dim: int, n_phases: int, hidden=(128, 128)):
         super().__init__()
         layers: list[nn.Module] = []
         d = obs_dim
@@ -93,38 +91,42 @@ class ManagerSelector:
     """The manager as a :class:`~rmtl.phases.base.Selector`.
 
     Args:
-        n_phases: K.
+        task: The task spec (K, the input size and the rule come from it; None: the default task).
         hidden: Hidden widths.
         hold: H, env steps a decision is held.
         epsilon: epsilon-greedy probability while training.
         seed: Seed of the exploration RNG and of the network's initial weights.
-        bins: The rule's edges (labels for BC and the KL anchor).
+        bins: The rule's thresholds (labels for BC and the KL anchor; None: the task's).
     """
 
     stateful = True
 
     def __init__(
         self,
-        n_phases: int = N_PHASES,
+        task=None,
         hidden=(128, 128),
         hold: int = 3,
         epsilon: float = 0.2,
         seed: int = 0,
-        bins=(0.04, 0.15),
+        bins=None,
     ):
-        self.n_phases = int(n_phases)
+        from rmtl.phases.rule import RuleSelector
+
+        self._rule = RuleSelector(task, bins)
+        self.task = self._rule.task
+        self.n_phases = self.task.n_phases
+        self.obs_dim = self.task.state_dim
         self.hold = int(hold)
         self.epsilon = float(epsilon)
-        self.bins = tuple(bins)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.net = ManagerNet(OBS_DIM, self.n_phases, tuple(hidden))
+            self.net = ManagerNet(self.obs_dim, self.n_phases, tuple(hidden))
         self.rng = np.random.default_rng(seed)
         self.training = True
         self.guide: str | None = None  # "rule": follow the rule's labels (BC data collection)
         # the worker's frozen observation normaliser (for the manager's input)
-        self.obs_mean = np.zeros(OBS_DIM)
-        self.obs_var = np.ones(OBS_DIM)
+        self.obs_mean = np.zeros(self.obs_dim)
+        self.obs_var = np.ones(self.obs_dim)
         self.clip = 10.0
         self.reset(1)
 
@@ -157,7 +159,7 @@ class ManagerSelector:
         p = self.probs(states)
         n = len(states)
         if self.guide == "rule":
-            a = rule_phase(gripper_object_distance(states), self.bins)
+            a = self._rule.label(states)
         elif not self.training:
             a = p.argmax(-1)
         else:
@@ -223,6 +225,14 @@ class ManagerSelector:
         self.hold = int(state["hold"])
         self.epsilon = float(state["epsilon"])
         self.bins = tuple(state["bins"])
+
+    @property
+    def bins(self) -> tuple[float, ...]:
+        return self._rule.bins
+
+    @bins.setter
+    def bins(self, value) -> None:
+        self._rule.bins = tuple(value)
 
 
 @dataclass
@@ -298,10 +308,21 @@ class ValueBaseline:
     """V(s) for the manager's advantages: an MLP over the normalised state, fitted by MSE to
     segment returns (``selector.baseline: value``)."""
 
-    def __init__(self, hidden=(128, 128), lr: float = 3e-4, updates: int = 10, seed: int = 0):
+    def __init__(
+        self,
+        hidden=(128, 128),
+        lr: float = 3e-4,
+        updates: int = 10,
+        seed: int = 0,
+        obs_dim: int | None = None,
+    ):
+        if obs_dim is None:  # the default task's state
+            from rmtl.tasks import get_task
+
+            obs_dim = get_task().state_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed + 1)  # not the manager's initial weights
-            self.net = ManagerNet(OBS_DIM, 1, tuple(hidden))
+            self.net = ManagerNet(obs_dim, 1, tuple(hidden))
         self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
         self.updates = int(updates)
 

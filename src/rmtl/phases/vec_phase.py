@@ -6,7 +6,7 @@ step it
 1. reports the micro-task the worker just acted under in ``info["rmtl/phase"]``, whether that
    choice was a new decision (``info["rmtl/decision"]``; then also the raw state it was made on,
    ``info["rmtl/decision_state"]``, and its log-probability, ``info["rmtl/logp"]``), and the
-   distance rule's label for that state (``info["rmtl/rule_phase"]``: BC labels, the KL anchor,
+   task rule's label for that state (``info["rmtl/rule_phase"]``: BC labels, the KL anchor,
    agreement);
 2. gives the terminal observation of a finished episode the selector's answer for it (the held
    choice of a stateful selector), so PPO's bootstrap value sees a consistent input;
@@ -23,7 +23,6 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from rmtl.phases.base import Selector
-from rmtl.phases.rule import gripper_object_distance, rule_phase
 
 
 def one_hot(phases: np.ndarray, k: int) -> np.ndarray:
@@ -36,21 +35,32 @@ class VecPhaseWrapper(VecEnvWrapper):
     """Asks ``selector`` for every env's micro-task and shows it to the worker.
 
     Args:
-        venv: Vec env of :class:`rmtl.envs.fetch_lift.FetchLiftEnv` (dict observations).
+        venv: Vec env of :class:`rmtl.envs.fetch.FetchTaskEnv` (dict observations).
         selector: Picks the active micro-task per env.
-        rule_bins: The distance rule's edges, for ``info["rmtl/rule_phase"]``.
+        rule_bins: The rule's thresholds, for ``info["rmtl/rule_phase"]`` (None: the task's).
+        task: The task spec (None: the selector's, else the default task).
     """
 
-    def __init__(self, venv: VecEnv, selector: Selector, rule_bins=(0.04, 0.15)):
+    def __init__(self, venv: VecEnv, selector: Selector, rule_bins=None, task=None):
         super().__init__(venv)
+        from rmtl.phases.rule import RuleSelector
+
         self.selector = selector
+        self.task = task if task is not None else getattr(selector, "task", None)
+        self.rule = RuleSelector(self.task, rule_bins)
+        self.task = self.rule.task
         self.n_phases = int(selector.n_phases)
-        self.rule_bins = tuple(rule_bins)
+        if self.n_phases != self.task.n_phases:
+            raise ValueError(
+                f"selector has {self.n_phases} micro-tasks, task {self.task.name} has "
+                f"{self.task.n_phases}"
+            )
+        self.rule_bins = self.rule.bins
         self.has_phase_obs = "phase" in getattr(self.observation_space, "spaces", {})
         self._phase = np.zeros(self.num_envs, dtype=np.int64)
         self._decision = np.ones(self.num_envs, dtype=bool)
         self._logp = np.zeros(self.num_envs)
-        self._state = np.zeros((self.num_envs, 25))
+        self._state = np.zeros((self.num_envs, self.task.state_dim))
         self.selector.reset(self.num_envs)
 
     @property
@@ -70,7 +80,7 @@ class VecPhaseWrapper(VecEnvWrapper):
 
     def reset(self):
         obs = self.venv.reset()
-        self._choose(obs["observation"], np.ones(self.num_envs, dtype=bool))
+        self._choose(self.task.state_of(obs), np.ones(self.num_envs, dtype=bool))
         self._write_phase(obs)
         return obs
 
@@ -79,7 +89,7 @@ class VecPhaseWrapper(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        rule = rule_phase(gripper_object_distance(self._state), self.rule_bins)
+        rule = self.rule.label(self._state)
         for i, info in enumerate(infos):
             info["rmtl/phase"] = int(self._phase[i])
             info["rmtl/rule_phase"] = int(rule[i])
@@ -89,13 +99,15 @@ class VecPhaseWrapper(VecEnvWrapper):
                 info["rmtl/logp"] = float(self._logp[i])
         done_idx = np.flatnonzero(dones)
         if len(done_idx) and self.has_phase_obs:
-            term = np.stack([infos[i]["terminal_observation"]["observation"] for i in done_idx])
+            term = np.stack(
+                [self.task.state_of(infos[i]["terminal_observation"]) for i in done_idx]
+            )
             term_phase = self.selector.peek(term, done_idx)
             for j, i in enumerate(done_idx):
                 infos[i]["terminal_observation"]["phase"] = one_hot(
                     term_phase[j : j + 1], self.n_phases
                 )[0]
-        self._choose(obs["observation"], np.asarray(dones, dtype=bool))
+        self._choose(self.task.state_of(obs), np.asarray(dones, dtype=bool))
         self._write_phase(obs)
         return obs, rewards, dones, infos
 

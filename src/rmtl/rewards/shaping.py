@@ -46,7 +46,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from rmtl.config.schema import ShapingConfig
-from rmtl.phases.rule import N_PHASES
 
 CALIBRATED_MODES = ("calibrated", "banded")
 
@@ -343,7 +342,7 @@ class RewardShaper:
         n_phases: Number of micro-tasks (the calibration is per micro-task).
     """
 
-    def __init__(self, cfg: ShapingConfig, n_envs: int, n_phases: int = N_PHASES):
+    def __init__(self, cfg: ShapingConfig, n_envs: int, n_phases: int):
         self.cfg = cfg
         self.n_envs = n_envs
         self.n_phases = n_phases

@@ -12,27 +12,17 @@ from typing import Protocol
 
 import numpy as np
 
-from rmtl.phases.rule import (
-    ALIGN,
-    APPROACH,
-    FINGERS,
-    GRASP,
-    N_PHASES,
-    OBJECT_POS,
-    OBJECT_REL_POS,
-)
-
 
 @dataclass
 class StepBatch:
     """One vec-env step, as the reward sees it.
 
     Attributes:
-        states: ``(n, 25)`` raw states *after* the step (terminal states for finished envs).
+        states: ``(n, S)`` raw task states *after* the step (terminal states for finished envs).
         phases: ``(n,)`` active micro-task of the step (chosen on the state before it).
         frames: ``(n, V, H, W, 3)`` uint8 frames of the resulting states, or None.
-        rest_height: Table height of the cube's centre at rest.
-        grasped: ``(n,)`` both fingers touching the cube.
+        rest_height: Table height of the object's centre at rest.
+        grasped: ``(n,)`` both fingers touching the object.
     """
 
     states: np.ndarray
@@ -53,77 +43,69 @@ class RewardTerm(Protocol):
     def __call__(self, batch: StepBatch) -> tuple[np.ndarray, dict[str, np.ndarray]]: ...
 
 
+def _all_phases(values: np.ndarray, n_phases: int) -> np.ndarray:
+    """``(n,)`` -> ``(n, K)``: a reward that does not depend on the micro-task."""
+    return np.repeat(np.asarray(values)[:, None], n_phases, axis=1)
+
+
 class SparseTerm:
     """Zero every step; only the success bonus pays."""
 
     needs_frames, shaped, privileged, score_all = False, False, False, False
 
+    def __init__(self, task=None):
+        from rmtl.tasks import get_task
+
+        self.task = task if task is not None else get_task()
+
     def __call__(self, batch: StepBatch):
         r = np.zeros(len(batch.states))
-        return r, ({"all_phases": np.zeros((len(r), N_PHASES))} if self.score_all else {})
+        return r, ({"all_phases": _all_phases(r, self.task.n_phases)} if self.score_all else {})
 
 
-class DenseTerm:
-    """The paper's dense reference: -||gripper - object|| (privileged state)."""
+class DenseTerm(SparseTerm):
+    """The paper's dense reference: minus the task's dense distance (lift: ||gripper - object||;
+    privileged state)."""
 
     needs_frames, shaped, privileged, score_all = False, False, True, False
 
     def __call__(self, batch: StepBatch):
-        d = np.linalg.norm(batch.states[:, OBJECT_REL_POS], axis=-1)
+        d = self.task.dense(batch)
         extras = {"distance": d}
         if self.score_all:
-            extras["all_phases"] = np.repeat(-d[:, None], N_PHASES, axis=1)
+            extras["all_phases"] = _all_phases(-d, self.task.n_phases)
         return -d, extras
 
 
-# Bands keep the oracle from dropping when the active micro-task advances: every align reward is
-# above every approach reward, and every grasp reward above every align one. Unbanded terms each in
-# [-1, 0] made align pay worse than approach and the agent fled the cube (0% at 150k steps).
-ORACLE_BANDS = {APPROACH: (-1.0, -0.6), ALIGN: (-0.6, -0.3), GRASP: (-0.3, 0.0)}
-APPROACH_HEIGHT = 0.05  # approach aims 5 cm above the cube centre
-APPROACH_SCALE = 0.5  # metres over which approach progress goes from 0 to 1
-ALIGN_SCALE = 0.15
-LIFT_SCALE = 0.05
-CENTRE_TOL = 0.025  # the success distance
-FINGER_OPEN = 0.05
+def oracle_progress(batch: StepBatch, task=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-env progress in [0, 1] within its active micro-task, and every micro-task's ``(n, K)``
+    (the task's privileged progress)."""
+    from rmtl.tasks import get_task
+
+    task = task if task is not None else get_task()
+    every = np.asarray(task.progress(batch))
+    return every[np.arange(len(every)), batch.phases], every
 
 
-def oracle_progress(batch: StepBatch) -> tuple[np.ndarray, np.ndarray]:
-    """Per-env progress in [0, 1] within its active micro-task, and the micro-task's terms."""
-    s = batch.states
-    obj = s[:, OBJECT_POS]
-    rel = s[:, OBJECT_REL_POS]  # object - gripper
-    grip = obj - rel
-    above = obj + np.array([0.0, 0.0, APPROACH_HEIGHT])
-    p_approach = 1.0 - np.clip(np.linalg.norm(grip - above, axis=-1) / APPROACH_SCALE, 0, 1)
-    opening = np.clip(s[:, FINGERS].sum(-1) / (2 * FINGER_OPEN), 0, 1)
-    p_align = (
-        0.7 * (1.0 - np.clip(np.linalg.norm(rel, axis=-1) / ALIGN_SCALE, 0, 1)) + 0.3 * opening
-    )
-    lift = np.clip((obj[:, 2] - batch.rest_height) / LIFT_SCALE, 0, 1)
-    # Success needs the grip site within 2.5 cm of the cube centre while lifted; an ungated lift
-    # term let the worker lift cubes pinched at an edge (3-4 cm off) forever without succeeding.
-    centred = np.clip((2 * CENTRE_TOL - np.linalg.norm(rel, axis=-1)) / CENTRE_TOL, 0, 1)
-    p_grasp = 0.3 * batch.grasped.astype(float) + 0.2 * centred + 0.5 * lift * centred
-    progress = np.choose(batch.phases, [p_approach, p_align, p_grasp])
-    return progress, np.stack([p_approach, p_align, p_grasp], axis=1)
-
-
-class OracleTerm:
+class OracleTerm(SparseTerm):
     """PRIVILEGED banded per-micro-task geometric reward (reads simulator state).
 
-    approach: progress to a point 5 cm above the cube, in [-1, -0.6]; align: progress to the grasp
-    pose with open fingers, in [-0.6, -0.3]; grasp: fingers closed on the cube, the grip centred on
-    it, and lift height (counted only while centred), in [-0.3, 0]. It is the upper bound of what per-micro-task rewards can give, and shows the RL
-    machinery (PPO, curriculum, rule, termination) learns; it is not a VLM method.
+    Micro-task k's privileged progress (the task's ``progress``) mapped into its band
+    ``oracle_bands[k]``; the bands rise in micro-task order, so moving on never lowers the reward.
+    For the lift task: approach -- progress to a point 5 cm above the cube, in [-1, -0.6]; align
+    -- to the grasp pose with open fingers, in [-0.6, -0.3]; grasp -- fingers closed on the cube,
+    the grip centred on it, and lift height (counted only while centred), in [-0.3, 0]. It is
+    the upper bound of what per-micro-task rewards can give, and shows the RL machinery (PPO,
+    curriculum, rule, termination) learns; it is not a VLM method.
     """
 
     needs_frames, shaped, privileged, score_all = False, False, True, False
 
     def __call__(self, batch: StepBatch):
-        progress, every = oracle_progress(batch)
-        lo = np.array([ORACLE_BANDS[p][0] for p in range(len(ORACLE_BANDS))])
-        hi = np.array([ORACLE_BANDS[p][1] for p in range(len(ORACLE_BANDS))])
+        progress, every = oracle_progress(batch, self.task)
+        bands = self.task.oracle_bands
+        lo = np.array([b[0] for b in bands])
+        hi = np.array([b[1] for b in bands])
         extras = {"progress": progress}
         if self.score_all:
             extras["all_phases"] = lo + (hi - lo) * every
@@ -143,8 +125,16 @@ class VLMTerm:
 
     shaped, score_all = True, False
 
-    def __init__(self, reward_model, single_prompt: bool = False, render: bool | None = None):
+    def __init__(
+        self,
+        reward_model,
+        single_prompt: bool = False,
+        render: bool | None = None,
+        n_phases: int | None = None,
+    ):
         self.model = reward_model
+        # K of the task (the micro-task prompts; a single-prompt model has one target)
+        self.n_phases = int(n_phases if n_phases is not None else len(reward_model.prompts))
         self.single_prompt = single_prompt
         self.privileged = bool(getattr(reward_model.embedder, "privileged", False))
         self.needs_frames = (not reward_model.from_states) if render is None else bool(render)
@@ -160,7 +150,7 @@ class VLMTerm:
                     self.model.score_embeddings(
                         emb, np.full_like(idx, 0 if self.single_prompt else k)
                     ).mean(axis=1)
-                    for k in range(N_PHASES)
+                    for k in range(self.n_phases)
                 ],
                 axis=1,
             )

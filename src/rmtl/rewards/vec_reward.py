@@ -49,7 +49,7 @@ class VecRewardWrapper(VecEnvWrapper):
         selector: If given, ``venv`` is wrapped in a ``VecPhaseWrapper`` with it.
         shaping: Shaping knobs (used only when ``term.shaped``).
         success_bonus: Added to the success step's reward, after shaping.
-        rest_height: The cube's resting height (for lift terms).
+        rest_height: The object's resting height (None: the env's).
         rule_reward: Also report ``info["rmtl/rule_reward"]`` (see the module docstring).
     """
 
@@ -145,9 +145,10 @@ class VecRewardWrapper(VecEnvWrapper):
     def step_wait(self):
         obs, _env_reward, dones, infos = self.venv.step_wait()
         n = self.num_envs
-        states = np.array(obs["observation"], dtype=np.float64, copy=True)
+        task = self.phaser.task
+        states = task.state_of(obs)
         for i in np.flatnonzero(dones):
-            states[i] = infos[i]["terminal_observation"]["observation"]
+            states[i] = task.state_of(infos[i]["terminal_observation"])
         frames = None
         if self.term.needs_frames:
             frames = np.stack([info.pop("rmtl/frames") for info in infos])

@@ -18,7 +18,7 @@ def make_embedder(cfg: Config):
     if cfg.vlm.is_surrogate:
         from rmtl.vlm.surrogate import SurrogateVLM
 
-        return SurrogateVLM(cfg.vlm.surrogate, cfg.scorer, cfg.run.seed, cfg.n_phases)
+        return SurrogateVLM(cfg.vlm.surrogate, cfg.scorer, cfg.run.seed, task=cfg.task_spec)
 
     if cfg.vlm.backend == "ray":  # one model per node/GPU, shared with the other runs there
         from rmtl.vlm.shared import RayEmbedder
@@ -61,30 +61,34 @@ def make_term(cfg: Config, reward_model=None):
     from rmtl.rewards import terms
 
     mode = cfg.reward.mode
+    task = cfg.task_spec
     if mode == "vlm":
         if reward_model is None:
             raise ValueError("the vlm reward needs a reward model")
         render = cfg.vlm.surrogate.render if cfg.vlm.is_surrogate else True
         return terms.VLMTerm(
-            reward_model, single_prompt=cfg.scorer.mode == "single_prompt", render=render
+            reward_model,
+            single_prompt=cfg.scorer.mode == "single_prompt",
+            render=render,
+            n_phases=task.n_phases,
         )
-    return {"dense": terms.DenseTerm, "sparse": terms.SparseTerm, "oracle": terms.OracleTerm}[
-        mode
-    ]()
+    return {"dense": terms.DenseTerm, "sparse": terms.SparseTerm, "oracle": terms.OracleTerm}[mode](
+        task
+    )
 
 
 def make_selector(cfg: Config):
-    """The config's selector: the distance rule, or a (fresh) learned manager."""
+    """The config's selector: the task's rule, or a (fresh) learned manager."""
     sel = cfg.selector
     if sel.kind == "manager":
         from rmtl.phases.manager import ManagerSelector
 
         return ManagerSelector(
-            cfg.n_phases, sel.hidden, sel.hold, sel.epsilon, seed=cfg.run.seed, bins=sel.bins
+            cfg.task_spec, sel.hidden, sel.hold, sel.epsilon, seed=cfg.run.seed, bins=sel.bins
         )
     from rmtl.phases.rule import RuleSelector
 
-    return RuleSelector(sel.bins)
+    return RuleSelector(cfg.task_spec, sel.bins)
 
 
 def render_resolution(cfg: Config, embedder=None) -> int:
@@ -98,6 +102,7 @@ def render_resolution(cfg: Config, embedder=None) -> int:
 
 def env_kwargs(cfg: Config, resolution: int, with_frames: bool, difficulty=(1.0, 1.0)) -> dict:
     return {
+        "task": cfg.task_spec,
         "cameras": cfg.camera_specs() if with_frames else [],
         "resolution": resolution,
         "visual_domain": cfg.env.visual_domain,
@@ -144,7 +149,10 @@ def build_env_stack(
         **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
     )
     phaser = VecPhaseWrapper(
-        base, selector if selector is not None else make_selector(cfg), cfg.selector.bins
+        base,
+        selector if selector is not None else make_selector(cfg),
+        cfg.selector.bins,
+        task=cfg.task_spec,
     )
     reward = VecRewardWrapper(
         phaser,

@@ -104,9 +104,7 @@ class MetricsCallback(BaseCallback):
         self.run_state = run_state
         self._csv_fields: list[str] | None = None
         self._t_start = time.perf_counter() - run_state.elapsed_s  # time_s spans resumes
-        from rmtl.phases.rule import phase_names
-
-        self._names = phase_names(reward_wrapper.n_phases)
+        self._names = reward_wrapper.phaser.task.phase_names
         self._reset_window()
 
     def _render_seconds(self) -> float:

@@ -255,7 +255,9 @@ class Stage1Trainer:
         with open(self.run_dir / "eval.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
         self.model.logger.record("eval/success_rate", result.success_rate)
-        self.model.logger.record("eval/lifted_rate", result.lifted_rate)
+        # the outcome nearest success (lift: lifted)
+        last = self.cfg.task_spec.outcome_keys[-1]
+        self.model.logger.record(f"eval/{last}_rate", result.rate(last))
         if result.agreement is not None:
             self.model.logger.record("eval/agreement", result.agreement)
         self.last_eval = row

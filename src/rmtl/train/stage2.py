@@ -38,13 +38,12 @@ from rmtl.config.load import (
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
 from rmtl.phases.manager import ManagerLearner, SegmentTracker, ValueBaseline, behaviour_clone
-from rmtl.phases.rule import GRASP, gripper_object_distance
 from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import Stage1Trainer
 
 # What Stage 2 takes from the worker's run (the reward and the worker's shape) and what from the
 # Stage-2 preset (the manager, the run).
-WORKER_KEYS = ("privileged", "env", "render", "vlm", "scorer", "shaping", "reward", "ppo")
+WORKER_KEYS = ("task", "privileged", "env", "render", "vlm", "scorer", "shaping", "reward", "ppo")
 STAGE2_KEYS = ("preset", "selector", "stage2", "curriculum", "run", "eval")
 
 
@@ -86,6 +85,14 @@ def stage2_config(preset: str, worker: Path, overrides: list[str]) -> tuple[Conf
     path = resolve_preset(preset)
     pdata = read_yaml_with_extends(path)
     pdata.setdefault("preset", preset)
+    from rmtl.tasks import DEFAULT_TASK
+
+    wtask, ptask = wcfg.task, pdata.get("task", DEFAULT_TASK)
+    if ptask != wtask:
+        raise RmtlError(
+            f"--worker {worker}: a {wtask} worker; the Stage-2 preset {preset} is for task "
+            f"{ptask} (its rule and curriculum are that task's): give a Stage-2 preset of {wtask}"
+        )
     data = {k: wdata[k] for k in WORKER_KEYS if k in wdata}
     data.update({k: pdata[k] for k in STAGE2_KEYS if k in pdata})
     data.setdefault("selector", {"kind": "manager"})
@@ -110,7 +117,6 @@ class Stage2Callback(BaseCallback):
     def _reset(self):
         self._choice: list[int] = []
         self._rule: list[int] = []
-        self._dist: list[float] = []
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
@@ -119,9 +125,6 @@ class Stage2Callback(BaseCallback):
             if info.get("rmtl/decision"):
                 self._choice.append(info["rmtl/phase"])
                 self._rule.append(info["rmtl/rule_phase"])
-                self._dist.append(
-                    float(gripper_object_distance(info["rmtl/decision_state"][None])[0])
-                )
         return True
 
     def _on_rollout_end(self) -> None:
@@ -135,8 +138,9 @@ class Stage2Callback(BaseCallback):
                 file=sys.stderr,
             )
         stats = t.learner.update(t.tracker.close_all())
-        c, r, d = np.array(self._choice), np.array(self._rule), np.array(self._dist)
-        far = d > t.cfg.selector.bins[1]  # the rule says approach
+        c, r = np.array(self._choice), np.array(self._rule)
+        far = r == 0  # the rule says the first micro-task (approach): far from the object
+        last = t.manager.n_phases - 1
         t.metrics_extra = {
             "manager_entropy": stats.get("entropy"),
             "manager_kl_to_rule": stats.get("kl_to_rule"),
@@ -148,7 +152,8 @@ class Stage2Callback(BaseCallback):
             "manager_agreement": float(np.mean(c == r)) if len(c) else None,
             # the hazard: later micro-tasks chosen where the rule says approach
             "manager_later_when_far": float(np.mean(c[far] > 0)) if far.any() else None,
-            "manager_grasp_when_far": float(np.mean(c[far] == GRASP)) if far.any() else None,
+            # ... and the last one (the lift task's grasp; the name is kept for its old logs)
+            "manager_grasp_when_far": float(np.mean(c[far] == last)) if far.any() else None,
             "worker_frozen": int(t.frozen),  # for the PPO update after this rollout
         }
         if t.learner.baseline is not None:
@@ -197,7 +202,13 @@ class Stage2Trainer(Stage1Trainer):
                 file=sys.stderr,
             )
         if m.baseline == "value":
-            baseline = ValueBaseline(m.hidden, m.learning_rate, m.baseline_updates, cfg.run.seed)
+            baseline = ValueBaseline(
+                m.hidden,
+                m.learning_rate,
+                m.baseline_updates,
+                cfg.run.seed,
+                obs_dim=self.manager.obs_dim,
+            )
         self.learner = ManagerLearner(
             self.manager, m.learning_rate, m.entropy_coef, m.kl_coef, baseline
         )
@@ -232,8 +243,11 @@ class Stage2Trainer(Stage1Trainer):
             if obs_rms is None:
                 raise RmtlError(f"--worker {wckpt}: no observation normaliser (vecnormalize.npz)")
             self.stack.normalize.obs_rms = obs_rms
-            rms = obs_rms["observation"]
-            self.manager.set_normalizer(rms.mean, rms.var, clip)
+            # the manager reads the task state: the normaliser's statistics of its entries
+            keys = self.cfg.task_spec.state_keys
+            mean = np.concatenate([np.asarray(obs_rms[k].mean, dtype=np.float64) for k in keys])
+            var = np.concatenate([np.asarray(obs_rms[k].var, dtype=np.float64) for k in keys])
+            self.manager.set_normalizer(mean, var, clip)
 
     def warm_start(self) -> dict:
         """BC: the worker guided by the rule; fit the manager to the rule's labels."""
@@ -243,7 +257,11 @@ class Stage2Trainer(Stage1Trainer):
 
         cfg, m = self.cfg, self.cfg.selector
         if m.bc_episodes == 0 or m.bc_updates == 0:
-            return {"episodes": 0, "states": np.zeros((0, 25)), "labels": np.zeros(0, np.int64)}
+            return {
+                "episodes": 0,
+                "states": np.zeros((0, self.manager.obs_dim)),
+                "labels": np.zeros(0, np.int64),
+            }
         guide = copy.deepcopy(self.manager)
         guide.guide = "rule"
         obs_rms = None if self.stack.normalize is None else self.stack.normalize.obs_rms

@@ -14,8 +14,8 @@ Images: for a state, view ``v`` and prompt ``j`` the image-text cosine is
 
     c_j = image_text_cos + signal * (p_j + crosstalk * mean_{i != j} p_i) + bias_{v,j} + noise
 
-where ``p_i`` is micro-task ``i``'s privileged progress in [0, 1] (the oracle's, from simulator
-state), ``bias_{v,j} ~ N(0, bias^2)`` is fixed per view name and prompt, and ``noise ~ N(0,
+where ``p_i`` is micro-task ``i``'s privileged progress in [0, 1] (the task's, from simulator
+state, as the oracle reads it), ``bias_{v,j} ~ N(0, bias^2)`` is fixed per view name and prompt, and ``noise ~ N(0,
 noise^2)`` is drawn per frame. The baseline's cosine is ``image_text_cos + bias + noise``. The
 image embedding is the unit vector with exactly those cosines to every text embedding (its
 component in their span), completed by a random direction orthogonal to them.
@@ -36,7 +36,7 @@ import torch
 from rmtl.config.schema import ScorerConfig, SurrogateConfig
 
 PRIVILEGED_LABEL = "surrogate VLM (PRIVILEGED: embeddings from simulator state)"
-_SINGLE_TO_GRASP_COS = 0.9  # the global prompt "lifting a red cube" ~ the grasp target
+_SINGLE_TO_GRASP_COS = 0.9  # the global prompt ~ the last micro-task's target (lift: grasp)
 _OTHER_TO_BASELINE_COS = 0.5
 
 
@@ -57,7 +57,7 @@ class SurrogateVLM:
         cfg: Knobs.
         scorer: The scorer config, to know which prompt plays which role.
         seed: Seed (``cfg.seed`` wins if set).
-        n_phases: Number of micro-tasks.
+        task: The task spec (K and the privileged progress come from it; None: the default task).
     """
 
     privileged = True
@@ -66,10 +66,13 @@ class SurrogateVLM:
     device = torch.device("cpu")
     model_name = "surrogate"
 
-    def __init__(self, cfg: SurrogateConfig, scorer: ScorerConfig, seed: int, n_phases: int = 3):
+    def __init__(self, cfg: SurrogateConfig, scorer: ScorerConfig, seed: int, task=None):
+        from rmtl.tasks import get_task
+
         self.cfg = cfg
+        self.task = task if task is not None else get_task()
         self.seed = int(cfg.seed if cfg.seed is not None else seed)
-        self.n_phases = int(n_phases)
+        self.n_phases = self.task.n_phases
         self.pretrained = None
         self.roles = {scorer.baseline_prompt: "baseline"}
         for k, p in enumerate(scorer.prompts):
@@ -192,7 +195,7 @@ class SurrogateVLM:
         """``(n, V, D)`` float32 embeddings of a :class:`~rmtl.rewards.terms.StepBatch`."""
         from rmtl.rewards.terms import oracle_progress
 
-        _, progress = oracle_progress(batch)
+        _, progress = oracle_progress(batch, self.task)
         x = self.embed_progress(progress, np.asarray(batch.states), views)
         return torch.tensor(x, dtype=torch.float32)
 

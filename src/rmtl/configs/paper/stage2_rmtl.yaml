@@ -8,7 +8,6 @@ extends: stage1_rmtl.yaml
 preset: paper/stage2_rmtl
 selector:
   kind: manager
-  bins: [0.04, 0.15]
   hidden: [128, 128]
   hold: 3
   epsilon: 0.2

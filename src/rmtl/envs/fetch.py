@@ -1,16 +1,17 @@
-"""The RMTL grasp-and-lift task on ``FetchPickAndPlace-v4``.
+"""The MuJoCo Fetch env every task runs on: a task spec's start states, success and outcomes.
 
-:class:`FetchLiftEnv` wraps gymnasium-robotics' MuJoCo pick-and-place env (it does not copy it):
+:class:`FetchTaskEnv` wraps a gymnasium-robotics MuJoCo Fetch env (it does not copy it) and
+executes what a :class:`~rmtl.tasks.base.TaskSpec` (passed in; this module imports nothing above
+:mod:`rmtl.envs`) says:
 
-* start states: object on the table, goal and gripper drawn in the workspace box; the gripper's
-  start is the curriculum interpolation between "5 cm above the cube" (d = 0) and the random draw
-  (d = 1), reached physically through the mocap weld while the cube is parked out of reach;
-* success: gripper-object distance <= 0.025 m and cube >= 0.02 m above its resting height for two
-  consecutive steps; the episode then terminates and that step's reward is +1.0 (the success
-  bonus; every other step's env reward is 0 -- the learning reward is added by
-  ``rmtl.rewards.VecRewardWrapper``);
-* 40-step episodes (truncation);
-* the active micro-task as a one-hot ``"phase"`` observation entry;
+* start states: the task's sampler gives the object's rest position, the goal, the gripper's start
+  and the finger opening at curriculum difficulty d; the gripper is driven there physically
+  through the mocap weld while the object is parked out of reach, then the object is put down;
+* success: the task's success condition for ``task.success_streak`` consecutive steps; the
+  episode then terminates and that step's reward is +1.0 (the success bonus; every other step's
+  env reward is 0 -- the learning reward is added by ``rmtl.rewards.VecRewardWrapper``);
+* ``task.horizon``-step episodes (truncation) unless told otherwise;
+* the active micro-task as a one-hot ``"phase"`` observation entry (K = the task's micro-tasks);
 * every step renders the configured views *inside* ``step``, before any auto-reset, into
   ``info["rmtl/frames"]`` (``(V, H, W, 3)`` uint8), so a terminal step's frames show the terminal
   state.
@@ -26,98 +27,40 @@ import gymnasium as gym
 import numpy as np
 
 from rmtl.envs.cameras import (
-    DEFAULT_CAMERAS,
     CameraSpec,
     MultiViewRenderer,
     _load_triton_before_gl,
     ensure_gl_backend,
 )
-from rmtl.phases.rule import N_PHASES
+from rmtl.envs.types import StepContext
 
-# The workspace box (docs/method.md) (x, y, z), metres.
-WORKSPACE_LOW = np.array([1.00, 0.35, 0.43])
-WORKSPACE_HIGH = np.array([1.60, 1.15, 0.90])
-# The arm misses gripper targets beyond x ~= 1.55 by 2.5-3.6 cm, so random gripper draws are clipped.
-REACH_X_MAX = 1.55
-# Table top of FetchPickAndPlace: centre (1.3, 0.75), half sizes (0.25, 0.35).
-TABLE_LOW = np.array([1.05, 0.40])
-TABLE_HIGH = np.array([1.55, 1.10])
-TABLE_MARGIN = 0.05
-# d = 0 start: 5 cm above the cube centre (at 4 cm the fingertips start 4 mm inside the cube).
-ABOVE_CUBE = 0.05
-# Keep-out around the cube for interpolated starts: within this horizontal radius the gripper never
-# starts lower than ABOVE_CUBE over the cube centre. Open fingers reach ~7 cm to each side of the grip
-# site and the cube's half-diagonal is 3.5 cm; at 6 cm a start 3 cm above the table clipped the cube.
-CUBE_KEEPOUT_XY = 0.12
-FINGER_OPEN = 0.05  # finger joint range is [0, 0.05] each
-
-SUCCESS_DISTANCE = 0.025
-SUCCESS_LIFT = 0.02
-SUCCESS_STREAK = 2
 SUCCESS_BONUS = 1.0
-EPISODE_STEPS = 40
 
-# Where the cube waits while the gripper is being placed: far outside the arm's reach.
+# Where the object waits while the gripper is being placed: far outside the arm's reach.
 _PARK = np.array([3.0, 3.0, 0.5, 1.0, 0.0, 0.0, 0.0])
 _PLACE_STEPS = 12  # env steps (x n_substeps sim steps) for the mocap to settle the arm
 
 
-def object_region() -> tuple[np.ndarray, np.ndarray]:
-    """Where the cube may start (x, y): the workspace box within the table top, less a margin."""
-    low = np.maximum(WORKSPACE_LOW[:2], TABLE_LOW + TABLE_MARGIN)
-    high = np.minimum(WORKSPACE_HIGH[:2], TABLE_HIGH - TABLE_MARGIN)
-    return low, high
-
-
-def gripper_region() -> tuple[np.ndarray, np.ndarray]:
-    """Where a random gripper start may be (x, y, z): the workspace box clipped to the arm's reach."""
-    high = WORKSPACE_HIGH.copy()
-    high[0] = min(high[0], REACH_X_MAX)
-    return WORKSPACE_LOW.copy(), high
-
-
-def interpolate_start(
-    above_cube: np.ndarray, random_draw: np.ndarray, d: float, object_pos: np.ndarray
-) -> np.ndarray:
-    """The gripper start for difficulty ``d``, kept out of the cube.
-
-    Linear interpolation between the easy start and the random draw; if the result lies over the
-    cube (within ``CUBE_KEEPOUT_XY``) it is raised to at least ``ABOVE_CUBE`` above the cube centre
-    so placing the gripper never touches the cube.
-    """
-    p = (1.0 - d) * above_cube + d * random_draw
-    if np.linalg.norm(p[:2] - object_pos[:2]) < CUBE_KEEPOUT_XY:
-        p[2] = max(p[2], object_pos[2] + ABOVE_CUBE)
-    return p
-
-
-def success_parts(
-    grip_pos: np.ndarray, object_pos: np.ndarray, rest_height: float
-) -> tuple[float, float, bool, bool]:
-    """Distance, lift height, and the reached / lifted flags of one state."""
-    dist = float(np.linalg.norm(grip_pos - object_pos))
-    lift = float(object_pos[2] - rest_height)
-    return dist, lift, dist <= SUCCESS_DISTANCE, lift >= SUCCESS_LIFT
-
-
-def _import_pick_and_place():
-    # gymnasium_robotics prints a Farama notice about Adroit reward versions to stderr on import;
-    # it does not concern Fetch, and it would be the first line of every run's output.
+def _import_base_env(path: str):
+    """The class named ``module:Class``. gymnasium_robotics prints a Farama notice about Adroit
+    reward versions to stderr on import; it does not concern Fetch, and it would be the first
+    line of every run's output."""
     import contextlib
+    import importlib
     import io
 
+    module, _, name = path.partition(":")
     with contextlib.redirect_stderr(io.StringIO()):
-        from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
-    return MujocoFetchPickAndPlaceEnv
+        return getattr(importlib.import_module(module), name)
 
 
-def _make_base_env(visual_domain: bool, width: int, height: int, render_mode: str | None):
-    """The gymnasium-robotics env, optionally compiled with the RMTL visual domain."""
-    MujocoFetchPickAndPlaceEnv = _import_pick_and_place()
+def _make_base_env(task, visual_domain: bool, width: int, height: int, render_mode: str | None):
+    """The task's gymnasium-robotics env, optionally compiled with the RMTL visual domain."""
+    BaseEnv = _import_base_env(task.base_env)
 
     from rmtl.envs.visual import compile_visual_model
 
-    class _Base(MujocoFetchPickAndPlaceEnv):
+    class _Base(BaseEnv):
         def _initialize_simulation(self):
             super()._initialize_simulation()
             if not visual_domain:
@@ -125,7 +68,7 @@ def _make_base_env(visual_domain: bool, width: int, height: int, render_mode: st
             # Swap in the same model compiled with appearance edits; carry the settled state over.
             import mujoco
 
-            model = compile_visual_model(self.fullpath)
+            model = compile_visual_model(self.fullpath, task.visual)
             assert (model.nq, model.nv, model.nbody) == (
                 self.model.nq,
                 self.model.nv,
@@ -146,18 +89,20 @@ def _make_base_env(visual_domain: bool, width: int, height: int, render_mode: st
     return _Base(render_mode=render_mode, width=width, height=height)
 
 
-class FetchLiftEnv(gym.Env):
-    """Grasp-and-lift on Fetch with curriculum starts, a phase one-hot and multi-view frames.
+class FetchTaskEnv(gym.Env):
+    """A task on Fetch with curriculum starts, a phase one-hot and multi-view frames.
 
     Args:
+        task: The :class:`~rmtl.tasks.base.TaskSpec` (start states, success, outcomes, cameras).
         cameras: Views rendered into ``info["rmtl/frames"]`` every step; empty for no rendering
-            (state-only rewards and evaluation).
+            (state-only rewards and evaluation); names are looked up in the task's bank.
         width: Per-view render width.
         height: Per-view render height.
-        visual_domain: Apply the RMTL appearance (docs/method.md, "Environment").
+        visual_domain: Apply the RMTL appearance (docs/method.md, "Environment") and the task's
+            edits.
         phases: Add the ``"phase"`` one-hot observation entry (False: plain PPO baseline).
         difficulty_range: Initial ``[d_min, d_max]`` the start difficulty is drawn from.
-        max_episode_steps: Truncation horizon.
+        max_episode_steps: Truncation horizon (None: the task's).
         render_mode: gymnasium render mode of the underlying env (``"rgb_array"`` for the plain
             rendering path used by ``bench/render.py``).
         fast_render: Render ``cameras`` every step with :class:`MultiViewRenderer` (False: only
@@ -168,32 +113,35 @@ class FetchLiftEnv(gym.Env):
 
     def __init__(
         self,
+        task,
         cameras: Sequence[CameraSpec | str] = (),
         width: int = 224,
         height: int | None = None,
         visual_domain: bool = True,
         phases: bool = True,
         difficulty_range: tuple[float, float] = (1.0, 1.0),
-        max_episode_steps: int = EPISODE_STEPS,
+        max_episode_steps: int | None = None,
         render_mode: str | None = None,
         fast_render: bool = True,
     ):
         ensure_gl_backend()
         if render_mode is not None:
             _load_triton_before_gl()  # gymnasium's viewer makes a GL context too
-        self.cameras = [DEFAULT_CAMERAS[c] if isinstance(c, str) else c for c in cameras]
+        self.task = task
+        self.n_phases = int(task.n_phases)
+        self.cameras = [task.cameras[c] if isinstance(c, str) else c for c in cameras]
         self.width = int(width)
         self.height = int(height or width)
         self.phases = phases
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = int(max_episode_steps or task.horizon)
         self.render_mode = render_mode
-        self._base = _make_base_env(visual_domain, self.width, self.height, render_mode)
+        self._base = _make_base_env(task, visual_domain, self.width, self.height, render_mode)
         # the gymnasium-robotics env holds the simulation; model/data are its (visual) ones
         self.model, self.data = self._base.model, self._base.data
         self.action_space = self._base.action_space
         spaces = dict(self._base.observation_space.spaces)
         if phases:
-            spaces["phase"] = gym.spaces.Box(0.0, 1.0, (N_PHASES,), dtype=np.float64)
+            spaces["phase"] = gym.spaces.Box(0.0, 1.0, (self.n_phases,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict(spaces)
         self._phase = 0
         self.set_difficulty_range(*difficulty_range)
@@ -218,13 +166,14 @@ class FetchLiftEnv(gym.Env):
         self._steps = 0
         self._streak = 0
         self._difficulty = 0.0
+        self._object_start = np.zeros(3)
         self.render_seconds = 0.0
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
     def set_phase(self, phase: int) -> None:
         """Set the active micro-task shown in the ``"phase"`` observation entry."""
-        if not 0 <= int(phase) < N_PHASES:
-            raise ValueError(f"phase must be in [0, {N_PHASES}), got {phase}")
+        if not 0 <= int(phase) < self.n_phases:
+            raise ValueError(f"phase must be in [0, {self.n_phases}), got {phase}")
         self._phase = int(phase)
 
     def set_difficulty_range(self, d_min: float, d_max: float, stage: int | None = None) -> None:
@@ -260,17 +209,14 @@ class FetchLiftEnv(gym.Env):
         return obs, info
 
     def _place_start(self, rng: np.random.Generator, d: float) -> None:
+        start = self.task.sample_start(rng, d, self.rest_height)
+        self._place(start)
+
+    def _place(self, start) -> None:
+        """Execute a :class:`~rmtl.tasks.base.StartState`: drive the gripper to its start with
+        the object parked out of reach, then put the object down at rest."""
         u, model, data, mj = self._base, self.model, self.data, self._mj
-        olo, ohi = object_region()
-        obj_xy = rng.uniform(olo, ohi)
-        rest = self.rest_height
-        obj_pos = np.array([obj_xy[0], obj_xy[1], rest])
-        goal = rng.uniform(WORKSPACE_LOW, WORKSPACE_HIGH)
-        glo, ghi = gripper_region()
-        grip_draw = rng.uniform(glo, ghi)
-        finger_draw = rng.uniform(0.0, FINGER_OPEN)
-        target = interpolate_start(obj_pos + [0, 0, ABOVE_CUBE], grip_draw, d, obj_pos)
-        fingers = (1.0 - d) * FINGER_OPEN + d * finger_draw
+        obj_pos, target, fingers = np.asarray(start.object_pos), start.gripper, start.fingers
 
         # Park the cube out of reach, drive the gripper there through the mocap weld.
         self._utils.set_joint_qpos(model, data, self._obj_joint, _PARK)
@@ -296,13 +242,14 @@ class FetchLiftEnv(gym.Env):
             data.act[:] = 0.0
         self._utils.reset_mocap2body_xpos(model, data)
         mj.mj_forward(model, data)
-        u.goal = goal.copy()
+        u.goal = np.array(start.goal, dtype=np.float64, copy=True)
         self._start_gripper_target = target
+        self._object_start = np.array(obj_pos, dtype=np.float64, copy=True)
 
     def _obs(self) -> dict[str, np.ndarray]:
         obs = self._base._get_obs()
         if self.phases:
-            onehot = np.zeros(N_PHASES)
+            onehot = np.zeros(self.n_phases)
             onehot[self._phase] = 1.0
             obs["phase"] = onehot
         return obs
@@ -321,26 +268,25 @@ class FetchLiftEnv(gym.Env):
     def step(self, action):
         obs, _, _, _, base_info = self._base.step(action)
         self._steps += 1
-        grip, obj = obs["observation"][0:3], obs["observation"][3:6]
-        dist, lift, reached, lifted = success_parts(grip, obj, self.rest_height)
-        self._streak = self._streak + 1 if (reached and lifted) else 0
-        success = self._streak >= SUCCESS_STREAK
+        ctx = StepContext(self.rest_height, self._grasped(), self._object_start)
+        out = self.task.outcomes(self.task.state_of(obs), ctx)
+        self._streak = self._streak + 1 if out["success"] else 0
+        success = self._streak >= self.task.success_streak
         reward = SUCCESS_BONUS if success else 0.0
         terminated = success
         truncated = self._steps >= self.max_episode_steps
         obs = self._obs()
-        info = {
-            "is_success": success,
-            "rmtl/success": success,
-            "rmtl/reached": reached,
-            "rmtl/grasped": self._grasped(),
-            "rmtl/lifted": lifted,
-            "rmtl/distance": dist,
-            "rmtl/lift_height": lift,
-            "rmtl/difficulty": self._difficulty,
-            "rmtl/curriculum_stage": self.curriculum_stage,
-            "rmtl/phase": self._phase,
-        }
+        # the fingers' contact with the object is the env's to report, for every task (the
+        # reward wrapper passes it to state-based rewards); a task's outcomes may add to it
+        info = {"is_success": success, "rmtl/success": success, "rmtl/grasped": ctx.grasped}
+        info.update({f"rmtl/{k}": v for k, v in out.items() if k != "success"})
+        info.update(
+            {
+                "rmtl/difficulty": self._difficulty,
+                "rmtl/curriculum_stage": self.curriculum_stage,
+                "rmtl/phase": self._phase,
+            }
+        )
         if self._renderer is not None:
             # Inside step, before any auto-reset: these frames show this step's resulting state.
             t0 = time.perf_counter()
@@ -365,6 +311,7 @@ class FetchLiftEnv(gym.Env):
             "steps": self._steps,
             "streak": self._streak,
             "difficulty": self._difficulty,
+            "object_start": self._object_start.copy(),
             "phase": self._phase,
             "curriculum_stage": self.curriculum_stage,
             "difficulty_range": self.difficulty_range,
@@ -392,6 +339,8 @@ class FetchLiftEnv(gym.Env):
         self._base.goal = np.array(state["goal"], copy=True)
         self._steps, self._streak = int(state["steps"]), int(state["streak"])
         self._difficulty, self._phase = float(state["difficulty"]), int(state["phase"])
+        # checkpoints written before tasks were data have no object_start (no lift fact reads it)
+        self._object_start = np.asarray(state.get("object_start", np.zeros(3)), dtype=np.float64)
         self.set_difficulty_range(*state["difficulty_range"], stage=state["curriculum_stage"])
         self.np_random.bit_generator.state = state["rng"]
         return {k: np.array(v, copy=True) for k, v in state["obs"].items()}

@@ -1,0 +1,205 @@
+"""``fetch_pick_place``: the environment's own task -- pick the cube and place it at the goal.
+
+``FetchPickAndPlace-v4`` with its goal sampled as gymnasium-robotics samples it (within 15 cm of
+the arm's home position over the table; on the table or, half the time, up to 45 cm in the air),
+four micro-tasks (approach, align, grasp, transport), the goal marker visible as a small green
+sphere, and success the environment's own: the cube within 5 cm of the goal, here held for two
+consecutive steps. 50-step episodes (gymnasium's horizon for this env).
+
+The rule extends the lift task's distance bins: once the cube is in the gripper (grip within the
+grasp edge) *and* off the table by the lift edge, the active micro-task is transport. The task
+state is the 25-D observation plus the goal, so the rule, the manager and the oracle see it.
+
+Reverse curriculum: difficulty d moves the goal from 10 cm straight above the cube (d = 0: a
+grasp-and-lift) to the full random draw (d = 1), and the gripper from 5 cm above the cube to a
+random workspace draw, as in the lift task; the goal never starts within 8 cm of the cube.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rmtl.tasks import fetch_common as fc
+from rmtl.tasks import register
+from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
+
+APPROACH, ALIGN, GRASP, TRANSPORT = 0, 1, 2, 3
+GOAL_DISTANCE = 0.05  # gymnasium-robotics' distance_threshold
+REACH_DISTANCE = 0.025
+LIFTED = 0.02
+# gymnasium-robotics samples goals within target_range of the arm's home grip position
+HOME_XY = np.array([1.3419, 0.7491])
+TARGET_RANGE = 0.15
+AIR_MAX = 0.45  # goals in the air: up to this far above the table, half of the time
+GOAL_START_ABOVE = 0.10  # d = 0: the goal this far straight above the cube
+GOAL_MIN_DISTANCE = 0.08  # no start within this of the goal (it would start solved)
+TRANSPORT_SCALE = 0.4  # metres over which transport progress goes from 0 to 1
+ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.45), (-0.45, -0.2), (-0.2, 0.0))
+
+_S = fc.GOAL_SLICES
+
+
+def _goal_distance(states: np.ndarray) -> np.ndarray:
+    s = np.asarray(states)
+    return np.linalg.norm(s[..., _S["object_pos"]] - s[..., _S["goal"]], axis=-1)
+
+
+def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
+    """d = gripper-object distance, h = cube height above the table: d <= a and h >= c ->
+    transport; d <= a -> grasp; a < d <= b -> align; d > b -> approach."""
+    a, b, c = bins
+    s = np.asarray(states)
+    d = fc.gripper_object_distance(s)
+    lifted = s[..., _S["object_pos"]][..., 2] - fc.REST_HEIGHT >= c
+    grasp = np.where(lifted, TRANSPORT, GRASP)
+    return np.where(d <= a, grasp, np.where(d <= b, ALIGN, APPROACH)).astype(np.int64)
+
+
+def check_bins(bins: tuple[float, ...]) -> str | None:
+    b = tuple(bins)
+    if len(b) != 3:
+        return f"need 3 values (grasp edge, align edge, lift edge), got {len(b)}"
+    if not 0 < b[0] < b[1] or b[2] <= 0:
+        return "need 0 < grasp edge < align edge and a lift edge > 0"
+    return None
+
+
+def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
+    grip, obj, goal = state[_S["grip_pos"]], state[_S["object_pos"]], state[_S["goal"]]
+    dist = float(np.linalg.norm(grip - obj))
+    lift = float(obj[2] - ctx.rest_height)
+    goal_dist = float(np.linalg.norm(obj - goal))
+    return {
+        "success": goal_dist < GOAL_DISTANCE,
+        "reached": dist <= REACH_DISTANCE,
+        "grasped": ctx.grasped,
+        "lifted": lift >= LIFTED,
+        "distance": dist,
+        "lift_height": lift,
+        "goal_distance": goal_dist,
+    }
+
+
+def _goal_draw(rng: np.random.Generator, rest_height: float) -> np.ndarray:
+    """gymnasium-robotics' goal: around the arm's home, on the table or (p = 0.5) in the air."""
+    xy = HOME_XY + rng.uniform(-TARGET_RANGE, TARGET_RANGE, size=2)
+    z = rest_height + (rng.uniform(0.0, AIR_MAX) if rng.uniform() < 0.5 else 0.0)
+    return np.array([xy[0], xy[1], z])
+
+
+def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> StartState:
+    olo, ohi = fc.object_region()
+    obj_xy = rng.uniform(olo, ohi)
+    obj = np.array([obj_xy[0], obj_xy[1], rest_height])
+    draw = _goal_draw(rng, rest_height)
+    for _ in range(100):  # a goal the cube starts on would be solved before any step
+        if np.linalg.norm(draw - obj) >= GOAL_MIN_DISTANCE:
+            break
+        draw = _goal_draw(rng, rest_height)
+    goal = (1.0 - d) * (obj + [0.0, 0.0, GOAL_START_ABOVE]) + d * draw
+    if np.linalg.norm(goal - obj) < GOAL_MIN_DISTANCE:
+        goal[2] = max(goal[2], obj[2] + GOAL_MIN_DISTANCE)
+    glo, ghi = fc.gripper_region()
+    grip_draw = rng.uniform(glo, ghi)
+    finger_draw = rng.uniform(0.0, fc.FINGER_OPEN)
+    target = fc.interpolate_start(obj + [0, 0, fc.ABOVE_CUBE], grip_draw, d, obj)
+    fingers = (1.0 - d) * fc.FINGER_OPEN + d * finger_draw
+    return StartState(obj, goal, target, fingers)
+
+
+def progress(batch) -> np.ndarray:
+    """approach / align / grasp as the lift task; transport: the cube's closeness to the goal,
+    counted only while the grip is centred on the cube (carried, not pushed or thrown)."""
+    s = np.asarray(batch.states)
+    pick = fc.pick_progress(s, batch.grasped, batch.rest_height)
+    rel = np.linalg.norm(s[:, _S["object_rel_pos"]], axis=-1)
+    centred = np.clip((2 * fc.CENTRE_TOL - rel) / fc.CENTRE_TOL, 0, 1)
+    near = 1.0 - np.clip(_goal_distance(s) / TRANSPORT_SCALE, 0, 1)
+    return np.concatenate([pick, (centred * near)[:, None]], axis=1)
+
+
+def dense(batch) -> np.ndarray:
+    """||gripper - object|| + ||object - goal||."""
+    return fc.gripper_object_distance(batch.states) + _goal_distance(batch.states)
+
+
+def report_features(states: np.ndarray, rest_height: float):
+    return [
+        ("gripper–object distance (m)", fc.gripper_object_distance(states)),
+        ("cube–goal distance (m)", _goal_distance(states)),
+    ]
+
+
+FAILURES = {
+    "miss": {"offset": (0.0, 0.045, 0.0), "transport": True},
+    "drop": {"transport": True, "drop_after": 3},  # lets go as the carry starts
+}
+
+
+def make_expert(kind: str = "expert") -> fc.ScriptedPicker:
+    if kind == "expert":
+        return fc.ScriptedPicker(transport=True)
+    if kind not in FAILURES:
+        raise ValueError(f"unknown picker {kind!r}; expected expert or one of {sorted(FAILURES)}")
+    return fc.ScriptedPicker(**FAILURES[kind])
+
+
+TASK = register(
+    TaskSpec(
+        name="fetch_pick_place",
+        title="pick the red cube and place it at the green target (table or air)",
+        base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
+        state_keys=("observation", "desired_goal"),
+        state_dim=fc.GOAL_STATE_DIM,
+        obs_slices=fc.GOAL_SLICES,
+        micro_tasks=(
+            MicroTask(
+                "approach",
+                "a two-finger robot gripper with open jaws centered above a red cube",
+                "bring the open gripper above the cube",
+            ),
+            MicroTask(
+                "align",
+                "a robot gripper pinching a red cube between two fingers",
+                "lower it around the cube, fingers open",
+            ),
+            MicroTask(
+                "grasp",
+                "a robot gripper lifting a red cube between its fingers",
+                "close the fingers on the cube and lift it off the table",
+            ),
+            MicroTask(
+                "transport",
+                "a robot gripper moving the red cube to the green target",
+                "carry the cube to the goal",
+            ),
+        ),
+        baseline_prompt="a robot gripper, a red cube and a green target on a table",
+        single_prompt="a robot gripper placing a red cube at the green target",
+        rule=rule,
+        rule_bins=(0.04, 0.15, LIFTED),
+        rule_text=(
+            "gripper-object distance d, cube height h above the table: d <= {0} and h >= {2} -> "
+            "transport, d <= {0} -> grasp, {0} < d <= {1} -> align, d > {1} -> approach"
+        ),
+        check_bins=check_bins,
+        outcomes=outcomes,
+        outcome_keys=("reached", "grasped", "lifted"),
+        success_text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
+        success_streak=2,
+        horizon=50,
+        sample_start=sample_start,
+        curriculum=fc.PAPER_STAGES,
+        progress=progress,
+        oracle_bands=ORACLE_BANDS,
+        dense=dense,
+        dense_text="−(‖g − o‖ + ‖o − goal‖)",
+        report_features=report_features,
+        make_expert=make_expert,
+        failure_kinds=tuple(FAILURES),
+        cameras=fc.FETCH_CAMERAS,
+        lookat=fc.LOOKAT,
+        default_views=fc.PAPER_VIEWS,
+        visual=VisualEdits(show_goal=True),
+    )
+)

@@ -1,0 +1,227 @@
+"""``fetch_push``: push the cube across the table to the goal (``FetchPush-v4``, fingers locked).
+
+Two micro-tasks (docs/method.md, "Tasks"): *approach* -- bring the gripper to the pushing pose,
+just behind the cube on the side away from the goal, at the cube's height; *push* -- drive the
+cube onto the goal while staying behind it. A third (an align step between a hover and the
+pushing pose, as in the pick tasks) was left out: with locked fingers the pushing pose is the
+only contact the task needs, and the rule can tell it from the state alone (the gripper's
+distance to that pose). Success is the environment's own: the cube within 5 cm of the goal,
+held for two consecutive steps; 50-step episodes.
+
+Reverse curriculum: d moves the goal from 8 cm ahead of the cube (d = 0: a 3 cm push from the
+pushing pose) to the full random draw on the table, and the gripper from the pushing pose to a
+random workspace draw (kept out of the cube).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rmtl.tasks import fetch_common as fc
+from rmtl.tasks import register
+from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
+
+APPROACH, PUSH = 0, 1
+GOAL_DISTANCE = 0.05
+BEHIND = 0.05  # the pushing pose: this far behind the cube centre, away from the goal
+REACHED = 0.04
+MOVED = 0.02
+HOME_XY = np.array([1.3419, 0.7491])
+RANGE = 0.15  # object and goal within this of the arm's home (gymnasium-robotics' ranges)
+GOAL_MIN_DISTANCE = 0.08
+KEEPOUT_XY = 0.06  # starts this close to the cube are raised above it
+PUSH_SCALE = 0.3
+APPROACH_SCALE = 0.5
+ORACLE_BANDS = ((-1.0, -0.5), (-0.5, 0.0))
+
+_S = fc.GOAL_SLICES
+
+
+def push_direction(states: np.ndarray) -> np.ndarray:
+    """Unit horizontal direction from the cube to the goal, ``(..., 3)`` (z = 0)."""
+    s = np.asarray(states)
+    v = s[..., _S["goal"]] - s[..., _S["object_pos"]]
+    v = v * np.array([1.0, 1.0, 0.0])
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-6)
+
+
+def pushing_pose(states: np.ndarray) -> np.ndarray:
+    """Where the grip site pushes from: ``BEHIND`` behind the cube centre, at its height."""
+    s = np.asarray(states)
+    return s[..., _S["object_pos"]] - BEHIND * push_direction(s)
+
+
+def pose_distance(states: np.ndarray) -> np.ndarray:
+    s = np.asarray(states)
+    return np.linalg.norm(s[..., _S["grip_pos"]] - pushing_pose(s), axis=-1)
+
+
+def _goal_distance(states: np.ndarray) -> np.ndarray:
+    s = np.asarray(states)
+    return np.linalg.norm(s[..., _S["object_pos"]] - s[..., _S["goal"]], axis=-1)
+
+
+def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
+    """Distance p of the grip to the pushing pose: p <= a -> push, else approach."""
+    (a,) = bins
+    return np.where(pose_distance(states) <= a, PUSH, APPROACH).astype(np.int64)
+
+
+def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
+    obj, goal = state[_S["object_pos"]], state[_S["goal"]]
+    goal_dist = float(np.linalg.norm(obj - goal))
+    pose = float(pose_distance(state[None])[0])
+    moved = float(np.linalg.norm(obj - ctx.object_start))
+    return {
+        "success": goal_dist < GOAL_DISTANCE,
+        "reached": pose <= REACHED,
+        "moved": moved >= MOVED,
+        "pose_distance": pose,
+        "goal_distance": goal_dist,
+    }
+
+
+def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> StartState:
+    obj_xy = HOME_XY + rng.uniform(-RANGE, RANGE, size=2)
+    obj = np.array([obj_xy[0], obj_xy[1], rest_height])
+    goal_xy = HOME_XY + rng.uniform(-RANGE, RANGE, size=2)
+    v = goal_xy - obj_xy
+    n = float(np.linalg.norm(v))
+    u = v / n if n > 1e-6 else np.array([1.0, 0.0])
+    far = max(n, GOAL_MIN_DISTANCE)
+    length = GOAL_MIN_DISTANCE + d * (far - GOAL_MIN_DISTANCE)
+    goal = np.array([*(obj_xy + u * length), rest_height])
+    pose = obj - BEHIND * 1.2 * np.array([u[0], u[1], 0.0])  # 6 cm behind: clear of the cube
+    glo, ghi = fc.gripper_region()
+    grip_draw = rng.uniform(glo, ghi)
+    target = fc.interpolate_start(pose, grip_draw, d, obj, keepout_xy=KEEPOUT_XY, min_above=0.06)
+    return StartState(obj, goal, target, 0.0)
+
+
+def progress(batch) -> np.ndarray:
+    """approach: closeness to the pushing pose; push: the cube's closeness to the goal (70%)
+    and the grip staying at the pushing pose (30%)."""
+    s = np.asarray(batch.states)
+    p = pose_distance(s)
+    p_approach = 1.0 - np.clip(p / APPROACH_SCALE, 0, 1)
+    at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
+    p_push = 0.3 * at_pose + 0.7 * (1.0 - np.clip(_goal_distance(s) / PUSH_SCALE, 0, 1))
+    return np.stack([p_approach, p_push], axis=1)
+
+
+def dense(batch) -> np.ndarray:
+    """||gripper - pushing pose|| + ||object - goal||."""
+    return pose_distance(batch.states) + _goal_distance(batch.states)
+
+
+def report_features(states: np.ndarray, rest_height: float):
+    return [
+        ("gripper–pushing-pose distance (m)", pose_distance(states)),
+        ("cube–goal distance (m)", _goal_distance(states)),
+    ]
+
+
+GAIN = fc.GAIN
+
+
+class ScriptedPusher:
+    """Above the pushing pose, down to it, then push towards the goal (phases 0, 1, 2).
+
+    Args:
+        lateral: Aim this far (metres) to the side of the pushing pose (misses the cube's centre).
+        stall: Stop once at the pushing pose (never pushes).
+    """
+
+    def __init__(self, lateral: float = 0.0, stall: bool = False):
+        self.lateral = float(lateral)
+        self.stall = stall
+        self.reset()
+
+    def reset(self):
+        self.phase = 0
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        s = np.concatenate([obs["observation"], obs["desired_goal"]])
+        grip = s[_S["grip_pos"]]
+        u = push_direction(s)
+        side = np.array([-u[1], u[0], 0.0]) * self.lateral
+        pose = pushing_pose(s) + side
+        a = np.zeros(4)
+        if self.phase == 0:
+            err = pose + [0.0, 0.0, 0.06] - grip
+            a[:3] = GAIN * err
+            if np.linalg.norm(err) < 0.015:
+                self.phase = 1
+        if self.phase == 1:
+            err = pose - grip
+            a[:3] = GAIN * err
+            if np.linalg.norm(err) < 0.01:
+                self.phase = 2
+        if self.phase == 2:
+            if self.stall:
+                return np.zeros(4)
+            a[:3] = GAIN * (pose + 0.03 * u - grip)
+        return np.clip(a, -1.0, 1.0)
+
+
+FAILURES = {"miss": {"lateral": 0.05}, "stall": {"stall": True}}
+
+
+def make_expert(kind: str = "expert") -> ScriptedPusher:
+    if kind == "expert":
+        return ScriptedPusher()
+    if kind not in FAILURES:
+        raise ValueError(f"unknown pusher {kind!r}; expected expert or one of {sorted(FAILURES)}")
+    return ScriptedPusher(**FAILURES[kind])
+
+
+TASK = register(
+    TaskSpec(
+        name="fetch_push",
+        title="push the red cube across the table onto the green target",
+        base_env="gymnasium_robotics.envs.fetch.push:MujocoFetchPushEnv",
+        state_keys=("observation", "desired_goal"),
+        state_dim=fc.GOAL_STATE_DIM,
+        obs_slices=fc.GOAL_SLICES,
+        micro_tasks=(
+            MicroTask(
+                "approach",
+                "a robot gripper just behind a red cube, on the side away from the green target",
+                "bring the gripper to the pushing pose behind the cube",
+            ),
+            MicroTask(
+                "push",
+                "a robot gripper pushing a red cube onto the green target",
+                "push the cube onto the goal, staying behind it",
+            ),
+        ),
+        baseline_prompt="a robot gripper, a red cube and a green target on a table",
+        single_prompt="a robot gripper pushing a red cube to the green target",
+        rule=rule,
+        rule_bins=(REACHED,),
+        rule_text=(
+            f"distance p of the grip to the pushing pose ({BEHIND} m behind the cube, away from "
+            "the goal): p <= {0} -> push, else approach"
+        ),
+        check_bins=fc.check_increasing(1, "push edge"),
+        outcomes=outcomes,
+        outcome_keys=("reached", "moved"),
+        success_text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
+        success_streak=2,
+        horizon=50,
+        sample_start=sample_start,
+        curriculum=fc.PAPER_STAGES,
+        progress=progress,
+        oracle_bands=ORACLE_BANDS,
+        dense=dense,
+        dense_text="−(‖g − pose‖ + ‖o − goal‖)",
+        report_features=report_features,
+        make_expert=make_expert,
+        failure_kinds=tuple(FAILURES),
+        cameras=fc.FETCH_CAMERAS,
+        lookat=fc.LOOKAT,
+        default_views=fc.PAPER_VIEWS,
+        visual=VisualEdits(show_goal=True),
+    )
+)

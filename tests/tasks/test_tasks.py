@@ -1,0 +1,309 @@
+"""Tasks as data: the registry, the shipped tasks' facts, a toy task added from a test file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rmtl.cli import main as cli_main
+from rmtl.config.load import load_config
+from rmtl.errors import ConfigError
+from rmtl.tasks import (
+    MicroTask,
+    StartState,
+    TaskSpec,
+    get_task,
+    register,
+    task_names,
+    unregister,
+)
+from rmtl.tasks import fetch_common as fc
+from tests.train.test_train import TINY, rows
+
+PIN = Path(__file__).parents[1] / "data" / "pin_tiny_runs.json"
+TIMING = ("time_s", "steps_per_s", "rollout_s", "reward_s", "render_cpu_s", "update_s")
+
+
+# -- the refactor keeps every number of the lift task -----------------------------------------
+@pytest.mark.parametrize("preset", ["oracle", "surrogate"])
+def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_path):
+    """tests/data/pin_tiny_runs.json was written by the same tiny runs at the commit before the
+    task layer (every metrics row but its timings, every eval row)."""
+    from rmtl.train.stage1 import run_training
+
+    cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run"])
+    run_training(cfg, argv=["test"])
+    want = json.loads(PIN.read_text())[preset]
+    got = [
+        {k: v for k, v in r.items() if k not in TIMING}
+        for r in rows(tmp_path / "run" / "metrics.jsonl")
+    ]
+    assert got == want["metrics"]
+    assert rows(tmp_path / "run" / "eval.jsonl") == want["eval"]
+
+
+# -- the registry ------------------------------------------------------------------------------
+def test_shipped_tasks_and_the_default():
+    assert {"fetch_lift", "fetch_pick_place", "fetch_push"} <= set(task_names())
+    assert get_task().name == "fetch_lift" == load_config("oracle").task
+    lift, pp, push = get_task("fetch_lift"), get_task("fetch_pick_place"), get_task("fetch_push")
+    assert (lift.n_phases, pp.n_phases, push.n_phases) == (3, 4, 2)
+    assert pp.phase_names[-1] == "transport" and pp.state_dim == 28 == push.state_dim
+    assert lift.state_dim == 25
+
+
+def test_an_unknown_task_is_one_line(capsys):
+    with pytest.raises(ConfigError, match="task: unknown task 'nope'; tasks: .*fetch_lift"):
+        load_config("oracle", ["task=nope"])
+    assert cli_main(["config", "oracle", "--set", "task=nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown task 'nope'" in err[0]
+    assert cli_main(["tasks", "nope"]) == 2
+
+
+def test_prompts_must_match_the_tasks_micro_tasks():
+    with pytest.raises(ConfigError, match="fetch_pick_place has 4 micro-tasks"):
+        load_config("pick_place/oracle", ["scorer.prompts=[a,b,c]"])
+    with pytest.raises(ConfigError, match="selector.bins: need 3 values"):
+        load_config("pick_place/oracle", ["selector.bins=[0.04,0.15]"])
+
+
+def test_task_defaults_fill_only_what_the_config_leaves_unset():
+    cfg = load_config("pick_place/oracle")
+    pp = get_task("fetch_pick_place")
+    assert cfg.scorer.prompts == pp.prompts and cfg.env.max_episode_steps == pp.horizon
+    assert tuple(cfg.selector.bins) == pp.rule_bins
+    cfg = load_config("pick_place/oracle", ["env.max_episode_steps=60"])
+    assert cfg.env.max_episode_steps == 60
+
+
+def test_rmtl_tasks_lists_micro_tasks_prompts_rule_and_success(capsys):
+    assert cli_main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    for name in ("fetch_lift", "fetch_pick_place", "fetch_push"):
+        assert f"{name}:" in out
+    assert (
+        "3 transport" in out and '"a robot gripper moving the red cube to the green target"' in out
+    )
+    assert "d <= 0.04 and h >= 0.02 -> transport" in out
+
+
+# -- the new tasks' facts ----------------------------------------------------------------------
+def _state(grip, obj, goal, fingers=(0.05, 0.05)):
+    s = np.zeros(28)
+    s[0:3], s[3:6], s[6:9], s[9:11], s[25:28] = grip, obj, np.subtract(obj, grip), fingers, goal
+    return s
+
+
+def test_pick_place_rule_adds_transport_once_the_cube_is_held_off_the_table():
+    pp = get_task("fetch_pick_place")
+    rest, goal = fc.REST_HEIGHT, [1.2, 0.7, 0.7]
+    obj = np.array([1.3, 0.75, rest])
+    s = np.stack(
+        [
+            _state(obj + [0, 0, 0.30], obj, goal),  # far: approach
+            _state(obj + [0, 0, 0.10], obj, goal),  # within 15 cm: align
+            _state(obj, obj, goal),  # at the cube on the table: grasp
+            _state(obj + [0, 0, 0.05], obj + [0, 0, 0.05], goal),  # held, lifted: transport
+        ]
+    )
+    assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3]
+    # the oracle bands rise in chain order and transport progress grows towards the goal
+    lo = [b[0] for b in pp.oracle_bands]
+    assert lo == sorted(lo)
+
+
+def test_pick_place_env_success_is_the_cube_at_the_goal_and_the_goal_is_visible():
+    from rmtl.envs.make import make_env
+
+    pp = get_task("fetch_pick_place")
+    env = make_env(pp, cameras=["front"], resolution=64)
+    try:
+        obs, _ = env.reset(seed=0, options={"difficulty": 1.0})
+        assert obs["phase"].shape == (4,) and obs["observation"].shape == (25,)
+        frame = env.render_views()[0].astype(int)
+        green = (frame[..., 1] > 120) & (frame[..., 0] < 80) & (frame[..., 2] < 90)
+        assert green.sum() > 0, "the goal marker is shown"
+        expert, succeeded = pp.make_expert("expert"), False
+        for _ in range(env.max_episode_steps):
+            obs, r, term, trunc, info = env.step(expert(obs))
+            if term or trunc:
+                succeeded = term
+                break
+        assert succeeded and info["rmtl/goal_distance"] < 0.05 and r == 1.0
+    finally:
+        env.close()
+    lift = make_env(get_task("fetch_lift"), cameras=["front"], resolution=64)
+    try:
+        lift.reset(seed=0)
+        frame = lift.render_views()[0].astype(int)
+        green = (frame[..., 1] > 120) & (frame[..., 0] < 80) & (frame[..., 2] < 90)
+        assert green.sum() == 0, "the lift task hides the goal marker"
+    finally:
+        lift.close()
+
+
+def test_pick_place_curriculum_starts_near_the_goal_and_never_on_it():
+    pp = get_task("fetch_pick_place")
+    rng = np.random.default_rng(0)
+    for d in (0.0, 0.5, 1.0):
+        for _ in range(200):
+            st = pp.sample_start(rng, d, fc.REST_HEIGHT)
+            gap = np.linalg.norm(st.goal - st.object_pos)
+            assert gap >= 0.08 - 1e-9
+            if d == 0.0:
+                np.testing.assert_allclose(st.goal, st.object_pos + [0, 0, 0.10])
+    air = [
+        pp.sample_start(rng, 1.0, fc.REST_HEIGHT).goal[2] > fc.REST_HEIGHT + 1e-6
+        for _ in range(400)
+    ]
+    assert 0.4 < np.mean(air) < 0.6  # half the goals in the air, as gymnasium-robotics samples them
+
+
+def test_push_rule_and_expert():
+    from rmtl.envs.make import make_env
+
+    push = get_task("fetch_push")
+    obj, goal = np.array([1.3, 0.75, fc.REST_HEIGHT]), np.array([1.45, 0.75, fc.REST_HEIGHT])
+    behind = obj - [0.05, 0, 0]
+    s = np.stack([_state(behind, obj, goal, (0, 0)), _state(obj + [0, 0, 0.2], obj, goal, (0, 0))])
+    assert push.rule(s, push.rule_bins).tolist() == [1, 0]
+    env = make_env(push)
+    try:
+        wins = 0
+        for seed in range(5):
+            obs, _ = env.reset(seed=seed, options={"difficulty": 0.5})
+            expert = push.make_expert("expert")
+            for _ in range(env.max_episode_steps):
+                obs, _, term, trunc, info = env.step(expert(obs))
+                if term or trunc:
+                    break
+            wins += bool(info["rmtl/success"])
+        assert wins >= 4 and info["rmtl/moved"]
+    finally:
+        env.close()
+
+
+# -- a task added from outside the package --------------------------------------------------------
+def _toy_task() -> TaskSpec:
+    """Two micro-tasks on the Fetch table: reach above the cube, then touch it (success: grip
+    within 3 cm of the cube centre for one step)."""
+
+    def rule(states, bins):
+        return (fc.gripper_object_distance(states) <= bins[0]).astype(np.int64)
+
+    def outcomes(state, ctx):
+        d = float(np.linalg.norm(state[3:6] - state[0:3]))
+        return {"success": d <= 0.03, "near": d <= 0.1}
+
+    def sample_start(rng, d, rest):
+        lo, hi = fc.object_region()
+        obj = np.array([*rng.uniform(lo, hi), rest])
+        glo, ghi = fc.gripper_region()
+        grip = fc.interpolate_start(obj + [0, 0, 0.08], rng.uniform(glo, ghi), d, obj)
+        return StartState(obj, obj.copy(), grip, 0.05)
+
+    def progress(batch):
+        d = fc.gripper_object_distance(batch.states)
+        return np.stack([1 - np.clip(d / 0.5, 0, 1), 1 - np.clip(d / 0.1, 0, 1)], axis=1)
+
+    class Toucher:
+        phase = 0
+
+        def reset(self):
+            self.phase = 0
+
+        def __call__(self, obs):
+            s = obs["observation"]
+            return np.clip(np.r_[10 * s[6:9], 1.0], -1, 1)
+
+    class Lazy(Toucher):
+        def __call__(self, obs):
+            return np.zeros(4)
+
+    return TaskSpec(
+        name="toy_touch",
+        title="touch the cube (a toy task defined in a test file)",
+        base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
+        state_keys=("observation",),
+        state_dim=25,
+        obs_slices=fc.FETCH_SLICES,
+        micro_tasks=(
+            MicroTask("reach", "a gripper above a red cube"),
+            MicroTask("touch", "a gripper touching a red cube"),
+        ),
+        baseline_prompt="a gripper and a red cube",
+        single_prompt="a gripper touching a cube",
+        rule=rule,
+        rule_bins=(0.1,),
+        rule_text="d <= {0} -> touch, else reach",
+        check_bins=fc.check_increasing(1, "touch edge"),
+        outcomes=outcomes,
+        outcome_keys=("near",),
+        success_text="grip within 3 cm of the cube",
+        success_streak=1,
+        horizon=20,
+        sample_start=sample_start,
+        curriculum=fc.PAPER_STAGES[-2:],
+        progress=progress,
+        oracle_bands=((-1.0, -0.5), (-0.5, 0.0)),
+        dense=lambda b: fc.gripper_object_distance(b.states),
+        dense_text="-d",
+        report_features=lambda s, rest: [("distance (m)", fc.gripper_object_distance(s))],
+        make_expert=lambda kind: Toucher() if kind == "expert" else Lazy(),
+        failure_kinds=("lazy",),
+        cameras=fc.FETCH_CAMERAS,
+        lookat=fc.LOOKAT,
+        default_views=("front", "side"),
+    )
+
+
+@pytest.fixture
+def toy_task():
+    spec = register(_toy_task(), replace=True)
+    yield spec
+    unregister(spec.name)
+
+
+@pytest.mark.slow
+def test_a_task_registered_in_a_test_file_trains_evaluates_and_reports(toy_task, tmp_path, capsys):
+    """No edit of the package: the spec above is all the toy task is."""
+    from rmtl.eval.report import reward_report
+    from rmtl.train.stage1 import run_training
+
+    over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=run"]
+    for preset in ("oracle", "surrogate"):
+        cfg = load_config(preset, [*over[:-1], f"run.name={preset}"])
+        assert (
+            cfg.n_phases == 2
+            and cfg.env.max_episode_steps == 20
+            and cfg.render.views == ["front", "side"]
+        )
+        assert run_training(cfg, argv=["test"])["env_steps"] == 160
+        m = rows(tmp_path / preset / "metrics.jsonl")
+        assert {"share_reach", "share_touch"} <= set(m[-1])
+        ev = rows(tmp_path / preset / "eval.jsonl")[-1]
+        assert "near_rate" in ev and len(ev["phase_share"]) == 2
+    assert (
+        cli_main(
+            [
+                "eval",
+                str(tmp_path / "oracle"),
+                "--episodes",
+                "4",
+                "--json",
+                str(tmp_path / "e.json"),
+            ]
+        )
+        == 0
+    )
+    assert "near" in capsys.readouterr().out
+    cfg = load_config("surrogate", ["task=toy_touch"])
+    rep = reward_report(
+        cfg, 2, tmp_path / "report", variant_names=["single_prompt"], n_boot=50, progress_bar=False
+    )
+    assert set(rep["variants"]["base"]["voc"]) == {"reach", "touch", "overall"}
+    assert rep["episodes"]["expert"] == 2
