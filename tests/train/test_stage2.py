@@ -312,7 +312,7 @@ def pick_place_worker(tmp_path_factory):
 def test_stage2_on_pick_place_has_a_four_way_manager_over_the_goal_state(
     pick_place_worker, tmp_path
 ):
-    cfg = s2(pick_place_worker, tmp_path)
+    cfg = s2(pick_place_worker, tmp_path, "run.total_steps=160")
     assert cfg.task == "fetch_pick_place" and cfg.preset == "stage2/pick_place/oracle"
     assert tuple(cfg.selector.bins) == (0.04, 0.15, 0.02)
     run_training(cfg, argv=["test"])

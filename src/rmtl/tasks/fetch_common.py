@@ -12,6 +12,7 @@ import numpy as np
 
 from rmtl.envs.cameras import CameraSpec
 from rmtl.envs.curriculum import CurriculumStage
+from rmtl.tasks.base import MicroTask
 
 # -- the task state --------------------------------------------------------------------------
 FETCH_SLICES = {
@@ -103,6 +104,27 @@ FETCH_CAMERAS: dict[str, CameraSpec] = {
     )
 }
 PAPER_VIEWS = tuple(FETCH_CAMERAS)
+# The spec fields every Fetch task shares: TaskSpec(..., **FETCH_SCENE).
+FETCH_SCENE = {"cameras": FETCH_CAMERAS, "lookat": LOOKAT, "default_views": PAPER_VIEWS}
+
+# The paper's pick micro-tasks and prompts (the lift task's chain; pick-and-place adds transport).
+PICK_MICRO_TASKS = (
+    MicroTask(
+        "approach",
+        "a two-finger robot gripper with open jaws centered above a red cube",
+        "bring the open gripper above the cube",
+    ),
+    MicroTask(
+        "align",
+        "a robot gripper pinching a red cube between two fingers",
+        "lower it around the cube, fingers open",
+    ),
+    MicroTask(
+        "grasp",
+        "a robot gripper lifting a red cube between its fingers",
+        "close the fingers on the cube and lift it",
+    ),
+)
 
 # The paper's five curriculum stages (d, [d_min, d_max], threshold, min episodes).
 PAPER_STAGES: tuple[CurriculumStage, ...] = (

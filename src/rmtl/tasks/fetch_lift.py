@@ -12,7 +12,7 @@ import numpy as np
 
 from rmtl.tasks import fetch_common as fc
 from rmtl.tasks import register
-from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec
+from rmtl.tasks.base import StartState, StepContext, TaskSpec
 
 APPROACH, ALIGN, GRASP = 0, 1, 2
 SUCCESS_DISTANCE = 0.025
@@ -112,23 +112,7 @@ TASK = register(
         state_keys=("observation",),
         state_dim=fc.FETCH_STATE_DIM,
         obs_slices=fc.FETCH_SLICES,
-        micro_tasks=(
-            MicroTask(
-                "approach",
-                "a two-finger robot gripper with open jaws centered above a red cube",
-                "bring the open gripper above the cube",
-            ),
-            MicroTask(
-                "align",
-                "a robot gripper pinching a red cube between two fingers",
-                "lower it around the cube, fingers open",
-            ),
-            MicroTask(
-                "grasp",
-                "a robot gripper lifting a red cube between its fingers",
-                "close the fingers on the cube and lift it",
-            ),
-        ),
+        micro_tasks=fc.PICK_MICRO_TASKS,
         baseline_prompt="a robot gripper and a red cube on a table",
         single_prompt="a robot gripper lifting a red cube",
         rule=rule,
@@ -155,8 +139,6 @@ TASK = register(
         report_features=report_features,
         make_expert=make_expert,
         failure_kinds=tuple(FAILURES),
-        cameras=fc.FETCH_CAMERAS,
-        lookat=fc.LOOKAT,
-        default_views=fc.PAPER_VIEWS,
+        **fc.FETCH_SCENE,
     )
 )

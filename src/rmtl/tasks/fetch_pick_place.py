@@ -153,21 +153,7 @@ TASK = register(
         state_dim=fc.GOAL_STATE_DIM,
         obs_slices=fc.GOAL_SLICES,
         micro_tasks=(
-            MicroTask(
-                "approach",
-                "a two-finger robot gripper with open jaws centered above a red cube",
-                "bring the open gripper above the cube",
-            ),
-            MicroTask(
-                "align",
-                "a robot gripper pinching a red cube between two fingers",
-                "lower it around the cube, fingers open",
-            ),
-            MicroTask(
-                "grasp",
-                "a robot gripper lifting a red cube between its fingers",
-                "close the fingers on the cube and lift it off the table",
-            ),
+            *fc.PICK_MICRO_TASKS,
             MicroTask(
                 "transport",
                 "a robot gripper moving the red cube to the green target",
@@ -197,9 +183,7 @@ TASK = register(
         report_features=report_features,
         make_expert=make_expert,
         failure_kinds=tuple(FAILURES),
-        cameras=fc.FETCH_CAMERAS,
-        lookat=fc.LOOKAT,
-        default_views=fc.PAPER_VIEWS,
+        **fc.FETCH_SCENE,
         visual=VisualEdits(show_goal=True),
     )
 )

@@ -219,9 +219,7 @@ TASK = register(
         report_features=report_features,
         make_expert=make_expert,
         failure_kinds=tuple(FAILURES),
-        cameras=fc.FETCH_CAMERAS,
-        lookat=fc.LOOKAT,
-        default_views=fc.PAPER_VIEWS,
+        **fc.FETCH_SCENE,
         visual=VisualEdits(show_goal=True),
     )
 )
