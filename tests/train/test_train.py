@@ -272,6 +272,7 @@ def test_eval_pairs_initial_states_across_policies():
         pol = RecordingPolicy(kind)
         res, _ = evaluate(pol, cfg, None, episodes=3, seed=7, difficulty=1.0, n_envs=1)
         assert res.episodes == 3 and res.success_rate == 0.0
+        assert res.episode_success == [False] * 3 and "episode_success" not in res.to_dict()
         starts.append(np.array([pol.seen[i][0] for i in (0, 40, 80)]))  # 40-step episodes
     np.testing.assert_array_equal(starts[0], starts[1])
     assert not np.allclose(starts[0][0], starts[0][1])

@@ -12,7 +12,7 @@ import json
 import math
 import sys
 from copy import deepcopy
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -38,11 +38,14 @@ class EvalResult:
     agreement: float | None = None
     """Share of decision states where the selector's choice equals the rule's label."""
     decisions: int = 0
+    episode_success: list[bool] = field(default_factory=list, repr=False)
+    """Per episode (in seed order): succeeded. Not written to eval files (breakdowns use it)."""
 
     def to_dict(self) -> dict:
         """Flat: each outcome as ``<key>_rate`` after ``ci95`` (the keys earlier files have)."""
         d = asdict(self)
         rates = d.pop("outcome_rates")
+        d.pop("episode_success")
         out = {}
         for k, v in d.items():
             out[k] = list(self.ci95) if k == "ci95" else v
@@ -269,6 +272,7 @@ def evaluate(
         phase_share=(phase_counts / max(phase_counts.sum(), 1)).tolist(),
         agreement=agree / decisions if decisions else None,
         decisions=decisions,
+        episode_success=[bool(s["success"]) for s in stats],
     )
     return result, frames
 
