@@ -67,7 +67,7 @@ def test_an_unknown_task_is_one_line(capsys):
 def test_prompts_must_match_the_tasks_micro_tasks():
     with pytest.raises(ConfigError, match="fetch_pick_place has 4 micro-tasks"):
         load_config("pick_place/oracle", ["scorer.prompts=[a,b,c]"])
-    with pytest.raises(ConfigError, match="selector.bins: need 3 values"):
+    with pytest.raises(ConfigError, match="selector.bins: need 4 values"):
         load_config("pick_place/oracle", ["selector.bins=[0.04,0.15]"])
 
 
@@ -88,7 +88,7 @@ def test_rmtl_tasks_lists_micro_tasks_prompts_rule_and_success(capsys):
     assert (
         "3 transport" in out and '"a robot gripper moving the red cube to the green target"' in out
     )
-    assert "d <= 0.04 and h >= 0.02 -> transport" in out
+    assert "d <= 0.04 and (h >= 0.02 or g <= 0.1) -> transport" in out
 
 
 # -- the new tasks' facts ----------------------------------------------------------------------
@@ -108,9 +108,11 @@ def test_pick_place_rule_adds_transport_once_the_cube_is_held_off_the_table():
             _state(obj + [0, 0, 0.10], obj, goal),  # within 15 cm: align
             _state(obj, obj, goal),  # at the cube on the table: grasp
             _state(obj + [0, 0, 0.05], obj + [0, 0, 0.05], goal),  # held, lifted: transport
+            # set down on a table goal: still transport (no fall back to grasp before success)
+            _state(obj, obj, obj + [0.06, 0, 0]),
         ]
     )
-    assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3]
+    assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3, 3]
     # the oracle bands rise in chain order and transport progress grows towards the goal
     lo = [b[0] for b in pp.oracle_bands]
     assert lo == sorted(lo)

@@ -6,8 +6,11 @@ four micro-tasks (approach, align, grasp, transport), the goal marker visible as
 sphere, and success the environment's own: the cube within 5 cm of the goal, here held for two
 consecutive steps. 50-step episodes (gymnasium's horizon for this env).
 
-The rule extends the lift task's distance bins: once the cube is in the gripper (grip within the
-grasp edge) *and* off the table by the lift edge, the active micro-task is transport. The task
+The rule extends the lift task's distance bins: once the cube is held -- the grip within the grasp
+edge and the cube either off the table by the lift edge or already near the goal -- the active
+micro-task is transport. "Near the goal" keeps a cube that is being set down on a goal on the
+table in transport: with the lift edge alone the rule fell back to grasp there, a lower reward
+band one step before success (measured: 9% success at 400k steps, 4% on table goals). The task
 state is the 25-D observation plus the goal, so the rule, the manager and the oracle see it.
 
 Reverse curriculum: difficulty d moves the goal from 10 cm straight above the cube (d = 0: a
@@ -33,8 +36,10 @@ TARGET_RANGE = 0.15
 AIR_MAX = 0.45  # goals in the air: up to this far above the table, half of the time
 GOAL_START_ABOVE = 0.10  # d = 0: the goal this far straight above the cube
 GOAL_MIN_DISTANCE = 0.08  # no start within this of the goal (it would start solved)
-TRANSPORT_SCALE = 0.4  # metres over which transport progress goes from 0 to 1
-ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.45), (-0.45, -0.2), (-0.2, 0.0))
+NEAR_GOAL = 0.10  # a held cube this close to the goal is in transport, lifted or not
+TRANSPORT_SCALE = 0.6  # metres over which transport progress goes from 0 to 1 (farthest goals)
+# transport gets the widest band: it is the longest stretch and the one that ends in success
+ORACLE_BANDS = ((-1.0, -0.75), (-0.75, -0.5), (-0.5, -0.3), (-0.3, 0.0))
 
 _S = fc.GOAL_SLICES
 
@@ -45,22 +50,24 @@ def _goal_distance(states: np.ndarray) -> np.ndarray:
 
 
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
-    """d = gripper-object distance, h = cube height above the table: d <= a and h >= c ->
-    transport; d <= a -> grasp; a < d <= b -> align; d > b -> approach."""
-    a, b, c = bins
+    """d = gripper-object distance, h = cube height above the table, g = cube-goal distance:
+    d <= a and (h >= c or g <= r) -> transport; d <= a -> grasp; a < d <= b -> align;
+    d > b -> approach."""
+    a, b, c, r = bins
     s = np.asarray(states)
     d = fc.gripper_object_distance(s)
     lifted = s[..., _S["object_pos"]][..., 2] - fc.REST_HEIGHT >= c
-    grasp = np.where(lifted, TRANSPORT, GRASP)
+    held = lifted | (_goal_distance(s) <= r)
+    grasp = np.where(held, TRANSPORT, GRASP)
     return np.where(d <= a, grasp, np.where(d <= b, ALIGN, APPROACH)).astype(np.int64)
 
 
 def check_bins(bins: tuple[float, ...]) -> str | None:
     b = tuple(bins)
-    if len(b) != 3:
-        return f"need 3 values (grasp edge, align edge, lift edge), got {len(b)}"
-    if not 0 < b[0] < b[1] or b[2] <= 0:
-        return "need 0 < grasp edge < align edge and a lift edge > 0"
+    if len(b) != 4:
+        return f"need 4 values (grasp edge, align edge, lift edge, near-goal edge), got {len(b)}"
+    if not 0 < b[0] < b[1] or b[2] <= 0 or b[3] < 0:
+        return "need 0 < grasp edge < align edge, a lift edge > 0 and a near-goal edge >= 0"
     return None
 
 
@@ -163,10 +170,11 @@ TASK = register(
         baseline_prompt="a robot gripper, a red cube and a green target on a table",
         single_prompt="a robot gripper placing a red cube at the green target",
         rule=rule,
-        rule_bins=(0.04, 0.15, LIFTED),
+        rule_bins=(0.04, 0.15, LIFTED, NEAR_GOAL),
         rule_text=(
-            "gripper-object distance d, cube height h above the table: d <= {0} and h >= {2} -> "
-            "transport, d <= {0} -> grasp, {0} < d <= {1} -> align, d > {1} -> approach"
+            "gripper-object distance d, cube height h above the table, cube-goal distance g: "
+            "d <= {0} and (h >= {2} or g <= {3}) -> transport, d <= {0} -> grasp, "
+            "{0} < d <= {1} -> align, d > {1} -> approach"
         ),
         check_bins=check_bins,
         outcomes=outcomes,
