@@ -88,7 +88,7 @@ def test_rmtl_tasks_lists_micro_tasks_prompts_rule_and_success(capsys):
     assert (
         "3 transport" in out and '"a robot gripper moving the red cube to the green target"' in out
     )
-    assert "d <= 0.04 and (h >= 0.02 or g <= 0.1) -> transport" in out
+    assert "d <= 0.04 and (h >= 0.02 or g <= 0.06) -> transport" in out
 
 
 # -- the new tasks' facts ----------------------------------------------------------------------
@@ -109,7 +109,7 @@ def test_pick_place_rule_adds_transport_once_the_cube_is_held_off_the_table():
             _state(obj, obj, goal),  # at the cube on the table: grasp
             _state(obj + [0, 0, 0.05], obj + [0, 0, 0.05], goal),  # held, lifted: transport
             # set down on a table goal: still transport (no fall back to grasp before success)
-            _state(obj, obj, obj + [0.06, 0, 0]),
+            _state(obj, obj, obj + [0.05, 0, 0]),
         ]
     )
     assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3, 3]

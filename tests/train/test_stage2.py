@@ -314,7 +314,7 @@ def test_stage2_on_pick_place_has_a_four_way_manager_over_the_goal_state(
 ):
     cfg = s2(pick_place_worker, tmp_path, "run.total_steps=160")
     assert cfg.task == "fetch_pick_place" and cfg.preset == "stage2/pick_place/oracle"
-    assert tuple(cfg.selector.bins) == (0.04, 0.15, 0.02, 0.1)
+    assert tuple(cfg.selector.bins) == (0.04, 0.15, 0.02, 0.06)
     run_training(cfg, argv=["test"])
     m = rows(tmp_path / "s2" / "metrics.jsonl")
     assert "share_transport" in m[-1] and m[-1]["manager_segments"] > 0

@@ -36,10 +36,12 @@ TARGET_RANGE = 0.15
 AIR_MAX = 0.45  # goals in the air: up to this far above the table, half of the time
 GOAL_START_ABOVE = 0.10  # d = 0: the goal this far straight above the cube
 GOAL_MIN_DISTANCE = 0.08  # no start within this of the goal (it would start solved)
-NEAR_GOAL = 0.10  # a held cube this close to the goal is in transport, lifted or not
-TRANSPORT_SCALE = 0.6  # metres over which transport progress goes from 0 to 1 (farthest goals)
-# transport gets the widest band: it is the longest stretch and the one that ends in success
-ORACLE_BANDS = ((-1.0, -0.75), (-0.75, -0.5), (-0.5, -0.3), (-0.3, 0.0))
+# A held cube this close to the goal is in transport, lifted or not. Below GOAL_MIN_DISTANCE, so
+# no start puts a cube held at rest in transport: at 0.10 (the d = 0 goal's height) the easiest
+# stage skipped grasp and its lift shaping and learned nothing in 95k steps (docs/tasks).
+NEAR_GOAL = 0.06
+TRANSPORT_SCALE = 0.4  # metres over which transport progress goes from 0 to 1
+ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.45), (-0.45, -0.2), (-0.2, 0.0))
 
 _S = fc.GOAL_SLICES
 
