@@ -42,8 +42,12 @@ def main() -> None:
     air = np.asarray(heights) > a.air
     ok = np.asarray(res.episode_success)
     label = " [PRIVILEGED reward]" if cfg.privileged else ""
+    lo, hi = res.ci95
     print(
-        f"{ckpt}{label}: success {res.success_rate:.3f} over {a.episodes} paired seeds, d={a.difficulty}"
+        f"{ckpt}{label}: success {res.success_rate:.3f} [{lo:.3f}, {hi:.3f}] over {a.episodes} "
+        f"paired seeds, d={a.difficulty}; "
+        + ", ".join(f"{k} {v:.3f}" for k, v in res.outcome_rates.items())
+        + f"; micro-task shares {[round(x, 2) for x in res.phase_share]}"
     )
     for name, m in (("goal on the table", ~air), ("goal in the air", air)):
         k, n = int(ok[m].sum()), int(m.sum())

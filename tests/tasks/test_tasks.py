@@ -113,6 +113,8 @@ def test_pick_place_rule_adds_transport_once_the_cube_is_held_off_the_table():
         ]
     )
     assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3, 3]
+    # three thresholds (runs made before the near-goal clause): the set-down cube is grasp again
+    assert pp.rule(s, pp.rule_bins[:3]).tolist() == [0, 1, 2, 3, 2]
     # the oracle bands rise in chain order and transport progress grows towards the goal
     lo = [b[0] for b in pp.oracle_bands]
     assert lo == sorted(lo)

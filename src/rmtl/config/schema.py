@@ -585,7 +585,9 @@ class Config(_Section):
             )
         problem = task.check_bins(tuple(self.selector.bins))
         if problem:
-            raise ValueError(f"selector.bins: {problem} (task {task.name}: {task.rule_text})")
+            raise ValueError(
+                f"selector.bins: {problem} (task {task.name}'s rule: {task.describe_rule()})"
+            )
         stages = self.curriculum.stages
         if not stages:
             raise ValueError("curriculum.stages: at least one stage is needed")

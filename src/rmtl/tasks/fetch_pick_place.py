@@ -55,7 +55,8 @@ def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     """d = gripper-object distance, h = cube height above the table, g = cube-goal distance:
     d <= a and (h >= c or g <= r) -> transport; d <= a -> grasp; a < d <= b -> align;
     d > b -> approach."""
-    a, b, c, r = bins
+    a, b, c, *rest = bins
+    r = rest[0] if rest else 0.0  # three thresholds: no near-goal clause (runs made before it)
     s = np.asarray(states)
     d = fc.gripper_object_distance(s)
     lifted = s[..., _S["object_pos"]][..., 2] - fc.REST_HEIGHT >= c
@@ -66,9 +67,12 @@ def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
 
 def check_bins(bins: tuple[float, ...]) -> str | None:
     b = tuple(bins)
-    if len(b) != 4:
-        return f"need 4 values (grasp edge, align edge, lift edge, near-goal edge), got {len(b)}"
-    if not 0 < b[0] < b[1] or b[2] <= 0 or b[3] < 0:
+    if len(b) not in (3, 4):
+        return (
+            f"need 4 values (grasp edge, align edge, lift edge, near-goal edge; 3: no near-goal "
+            f"clause), got {len(b)}"
+        )
+    if not 0 < b[0] < b[1] or b[2] <= 0 or (len(b) == 4 and b[3] < 0):
         return "need 0 < grasp edge < align edge, a lift edge > 0 and a near-goal edge >= 0"
     return None
 
