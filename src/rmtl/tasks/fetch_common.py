@@ -172,6 +172,12 @@ def gripper_object_distance(states: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.asarray(states)[..., FETCH_SLICES["object_rel_pos"]], axis=-1)
 
 
+def object_goal_distance(states: np.ndarray) -> np.ndarray:
+    """``||object - goal||`` per task state with a goal (``GOAL_SLICES``)."""
+    s = np.asarray(states)
+    return np.linalg.norm(s[..., GOAL_SLICES["object_pos"]] - s[..., GOAL_SLICES["goal"]], axis=-1)
+
+
 def check_increasing(n: int, what: str):
     """A ``check_bins`` for ``n`` strictly increasing positive edges."""
 

@@ -46,11 +46,6 @@ ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.45), (-0.45, -0.2), (-0.2, 0.0))
 _S = fc.GOAL_SLICES
 
 
-def _goal_distance(states: np.ndarray) -> np.ndarray:
-    s = np.asarray(states)
-    return np.linalg.norm(s[..., _S["object_pos"]] - s[..., _S["goal"]], axis=-1)
-
-
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     """d = gripper-object distance, h = cube height above the table, g = cube-goal distance:
     d <= a and (h >= c or g <= r) -> transport; d <= a -> grasp; a < d <= b -> align;
@@ -60,7 +55,7 @@ def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     s = np.asarray(states)
     d = fc.gripper_object_distance(s)
     lifted = s[..., _S["object_pos"]][..., 2] - fc.REST_HEIGHT >= c
-    held = lifted | (_goal_distance(s) <= r)
+    held = lifted | (fc.object_goal_distance(s) <= r)
     grasp = np.where(held, TRANSPORT, GRASP)
     return np.where(d <= a, grasp, np.where(d <= b, ALIGN, APPROACH)).astype(np.int64)
 
@@ -127,19 +122,19 @@ def progress(batch) -> np.ndarray:
     pick = fc.pick_progress(s, batch.grasped, batch.rest_height)
     rel = np.linalg.norm(s[:, _S["object_rel_pos"]], axis=-1)
     centred = np.clip((2 * fc.CENTRE_TOL - rel) / fc.CENTRE_TOL, 0, 1)
-    near = 1.0 - np.clip(_goal_distance(s) / TRANSPORT_SCALE, 0, 1)
+    near = 1.0 - np.clip(fc.object_goal_distance(s) / TRANSPORT_SCALE, 0, 1)
     return np.concatenate([pick, (centred * near)[:, None]], axis=1)
 
 
 def dense(batch) -> np.ndarray:
     """||gripper - object|| + ||object - goal||."""
-    return fc.gripper_object_distance(batch.states) + _goal_distance(batch.states)
+    return fc.gripper_object_distance(batch.states) + fc.object_goal_distance(batch.states)
 
 
 def report_features(states: np.ndarray, rest_height: float):
     return [
         ("gripper–object distance (m)", fc.gripper_object_distance(states)),
-        ("cube–goal distance (m)", _goal_distance(states)),
+        ("cube–goal distance (m)", fc.object_goal_distance(states)),
     ]
 
 

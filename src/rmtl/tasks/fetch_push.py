@@ -57,11 +57,6 @@ def pose_distance(states: np.ndarray) -> np.ndarray:
     return np.linalg.norm(s[..., _S["grip_pos"]] - pushing_pose(s), axis=-1)
 
 
-def _goal_distance(states: np.ndarray) -> np.ndarray:
-    s = np.asarray(states)
-    return np.linalg.norm(s[..., _S["object_pos"]] - s[..., _S["goal"]], axis=-1)
-
-
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     """Distance p of the grip to the pushing pose: p <= a -> push, else approach."""
     (a,) = bins
@@ -106,19 +101,19 @@ def progress(batch) -> np.ndarray:
     p = pose_distance(s)
     p_approach = 1.0 - np.clip(p / APPROACH_SCALE, 0, 1)
     at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
-    p_push = 0.3 * at_pose + 0.7 * (1.0 - np.clip(_goal_distance(s) / PUSH_SCALE, 0, 1))
+    p_push = 0.3 * at_pose + 0.7 * (1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1))
     return np.stack([p_approach, p_push], axis=1)
 
 
 def dense(batch) -> np.ndarray:
     """||gripper - pushing pose|| + ||object - goal||."""
-    return pose_distance(batch.states) + _goal_distance(batch.states)
+    return pose_distance(batch.states) + fc.object_goal_distance(batch.states)
 
 
 def report_features(states: np.ndarray, rest_height: float):
     return [
         ("gripper–pushing-pose distance (m)", pose_distance(states)),
-        ("cube–goal distance (m)", _goal_distance(states)),
+        ("cube–goal distance (m)", fc.object_goal_distance(states)),
     ]
 
 
