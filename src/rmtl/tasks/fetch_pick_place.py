@@ -10,7 +10,7 @@ The rule extends the lift task's distance bins: once the cube is held -- the gri
 edge and the cube either off the table by the lift edge or already near the goal -- the active
 micro-task is transport. "Near the goal" keeps a cube that is being set down on a goal on the
 table in transport: with the lift edge alone the rule fell back to grasp there, a lower reward
-band one step before success (measured: 9% success at 400k steps, 4% on table goals). The task
+band one step before success (measured: 9% at 400k steps; on 40 seeds at 350k, table goals 4%). The task
 state is the 25-D observation plus the goal, so the rule, the manager and the oracle see it.
 
 Reverse curriculum: difficulty d moves the goal from 10 cm straight above the cube (d = 0: a
