@@ -11,7 +11,8 @@
 #                                                    # threads made two runs 8x slower here)
 #   SET="env.vec_env=dummy" bash bench/learnability.sh   # more overrides for every cell (the
 #                                                    # surrogate renders nothing, so in-process
-#                                                    # envs save 16 worker processes' memory)
+#                                                    # envs save 16 worker processes' memory);
+#                                                    # each setting's VOC is measured with them
 #
 # Settings: easy, default, hard, zero_signal (presets surrogate, surrogate/*); shapings: calibrated
 # (default), banded (leans on the rule's staircase), literal (the first formula: bonus only).
@@ -21,13 +22,20 @@ cd "$(dirname "$0")/.."
 STEPS=${STEPS:-300000}
 OUT=${OUT:-runs/learnability}
 CELLS=${CELLS:-$(for s in easy default hard zero_signal; do for m in calibrated banded literal; do printf '%s:%s ' "$s" "$m"; done; done)}
+R=${RMTL:-.venv/bin/rmtl}  # (tests point RMTL at a stand-in that records its arguments)
 mkdir -p "$OUT"
 preset() { if [ "$1" = default ]; then echo surrogate; else echo "surrogate/$1"; fi; }
+sets=()
+for o in ${SET:-}; do sets+=(--set "$o"); done
 for cell in $CELLS; do
   setting=${cell%%:*}
-  if [ ! -f "$OUT/voc-$setting/report.json" ]; then
-    .venv/bin/rmtl reward-report "$(preset "$setting")" --episodes 20 --variants base \
-      --out "$OUT/voc-$setting" > /dev/null
+  voc="$OUT/voc-$setting"
+  # the VOC is measured with the cells' own overrides (SET); a report made with others is redone
+  if [ ! -f "$voc/report.json" ] || [ "$(cat "$voc/set.txt" 2>/dev/null)" != "${SET:-}" ]; then
+    rm -rf "$voc"
+    $R reward-report "$(preset "$setting")" --episodes 20 --variants base \
+      ${sets[@]+"${sets[@]}"} --out "$voc" > /dev/null
+    printf '%s' "${SET:-}" > "$voc/set.txt"
   fi
 done
 for cell in $CELLS; do
@@ -40,15 +48,14 @@ for cell in $CELLS; do
   fi
   start=$(date +%s)
   if [ -d "$OUT/$name/checkpoints" ]; then
-    .venv/bin/rmtl train --resume "$OUT/$name"
+    $R train --resume "$OUT/$name"
   else
-    .venv/bin/rmtl train "$(preset "$setting")" --set run.name="$name" --set run.out_dir="$OUT" \
+    $R train "$(preset "$setting")" --set run.name="$name" --set run.out_dir="$OUT" \
       --set shaping.mode="$shaping" --set run.total_steps="$STEPS" --set eval.every_steps=50000 \
-      --set run.progress=false ${THREADS:+--set run.threads=$THREADS} \
-      $(for o in ${SET:-}; do printf -- '--set %s ' "$o"; done)
+      --set run.progress=false ${THREADS:+--set run.threads=$THREADS} ${sets[@]+"${sets[@]}"}
   fi
-  .venv/bin/rmtl eval "$OUT/$name" --episodes 200 --seed 0 --difficulty 1 \
+  $R eval "$OUT/$name" --episodes 200 --seed 0 --difficulty 1 \
     --json "$OUT/$name/final_eval.json" > /dev/null
   echo "$name: $(( $(date +%s) - start )) s"
 done
-.venv/bin/python bench/learnability_table.py "$OUT"
+${PYTHON:-.venv/bin/python} bench/learnability_table.py "$OUT"

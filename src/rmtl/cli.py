@@ -1,9 +1,11 @@
 """The ``rmtl`` command line.
 
 Subcommands: ``tasks`` (the tasks, their micro-tasks, prompts, rule and success), ``render``
-(look at the cameras and the visual domain), ``score`` (the VLM reward along a scripted episode), ``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
-(the 4-way table), ``sweep`` (a grid of runs on Ray Tune), ``config`` (print
-a resolved preset). A bad argument or config value is one line on stderr and exit code 2.
+(look at the cameras and the visual domain), ``score`` (the VLM reward along a scripted episode),
+``train`` (Stage 1; Stage 2 with ``--worker``), ``eval`` (paired-seed evaluation), ``compare``
+(the 4-way table), ``sweep`` (a grid of runs on Ray Tune), ``config`` (print a resolved preset).
+A bad argument or config value is one line on stderr and exit code 2; a write the filesystem
+refuses (full disk, read-only mount, permissions) is one line naming the path and exit code 1.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import sys
 from rmtl.errors import RmtlError
 
 EXIT_USAGE = 2
+EXIT_FILESYSTEM = 1  # the disk or the filesystem refused a write (full, read-only, permission)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -299,6 +302,14 @@ def main(argv: list[str] | None = None) -> int:
     except RmtlError as exc:
         print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # a full disk, a read-only mount, a missing permission
+        from rmtl.run.fs import describe_os_error
+
+        line = describe_os_error(exc)
+        if line is None:
+            raise
+        print(f"rmtl {args.command}: error: {line}", file=sys.stderr)
+        return EXIT_FILESYSTEM
     except KeyboardInterrupt:
         print(f"rmtl {args.command}: interrupted", file=sys.stderr)
         return 130

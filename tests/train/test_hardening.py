@@ -254,3 +254,323 @@ def test_read_jsonl_drops_blank_torn_and_non_object_lines(tmp_path):
     p.write_text('{"env_steps": 1}\n\n[1, 2]\n{"env_steps": 2}\n{"env_st')
     assert read_jsonl(p) == [{"env_steps": 1}, {"env_steps": 2}]
     assert read_jsonl(tmp_path / "missing.jsonl") == []
+
+
+# -- second pass: the filesystem's failures, dead-end run dirs, locks, races ----------------------
+def _one_line(capsys) -> str:
+    err = [x for x in capsys.readouterr().err.strip().splitlines() if x.strip()]
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_extends_takes_a_shipped_preset_name_and_a_missing_base_is_one_line(tmp_path, capsys):
+    f = tmp_path / "mine.yaml"
+    f.write_text("extends: oracle\nrun:\n  total_steps: 1234\n")
+    from rmtl.config.load import load_config
+
+    cfg = load_config(f)
+    assert cfg.reward.mode == "oracle" and cfg.run.total_steps == 1234
+    g = tmp_path / "nested.yaml"
+    g.write_text("extends: pick_place/oracle\n")
+    assert load_config(g).task == "fetch_pick_place"
+    h = tmp_path / "missing.yaml"
+    h.write_text("extends: no_such_base.yaml\n")
+    assert cli_main(["config", str(h)]) == 2
+    assert "no_such_base.yaml" in _one_line(capsys)
+
+
+@pytest.mark.parametrize("command", ["config", "train", "reward-report"])
+def test_unrealisable_surrogate_cosines_are_rejected_when_the_config_loads(
+    command, tmp_path, capsys
+):
+    out = tmp_path / "out"
+    argv = [command, "surrogate", "--set", "vlm.surrogate.prompt_prompt_cos=0.1"]
+    argv += ["--set", f"run.out_dir={tmp_path}"]
+    if command == "reward-report":
+        argv += ["--out", str(out)]
+    assert cli_main(argv) == 2
+    assert "not realisable" in _one_line(capsys)
+    assert not out.exists() and not (tmp_path / "surrogate").exists()
+
+
+def test_every_preset_needs_a_view(tmp_path, capsys):
+    for preset in ("oracle", "dense", "surrogate"):
+        assert cli_main(["config", preset, "--set", "render.views=[]"]) == 2
+        assert "render.views" in _one_line(capsys)
+
+
+def test_the_wide_view_variant_exists_only_when_the_wide_view_is_rendered():
+    from rmtl.config.load import load_config
+    from rmtl.eval.report import variants_for
+
+    names = [v.name for v in variants_for(load_config("surrogate"))]
+    assert "wide_view" in names
+    cfg = load_config("surrogate", ["render.views=[close_up]"])
+    assert "wide_view" not in [v.name for v in variants_for(cfg)]
+
+
+def test_a_gl_context_that_fails_to_build_is_silent_when_collected():
+    """MUJOCO_GL=osmesa without libOSMesa: the one-line error, not a second traceback from
+    the half-built context's ``__del__``."""
+    import gc
+
+    from rmtl.envs.cameras import _gl_context
+
+    class Ctx:
+        def __init__(self, w, h):
+            raise RuntimeError("no GL here")
+
+        def __del__(self):
+            raise AttributeError("'Ctx' object has no attribute '_context'")
+
+    seen = []
+    old, sys.unraisablehook = sys.unraisablehook, seen.append
+    try:
+        with pytest.raises(RuntimeError, match="no GL"):
+            _gl_context(Ctx, 8, 8)
+        gc.collect()
+    finally:
+        sys.unraisablehook = old
+    assert not seen
+    # and the scan can fail: a plain construction does leave the traceback
+    seen = []
+    sys.unraisablehook = seen.append
+    try:
+        with pytest.raises(RuntimeError):
+            Ctx(8, 8)
+        gc.collect()
+    finally:
+        sys.unraisablehook = old
+    assert seen
+
+
+@pytest.mark.parametrize("how", ["oserror", "torch_runtime_error"])
+def test_a_full_disk_during_a_checkpoint_is_one_line_and_keeps_the_previous(
+    how, trained, tmp_path, monkeypatch
+):
+    import errno
+
+    import torch
+
+    run = copy_run(trained, tmp_path / "run")
+    before = ck.list_checkpoints(run)
+    real_save = torch.save
+
+    def full(obj, f, *a, **k):
+        f.write(b"partial")
+        if how == "oserror":
+            raise OSError(errno.ENOSPC, "No space left on device", str(f.name))
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos")
+
+    monkeypatch.setattr(ck.torch, "save", full)
+    monkeypatch.setattr("rmtl.run.fs.disk_is_full", lambda path, below=1 << 20: True)
+    _, model, _, _ = ck.load_checkpoint_for_eval(run)
+    with pytest.raises(RmtlError) as exc:
+        ck.save_checkpoint(run, 240, model, None, {"env_steps": 240}, keep=5)
+    msg = str(exc.value)
+    assert "\n" not in msg and "step_000000240" in msg and "step_000000160 is intact" in msg
+    assert "--resume" in msg
+    assert ck.list_checkpoints(run) == before and ck.latest_checkpoint(run) == before[-1]
+    assert not list((run / "checkpoints").glob(".tmp-*"))
+    # an error that is not the filesystem's is a bug: it is not dressed up
+    monkeypatch.setattr("rmtl.run.fs.disk_is_full", lambda path, below=1 << 20: False)
+    if how == "torch_runtime_error":
+        with pytest.raises(RuntimeError):
+            ck.save_checkpoint(run, 240, model, None, {"env_steps": 240}, keep=5)
+    monkeypatch.setattr(ck.torch, "save", real_save)
+
+
+def test_filesystem_errors_anywhere_are_one_line_naming_the_path(tmp_path, monkeypatch, capsys):
+    import errno
+
+    def refuse(*a, **k):
+        raise OSError(errno.EROFS, "Read-only file system", str(tmp_path / "runs" / "x.yaml"))
+
+    monkeypatch.setattr("rmtl.train.stage1.write_run_files", refuse)
+    rc = cli_main(["train", "oracle", "--set", f"run.out_dir={tmp_path / 'runs'}"])
+    line = _one_line(capsys)
+    assert rc == 1 and "x.yaml" in line and "read-only" in line.lower()
+
+
+def test_a_read_only_out_dir_or_run_dir_is_one_line_and_creates_nothing(
+    trained, tmp_path, monkeypatch, capsys
+):
+    import os
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(
+        "rmtl.run.fs.os.access", lambda p, m: False if Path(p) == ro else real(p, m)
+    )
+    assert cli_main(["train", "oracle", "--set", f"run.out_dir={ro / 'a' / 'b'}"]) == 2
+    assert str(ro) in _one_line(capsys) and not any(ro.iterdir())
+    run = copy_run(trained, tmp_path / "run")
+    monkeypatch.setattr(
+        "rmtl.train.stage1.os.access", lambda p, m: False if Path(p) == run else real(p, m)
+    )
+    assert cli_main(["train", "--resume", str(run)]) == 2
+    line = _one_line(capsys)
+    assert "read-only" in line and "cp -r" in line
+
+
+def test_a_failed_start_removes_the_out_dir_it_made(tmp_path, monkeypatch, capsys):
+    def boom(self):
+        raise RmtlError("no GL here")
+
+    monkeypatch.setattr("rmtl.train.stage1.Stage1Trainer.setup", boom)
+    out = tmp_path / "new" / "runs"
+    assert cli_main(["train", "oracle", "--set", f"run.out_dir={out}"]) == 2
+    assert "no GL here" in _one_line(capsys)
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_lock_that_is_a_folder_is_one_line(trained, tmp_path, capsys):
+    run = copy_run(trained, tmp_path / "run")
+    (run / ".lock").mkdir()
+    assert cli_main(["train", "--resume", str(run)]) == 2
+    assert "rmdir" in _one_line(capsys)
+
+
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_scratch(trained, tmp_path, capsys):
+    run = copy_run(trained, tmp_path / "run")
+    import shutil
+
+    shutil.rmtree(run / "checkpoints")
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"env_steps": 999, "torn')
+    summary = run_training(resume_dir=run)
+    assert "from scratch" in capsys.readouterr().err
+    assert summary["env_steps"] == 160
+    keys = ["env_steps", "reward_mean", "success_rate", "curriculum_stage"]
+    got = [[r.get(k) for k in keys] for r in rows(run / "metrics.jsonl")]
+    want = [[r.get(k) for k in keys] for r in rows(trained / "metrics.jsonl")]
+    assert got == want  # the same run as one never interrupted
+
+
+def test_a_stage2_run_killed_during_bc_resumes_from_scratch(tmp_path, capsys):
+    from rmtl.train.stage2 import stage2_config
+    from tests.train.test_stage2 import S2
+
+    worker = tmp_path / "w"
+    run_training(tiny("oracle", worker, "eval.every_steps=0"), argv=["test"])
+    cfg, _ = stage2_config(
+        "stage2",
+        worker / "run",
+        [*S2, f"run.out_dir={tmp_path}", "run.name=s2", "run.total_steps=80"],
+    )
+    s2 = tmp_path / "s2"
+    s2.mkdir()
+    from rmtl.train.stage1 import write_run_files
+
+    write_run_files(cfg, s2, ["test"])  # what a run killed during its BC warm start leaves
+    (s2 / "stage2_bc.json").write_text("{}")
+    assert cli_main(["train", "--resume", str(s2)]) == 0
+    assert "from scratch" in capsys.readouterr().err
+    assert ck.latest_checkpoint(s2) is not None
+    assert json.loads((s2 / "stage2_bc.json").read_text())["decision_states"] >= 8
+
+
+def test_a_sweep_directory_has_one_driver(tmp_path):
+    from rmtl.sweep.run import prepare, run_sweep
+
+    f = tmp_path / "s.yaml"
+    f.write_text(f"out_dir: {tmp_path}/out\ntrials: [{{preset: oracle}}]\nseeds: [0]\n")
+    _, sweep_dir, _ = prepare(f, resume=False)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import time; from rmtl.run.lock import RunLock; "
+            f"RunLock({str(sweep_dir)!r}).acquire(); print('held', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RmtlError, match=f"pid {holder.pid}"):
+            run_sweep(sweep_dir, resume=True)
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_checkpoint_being_read_survives_rotation(trained, tmp_path):
+    run = copy_run(trained, tmp_path / "run")
+    cks = ck.list_checkpoints(run)
+    _, model, _, _ = ck.load_checkpoint_for_eval(run)  # holds 160 until released
+    ck.release_reads()
+    try:
+        assert ck.hold_for_reading(cks[0])
+        ck.save_checkpoint(run, 240, model, None, {"env_steps": 240}, keep=1)
+        names = [c.name for c in ck.list_checkpoints(run)]
+        assert names == ["step_000000080", "step_000000240"]  # 160 went; the read one stayed
+    finally:
+        ck.release_reads()
+    ck.save_checkpoint(run, 320, model, None, {"env_steps": 320}, keep=1)
+    assert [c.name for c in ck.list_checkpoints(run)] == ["step_000000320"]
+
+
+def test_eval_retries_when_the_checkpoint_vanishes_and_never_calls_it_a_refusal(
+    trained, tmp_path, monkeypatch
+):
+    import shutil
+
+    run = copy_run(trained, tmp_path / "run")
+    real = ck.restore_model
+    calls = []
+
+    def vanishing(model, ckpt):
+        calls.append(ckpt.name)
+        if len(calls) == 1:  # rotated away while being read
+            ck.release_reads()
+            shutil.rmtree(ckpt)
+        return real(model, ckpt)
+
+    monkeypatch.setattr(ck, "restore_model", vanishing)
+    try:
+        _, _, _, got = ck.load_checkpoint_for_eval(run)
+    finally:
+        ck.release_reads()
+    assert calls == ["step_000000160", "step_000000080"] and got.name == "step_000000080"
+    # a vanished policy file is a FileNotFoundError, not "holds more than tensors"
+    with pytest.raises(FileNotFoundError):
+        ck.read_policy(tmp_path / "nowhere")
+
+
+def test_learnability_bench_measures_the_voc_with_the_cells_overrides(tmp_path):
+    log = tmp_path / "calls.txt"
+    fake = tmp_path / "rmtl"
+    fake.write_text(
+        "#!/usr/bin/env python3\n"
+        "import json, pathlib, sys\n"
+        f"open({str(log)!r}, 'a').write(' '.join(sys.argv[1:]) + '\\n')\n"
+        "a = sys.argv[1:]\n"
+        "for flag in ('--out', '--json'):\n"
+        "    if flag in a:\n"
+        "        p = pathlib.Path(a[a.index(flag) + 1])\n"
+        "        (p if flag == '--out' else p.parent).mkdir(parents=True, exist_ok=True)\n"
+        "        (p / 'report.json' if flag == '--out' else p).write_text('{}')\n"
+    )
+    fake.chmod(0o755)
+    root = Path(__file__).resolve().parents[2]
+    env = {
+        **__import__("os").environ,
+        "RMTL": str(fake),
+        "PYTHON": "true",
+        "OUT": str(tmp_path / "lb"),
+        "CELLS": "hard:banded",
+        "SET": "vlm.surrogate.signal=0.005",
+    }
+    subprocess.run(["bash", "bench/learnability.sh"], cwd=root, env=env, check=True)
+    calls = log.read_text().splitlines()
+    rr = [c for c in calls if c.startswith("reward-report")]
+    assert len(rr) == 1 and "--set vlm.surrogate.signal=0.005" in rr[0]
+    assert any(c.startswith("train") and "vlm.surrogate.signal=0.005" in c for c in calls)
+    # the same SET again: the report is reused; another SET: measured again
+    subprocess.run(["bash", "bench/learnability.sh"], cwd=root, env=env, check=True)
+    assert sum(c.startswith("reward-report") for c in log.read_text().splitlines()) == 1
+    env["SET"] = "vlm.surrogate.signal=0.01"
+    subprocess.run(["bash", "bench/learnability.sh"], cwd=root, env=env, check=True)
+    assert sum(c.startswith("reward-report") for c in log.read_text().splitlines()) == 2

@@ -351,7 +351,7 @@ def test_a_run_driven_from_another_thread_trains_and_stops_with_a_checkpoint(tmp
     from rmtl.train.stage1 import new_run_dir
 
     cfg = tiny("oracle", tmp_path, "run.total_steps=100000", "run.checkpoint_every=0")
-    trainer = Stage1Trainer(cfg, new_run_dir(cfg))
+    trainer = Stage1Trainer(cfg, new_run_dir(cfg)[0])
     out, errors = {}, []
 
     def run():

@@ -63,9 +63,25 @@ def read_yaml_with_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{path}: the top level must be a mapping")
     parent = data.pop("extends", None)
     if parent:
-        base = read_yaml_with_extends((path.parent / parent), (*_seen, path))
+        base = read_yaml_with_extends(_extends_target(path, parent), (*_seen, path))
         data = _deep_merge(base, data)
     return data
+
+
+def _extends_target(path: Path, parent) -> Path:
+    """``extends:`` names a file (relative to the extending one) or a shipped preset."""
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: 'extends' must be a file path or preset name, got {parent!r}")
+    rel = path.parent / parent
+    if rel.is_file():
+        return rel
+    for cand in (CONFIG_DIR / parent, CONFIG_DIR / f"{parent}.yaml"):
+        if cand.is_file() and not _is_sweep_file(cand):
+            return cand
+    raise ConfigError(
+        f"{path}: 'extends: {parent}' is neither a file (looked for {rel}) nor a shipped preset "
+        "(e.g. extends: oracle or extends: pick_place/oracle)"
+    )
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from rmtl.tasks import DEFAULT_TASK, UnknownTaskError, get_task
 
 SURROGATE = "surrogate"
+SINGLE_TO_LAST_COS = 0.9  # the surrogate's global prompt ~ the last micro-task's target
 
 
 MIN_RESOLUTION, MAX_RESOLUTION = 16, 2048
@@ -79,6 +80,9 @@ class RenderConfig(_Section):
     def _views_unique(cls, v: list[str] | None) -> list[str] | None:
         if v is not None and len(set(v)) != len(v):
             raise ValueError("views must not repeat")
+        if v is not None and not v:
+            # every preset renders or scores views (training, eval videos, `rmtl score`)
+            raise ValueError("needs at least one view (null: the task's default views)")
         return v
 
     @field_validator("resolution")
@@ -119,6 +123,43 @@ class SurrogateConfig(_Section):
     render: bool = False
     """Also render the configured views every step (timing only: the embeddings still come from
     the simulator state)."""
+
+    def text_gram(self, n_phases: int):
+        """Gram matrix of the text embeddings, roles baseline, target 0..K-1, single prompt.
+
+        The single global prompt is the last target's near twin (cosine ``SINGLE_TO_LAST_COS``).
+        """
+        import numpy as np
+
+        K = n_phases
+        G = np.eye(K + 2)
+        for i in range(1, K + 1):
+            G[0, i] = G[i, 0] = self.prompt_baseline_cos
+            for j in range(1, K + 1):
+                if i != j:
+                    G[i, j] = self.prompt_prompt_cos
+        s = K + 1
+        G[0, s] = G[s, 0] = self.prompt_baseline_cos
+        for i in range(1, K + 1):
+            G[i, s] = G[s, i] = SINGLE_TO_LAST_COS if i == K else self.prompt_prompt_cos
+        return G
+
+    def geometry_problem(self, n_phases: int) -> str | None:
+        """Why these cosines cannot be realised by unit text embeddings (None if they can)."""
+        import numpy as np
+
+        G = self.text_gram(n_phases)
+        if self.dim < len(G) + 2:
+            return f"vlm.surrogate.dim: must be at least {len(G) + 2} for {n_phases} micro-tasks"
+        try:
+            np.linalg.cholesky(G)
+        except np.linalg.LinAlgError:
+            return (
+                "vlm.surrogate: these prompt cosines are not realisable by unit vectors "
+                f"(prompt_prompt_cos {self.prompt_prompt_cos} too far below prompt_baseline_cos "
+                f"{self.prompt_baseline_cos})"
+            )
+        return None
 
 
 class SharedScorerConfig(_Section):
@@ -555,8 +596,6 @@ class Config(_Section):
                 f"render.views: unknown camera(s) {unknown}; there are {len(known)} cameras: "
                 f"{sorted(known)} (add more under render.extra_cameras)"
             )
-        if self.reward.mode == "vlm" and not self.render.views:
-            raise ValueError("render.views: the vlm reward needs at least one view")
         K = task.n_phases
         if len(self.scorer.prompts) != K:
             raise ValueError(
@@ -573,6 +612,10 @@ class Config(_Section):
                 "vlm.backend: ray shares an open_clip model between runs; the surrogate has none "
                 "(it computes embeddings from simulator state): use vlm.backend=local"
             )
+        if self.vlm.is_surrogate:
+            problem = self.vlm.surrogate.geometry_problem(task.n_phases)
+            if problem:
+                raise ValueError(problem)
         if self.vlm.is_surrogate and not self.privileged:
             raise ValueError(
                 "privileged: the surrogate VLM reads simulator state; set privileged: true "

@@ -90,6 +90,19 @@ def _load_triton_before_gl() -> None:
             import triton  # noqa: F401
 
 
+def _gl_context(cls, width: int, height: int):
+    """``cls(width, height)``; a context whose construction failed is made inert, so that its
+    ``__del__`` (which frees what was never made, e.g. with MUJOCO_GL=osmesa and no libOSMesa)
+    does not print a second traceback after the one-line error."""
+    ctx = cls.__new__(cls)
+    try:
+        ctx.__init__(width, height)
+    except BaseException:
+        ctx.__class__ = type(f"Failed{cls.__name__}", (cls,), {"__del__": lambda self: None})
+        raise
+    return ctx
+
+
 def grid_shape(n_views: int) -> tuple[int, int]:
     """Rows and columns of the viewport grid for ``n_views`` views (as square as possible)."""
     cols = math.ceil(math.sqrt(n_views))
@@ -169,7 +182,7 @@ class MultiViewRenderer:
 
             self._egl = egl_ext
         try:
-            self._gl = mujoco.GLContext(buf_w, buf_h)
+            self._gl = _gl_context(mujoco.GLContext, buf_w, buf_h)
             self._make_current()
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         except Exception as exc:  # noqa: BLE001 - any GL failure is the same user problem

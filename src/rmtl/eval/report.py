@@ -161,7 +161,7 @@ def variants_for(cfg, alphas=ALPHAS) -> list[Variant]:
             "micro_task" if single else "single_prompt", not single, views, base.alpha, base.shaping
         )
     )
-    if views != ("wide_view",):
+    if "wide_view" in views and views != ("wide_view",):  # the paper's one-view comparison
         out.append(Variant("wide_view", single, ("wide_view",), base.alpha, base.shaping))
     for a in alphas:
         out.append(Variant(f"alpha={a:g}", single, views, float(a), base.shaping))

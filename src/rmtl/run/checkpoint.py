@@ -30,6 +30,8 @@ is verified; a damaged latest checkpoint is skipped, with one line, for the newe
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import json
 import os
@@ -245,40 +247,56 @@ def save_checkpoint(
     final = root / checkpoint_name(step)
     tmp = root / f"{_TMP}{checkpoint_name(step)}"
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    with open(tmp / "policy.pt", "wb") as f:
-        torch.save(
-            {
-                "policy": model.policy.state_dict(),
-                "optimizer": model.policy.optimizer.state_dict(),
-            },
-            f,
-        )
-        f.flush()
-        os.fsync(f.fileno())
-    _write_file(tmp / "ppo.json", json.dumps(to_data(ppo_counters(model), {})).encode())
-    if normalize is not None:
-        stats = {
-            f"{k}.{a}": np.asarray(getattr(rms, a), dtype=np.float64)
-            for k, rms in normalize.obs_rms.items()
-            for a in ("mean", "var", "count")
-        }
-        stats["clip_obs"] = np.asarray(normalize.clip_obs, dtype=np.float64)
-        with open(tmp / "vecnormalize.npz", "wb") as f:
-            np.savez(f, **stats)
+    try:
+        tmp.mkdir()
+        with open(tmp / "policy.pt", "wb") as f:
+            torch.save(
+                {
+                    "policy": model.policy.state_dict(),
+                    "optimizer": model.policy.optimizer.state_dict(),
+                },
+                f,
+            )
             f.flush()
             os.fsync(f.fileno())
-    _write_tree(tmp, "rng", rng_state())
-    if episodes is not None:
-        _write_tree(tmp, "episodes", episodes)
-    for name, tree in (trees or {}).items():
-        if name in ("rng", "episodes", "state", "ppo", "manifest"):
-            raise ValueError(f"checkpoint tree name {name!r} is taken")
-        _write_tree(tmp, name, tree)
-    _write_file(tmp / "state.json", json.dumps(state, indent=1).encode())
-    files = {p.name: {"size": p.stat().st_size, "sha256": _sha256(p)} for p in tmp.iterdir()}
-    _write_file(tmp / MANIFEST, json.dumps({"format": FORMAT, "files": files}, indent=1).encode())
-    _fsync_dir(tmp)
+        _write_file(tmp / "ppo.json", json.dumps(to_data(ppo_counters(model), {})).encode())
+        if normalize is not None:
+            stats = {
+                f"{k}.{a}": np.asarray(getattr(rms, a), dtype=np.float64)
+                for k, rms in normalize.obs_rms.items()
+                for a in ("mean", "var", "count")
+            }
+            stats["clip_obs"] = np.asarray(normalize.clip_obs, dtype=np.float64)
+            with open(tmp / "vecnormalize.npz", "wb") as f:
+                np.savez(f, **stats)
+                f.flush()
+                os.fsync(f.fileno())
+        _write_tree(tmp, "rng", rng_state())
+        if episodes is not None:
+            _write_tree(tmp, "episodes", episodes)
+        for name, tree in (trees or {}).items():
+            if name in ("rng", "episodes", "state", "ppo", "manifest"):
+                raise ValueError(f"checkpoint tree name {name!r} is taken")
+            _write_tree(tmp, name, tree)
+        _write_file(tmp / "state.json", json.dumps(state, indent=1).encode())
+        files = {p.name: {"size": p.stat().st_size, "sha256": _sha256(p)} for p in tmp.iterdir()}
+        _write_file(
+            tmp / MANIFEST, json.dumps({"format": FORMAT, "files": files}, indent=1).encode()
+        )
+        _fsync_dir(tmp)
+    except BaseException as exc:
+        why = _write_failure(exc, root)  # before the cleanup frees the space it looks for
+        shutil.rmtree(tmp, ignore_errors=True)  # no temporary left; the previous step is intact
+        if why is None:
+            raise
+        prev = list_checkpoints(run_dir)
+        kept = (
+            f"{prev[-1].name} is intact" if prev else "there is no earlier one; --resume restarts"
+        )
+        raise RmtlError(
+            f"checkpoint {final.name} could not be written in {root} ({why}); {kept}: make room "
+            f"or fix the folder, then `rmtl train --resume {Path(run_dir)}`"
+        ) from None
     old = root / f"{_OLD}{final.name}"
     if final.exists():  # the new step is complete before the old one goes
         shutil.rmtree(old, ignore_errors=True)
@@ -287,8 +305,65 @@ def save_checkpoint(
     _fsync_dir(root)
     shutil.rmtree(old, ignore_errors=True)
     for stale in list_checkpoints(run_dir)[:-keep]:
-        shutil.rmtree(stale, ignore_errors=True)
+        _remove_unless_read(stale)  # one being evaluated goes at the next rotation
     return final
+
+
+# -- readers and rotation ------------------------------------------------------------------------
+_READ_LOCKS: dict[str, int] = {}
+
+
+def hold_for_reading(ckpt: Path) -> bool:
+    """Hold a shared lock on ``ckpt`` until the process ends (or :func:`release_reads`):
+    rotation does not remove a checkpoint someone reads. False if it is already gone."""
+    key = str(Path(ckpt).resolve())
+    if key in _READ_LOCKS:
+        return (Path(ckpt) / "state.json").is_file()
+    try:
+        fd = os.open(ckpt, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    fcntl.flock(fd, fcntl.LOCK_SH)
+    if not (Path(ckpt) / "state.json").is_file():  # removed between listing and locking
+        os.close(fd)
+        return False
+    _READ_LOCKS[key] = fd
+    return True
+
+
+def release_reads() -> None:
+    """Drop every read lock :func:`hold_for_reading` took."""
+    for fd in _READ_LOCKS.values():
+        os.close(fd)
+    _READ_LOCKS.clear()
+
+
+def _remove_unless_read(ckpt: Path) -> bool:
+    try:
+        fd = os.open(ckpt, os.O_RDONLY)
+    except FileNotFoundError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return False
+    try:
+        shutil.rmtree(ckpt, ignore_errors=True)
+    finally:
+        os.close(fd)
+    return True
+
+
+def _write_failure(exc: BaseException, root: Path) -> str | None:
+    """Why a checkpoint write failed, if the filesystem refused it (None: a bug, re-raised)."""
+    from rmtl.run.fs import FS_ERRNOS, disk_is_full
+
+    if isinstance(exc, OSError) and exc.errno in FS_ERRNOS:
+        return exc.strerror or str(exc)
+    if isinstance(exc, (OSError, RuntimeError)) and disk_is_full(root):
+        return "no space left on the device"  # torch.save reports a full disk as RuntimeError
+    return None
 
 
 # -- reading ----------------------------------------------------------------------------------------
@@ -330,9 +405,14 @@ def load_selector(cfg, ckpt: Path):
 
 def read_policy(ckpt: Path) -> dict:
     """Tensors only: ``torch.load(weights_only=True)`` refuses anything that could run code."""
+    path = Path(ckpt) / "policy.pt"
     try:
-        return torch.load(Path(ckpt) / "policy.pt", map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except OSError:
+        raise
     except Exception as exc:  # noqa: BLE001 - the safe unpickler raises several kinds
+        if not path.is_file():  # removed while being read (a rotating run): not a refusal
+            raise FileNotFoundError(errno.ENOENT, "removed while being read", str(path)) from None
         raise RmtlError(
             f"{ckpt}/policy.pt holds more than tensors and was not loaded "
             f"({type(exc).__name__}); rmtl never runs code from a run directory"
@@ -402,15 +482,30 @@ def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = 
     from rmtl.config.load import config_from_dict, read_yaml_with_extends
     from rmtl.run.build import make_ppo, spaces_env
 
-    run_dir, ckpt = resolve_checkpoint(target, warn)
-    cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
-    venv = spaces_env(cfg)
-    try:
-        with warnings.catch_warnings():  # a 1-env shell: SB3's batch-size advice does not apply
-            warnings.filterwarnings("ignore", message=".*mini-batch size.*")
-            model = make_ppo(cfg, venv, device="cpu")
-        restore_model(model, ckpt)
-    finally:
-        venv.close()
-    obs_rms, _clip = load_obs_rms(ckpt)
-    return cfg, model, obs_rms, ckpt
+    target = Path(target)
+    for _attempt in range(_READ_ATTEMPTS):
+        run_dir, ckpt = resolve_checkpoint(target, warn)
+        if not hold_for_reading(ckpt):  # rotated away since it was listed: the next newest
+            continue
+        cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
+        venv = spaces_env(cfg)
+        try:
+            with warnings.catch_warnings():  # a 1-env shell: SB3's batch-size advice is moot
+                warnings.filterwarnings("ignore", message=".*mini-batch size.*")
+                model = make_ppo(cfg, venv, device="cpu")
+            restore_model(model, ckpt)
+            obs_rms, _clip = load_obs_rms(ckpt)
+        except FileNotFoundError:  # replaced under us (the same step written again)
+            if ckpt == target:
+                raise RmtlError(
+                    f"{target}: the checkpoint was removed while being read (its run rotates "
+                    "checkpoints); evaluate the run directory instead"
+                ) from None
+            continue
+        finally:
+            venv.close()
+        return cfg, model, obs_rms, ckpt
+    raise RmtlError(f"{target}: its checkpoints kept changing while being read; try again")
+
+
+_READ_ATTEMPTS = 5

@@ -23,6 +23,11 @@ class RunLock:
         self._fd: int | None = None
 
     def acquire(self) -> RunLock:
+        if self.path.is_dir():
+            raise RmtlError(
+                f"{self.path} is a folder, but rmtl keeps its run lock in a file there; remove "
+                f"the folder (rmdir {self.path}) and retry"
+            )
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

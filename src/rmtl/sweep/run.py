@@ -369,9 +369,17 @@ def run_sweep(
     out: str | Path | None = None,
 ) -> int:
     """Run (or resume) a sweep; write its report when every trial is done. Returns an exit code."""
-    from rmtl.config.load import load_config
+    from rmtl.run.lock import RunLock
 
     spec, sweep_dir, trials = prepare(target, resume, out)
+    # One driver per sweep directory: a second one stops here, naming the holder.
+    with RunLock(sweep_dir):
+        return _run_locked(spec, sweep_dir, trials, address)
+
+
+def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address) -> int:
+    from rmtl.config.load import load_config
+
     status = {t.name: trial_status(sweep_dir, t) for t in trials}
     todo = [t for t in trials if status[t.name] != "done"]
     counts = {s: sum(v == s for v in status.values()) for s in ("done", "partial", "new")}

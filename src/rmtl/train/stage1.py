@@ -15,6 +15,7 @@ command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.js
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -29,6 +30,7 @@ from rmtl.config.load import config_from_dict, dump_config, load_config, read_ya
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
 from rmtl.run import checkpoint as ck
+from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
 from rmtl.train.callbacks import (
     CurriculumCallback,
@@ -58,7 +60,9 @@ def git_commit() -> str | None:
         return None
 
 
-def new_run_dir(cfg: Config) -> Path:
+def new_run_dir(cfg: Config) -> tuple[Path, list[Path]]:
+    """The new run's directory, created, and the folders that were made for it (outermost
+    first: removed again if the run fails before it starts)."""
     tag = "-PRIVILEGED" if cfg.privileged else ""
     name = cfg.run.name or (f"{cfg.preset.replace('/', '-')}{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
     d = Path(cfg.run.out_dir).expanduser() / name
@@ -66,8 +70,20 @@ def new_run_dir(cfg: Config) -> Path:
         raise RmtlError(
             f"run directory {d} exists and is not empty; pick another run.name or --resume it"
         )
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+    check_can_create(d, "run directory")
+    return d, make_dirs(d)
+
+
+# What a run writes while it trains: removed when a run that never checkpointed starts afresh.
+RUN_LOGS = (
+    "metrics.jsonl",
+    "metrics.csv",
+    "eval.jsonl",
+    "curriculum.jsonl",
+    "success_curve.png",
+    "tb",
+    "checkpoints",
+)
 
 
 class Stage1Trainer:
@@ -78,6 +94,8 @@ class Stage1Trainer:
         run_dir: Its directory (created by :func:`new_run_dir`, or an existing one to resume).
         resume: Continue from the latest checkpoint in ``run_dir``.
     """
+
+    RUN_LOGS = RUN_LOGS  # what a fresh start of the run directory removes
 
     def __init__(self, cfg: Config, run_dir: Path, resume: bool = False):
         self.cfg = cfg
@@ -114,7 +132,14 @@ class Stage1Trainer:
             ck.recover(self.run_dir)
         ckpt = ck.latest_checkpoint(self.run_dir, warn=_say) if self.resume else None
         if self.resume and ckpt is None:
-            raise RmtlError(f"{self.run_dir}: nothing to resume (no checkpoint yet)")
+            # Stopped (SIGKILL, OOM, a full disk) before its first checkpoint: nothing was kept
+            # that a fresh start would not redo, so start it again rather than leave a dead end.
+            _say(
+                f"{self.run_dir} has no checkpoint yet (it stopped before its first); starting "
+                "it from scratch with its saved config"
+            )
+            self.resume = False
+            clear_run_logs(self.run_dir, self.RUN_LOGS)
         state = ck.read_state(ckpt) if ckpt else {}
         self.run_state = RunState(**state.get("run_state", {}))
         self.curriculum = Curriculum(
@@ -398,6 +423,16 @@ class Stage1Trainer:
             self.stack = None
 
 
+def clear_run_logs(run_dir: Path, names=RUN_LOGS) -> None:
+    """Remove what a run writes while training (not its config, meta or lock): a fresh start."""
+    for name in names:
+        p = Path(run_dir) / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+
+
 def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
     from rmtl import __version__
 
@@ -420,8 +455,14 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
             raise RmtlError(f"--resume {resume_dir}: not a run directory (no config.yaml)")
         cfg = config_from_dict(read_yaml_with_extends(resume_dir / "config.yaml"))
         run_dir = resume_dir
+        created: list[Path] = []
+        if not os.access(run_dir, os.W_OK | os.X_OK):
+            raise RmtlError(
+                f"--resume {run_dir}: the run directory is read-only; copy it somewhere writable "
+                f"(cp -r {run_dir} NEW_DIR) and resume the copy"
+            )
     else:
-        run_dir = new_run_dir(cfg)
+        run_dir, created = new_run_dir(cfg)
     from rmtl.run.lock import RunLock
 
     lock = RunLock(run_dir).acquire()  # a second train/--resume of this dir stops here
@@ -439,6 +480,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         except BaseException:
             if resume_dir is None:  # nothing ran: do not leave an empty run directory behind
                 shutil.rmtree(run_dir, ignore_errors=True)
+                remove_created(created)
             raise
         if cfg.privileged:  # after setup: a failed setup stays a one-line error
             print(

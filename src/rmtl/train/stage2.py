@@ -167,6 +167,8 @@ class Stage2Callback(BaseCallback):
 class Stage2Trainer(Stage1Trainer):
     """One Stage-2 run (see the module docstring)."""
 
+    RUN_LOGS = (*Stage1Trainer.RUN_LOGS, "stage2_bc.json")
+
     frozen = False
     bc: dict | None = None
     # the selector is the config's (selector.kind: manager): Stage1Trainer.make_selector

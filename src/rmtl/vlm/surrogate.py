@@ -36,7 +36,6 @@ import torch
 from rmtl.config.schema import ScorerConfig, SurrogateConfig
 
 PRIVILEGED_LABEL = "surrogate VLM (PRIVILEGED: embeddings from simulator state)"
-_SINGLE_TO_GRASP_COS = 0.9  # the global prompt ~ the last micro-task's target (lift: grasp)
 _OTHER_TO_BASELINE_COS = 0.5
 
 
@@ -85,34 +84,16 @@ class SurrogateVLM:
 
     # -- text -------------------------------------------------------------------------------
     def _gram(self) -> np.ndarray:
-        c = self.cfg
-        R = len(self.role_names)
-        G = np.eye(R)
-        K = self.n_phases
-        for i in range(1, K + 1):
-            G[0, i] = G[i, 0] = c.prompt_baseline_cos
-            for j in range(1, K + 1):
-                if i != j:
-                    G[i, j] = c.prompt_prompt_cos
-        s = K + 1  # the single prompt: near twin of the last (grasp) target
-        G[0, s] = G[s, 0] = c.prompt_baseline_cos
-        for i in range(1, K + 1):
-            G[i, s] = G[s, i] = _SINGLE_TO_GRASP_COS if i == K else c.prompt_prompt_cos
-        return G
+        return self.cfg.text_gram(self.n_phases)
 
     def _build_text(self) -> None:
         D = self.cfg.dim
         G = self._gram()
         R = len(G)
-        if D < R + 2:
-            raise ValueError(f"vlm.surrogate.dim must be at least {R + 2}")
-        try:
-            L = np.linalg.cholesky(G)
-        except np.linalg.LinAlgError:
-            raise ValueError(
-                "vlm.surrogate: these prompt cosines are not realisable by unit vectors "
-                "(prompt_prompt_cos too far below prompt_baseline_cos)"
-            ) from None
+        problem = self.cfg.geometry_problem(self.n_phases)
+        if problem:  # the config rejects these at load; a hand-built SurrogateConfig may not
+            raise ValueError(problem)
+        L = np.linalg.cholesky(G)
         rng = np.random.default_rng(_seed_words(self.seed, "surrogate-text"))
         Q, _ = np.linalg.qr(rng.standard_normal((D, D)))
         self._text = L @ Q[:, :R].T  # (R, D) unit rows with Gram matrix G
