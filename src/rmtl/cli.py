@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rmtl.errors import RmtlError
+from rmtl.errors import FilesystemError, RmtlError
 
 EXIT_USAGE = 2
 EXIT_FILESYSTEM = 1  # the disk or the filesystem refused a write (full, read-only, permission)
@@ -301,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
     except RmtlError as exc:
         print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_FILESYSTEM if isinstance(exc, FilesystemError) else EXIT_USAGE
     except OSError as exc:  # a full disk, a read-only mount, a missing permission
         from rmtl.run.fs import describe_os_error
 

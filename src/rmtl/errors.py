@@ -19,3 +19,7 @@ class RenderError(RmtlError):
 
 class WeightsError(RmtlError):
     """VLM weights could not be loaded (offline, wrong name, missing local file)."""
+
+
+class FilesystemError(RmtlError):
+    """The filesystem refused a write (full, read-only, permissions); the CLI exits with 1."""

@@ -403,13 +403,13 @@ def test_a_read_only_out_dir_or_run_dir_is_one_line_and_creates_nothing(
     monkeypatch.setattr(
         "rmtl.run.fs.os.access", lambda p, m: False if Path(p) == ro else real(p, m)
     )
-    assert cli_main(["train", "oracle", "--set", f"run.out_dir={ro / 'a' / 'b'}"]) == 2
+    assert cli_main(["train", "oracle", "--set", f"run.out_dir={ro / 'a' / 'b'}"]) == 1
     assert str(ro) in _one_line(capsys) and not any(ro.iterdir())
     run = copy_run(trained, tmp_path / "run")
     monkeypatch.setattr(
         "rmtl.train.stage1.os.access", lambda p, m: False if Path(p) == run else real(p, m)
     )
-    assert cli_main(["train", "--resume", str(run)]) == 2
+    assert cli_main(["train", "--resume", str(run)]) == 1
     line = _one_line(capsys)
     assert "read-only" in line and "cp -r" in line
 

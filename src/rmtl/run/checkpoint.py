@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rmtl.errors import RmtlError
+from rmtl.errors import FilesystemError, RmtlError
 
 CKPT_DIR = "checkpoints"
 FORMAT = 2
@@ -293,7 +293,7 @@ def save_checkpoint(
         kept = (
             f"{prev[-1].name} is intact" if prev else "there is no earlier one; --resume restarts"
         )
-        raise RmtlError(
+        raise FilesystemError(
             f"checkpoint {final.name} could not be written in {root} ({why}); {kept}: make room "
             f"or fix the folder, then `rmtl train --resume {Path(run_dir)}`"
         ) from None

@@ -11,7 +11,7 @@ import os
 import shutil
 from pathlib import Path
 
-from rmtl.errors import RmtlError
+from rmtl.errors import FilesystemError
 
 _HINTS = {
     errno.ENOSPC: "free some space or write elsewhere (run.out_dir / --out)",
@@ -44,11 +44,11 @@ def check_can_create(path: Path, what: str) -> None:
             break
         probe = probe.parent
     if not probe.is_dir():
-        raise RmtlError(f"{what} {path}: {probe} is a file, not a folder")
+        raise FilesystemError(f"{what} {path}: {probe} is a file, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
         ro = _read_only(probe)
         why = "is on a read-only filesystem" if ro else "is not writable by you"
-        raise RmtlError(f"{what} {path}: {probe} {why}; choose a writable folder")
+        raise FilesystemError(f"{what} {path}: {probe} {why}; choose a writable folder")
 
 
 def _read_only(path: Path) -> bool:

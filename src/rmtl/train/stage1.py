@@ -28,7 +28,7 @@ import numpy as np
 
 from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
 from rmtl.config.schema import Config
-from rmtl.errors import RmtlError
+from rmtl.errors import FilesystemError, RmtlError
 from rmtl.run import checkpoint as ck
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
@@ -457,7 +457,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         run_dir = resume_dir
         created: list[Path] = []
         if not os.access(run_dir, os.W_OK | os.X_OK):
-            raise RmtlError(
+            raise FilesystemError(
                 f"--resume {run_dir}: the run directory is read-only; copy it somewhere writable "
                 f"(cp -r {run_dir} NEW_DIR) and resume the copy"
             )
