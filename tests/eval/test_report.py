@@ -138,3 +138,27 @@ def test_report_with_random_pe_core_weights(tmp_path):
     rep = json.loads((out / "report.json").read_text())
     assert "RANDOM WEIGHTS" in rep["label"] and not rep["privileged"]
     assert set(rep["variants"]) == {"base", "shaping=literal"}
+
+
+def test_the_single_prompt_variant_is_shaped_as_one_task(surrogate_episodes):
+    """The report shapes a single-prompt reward as training does: the rule's micro-tasks do
+    not reach its shaping (the same series whatever the episodes' phases say)."""
+    import dataclasses
+
+    from rmtl.eval.report import Rescorer, evaluate_variant, variants_for
+
+    cfg, emb, eps = surrogate_episodes
+    cfg = cfg.model_copy(update={"shaping": cfg.shaping.model_copy(update={"mode": "calibrated"})})
+    rs = Rescorer(cfg, emb)
+    by_name = {v.name: v for v in variants_for(cfg)}
+    flat = [dataclasses.replace(e, phases=np.zeros_like(e.phases)) for e in eps]
+    assert any(e.phases.any() for e in eps)  # the rule did switch in these episodes
+
+    def shaped(var, episodes):
+        _, s = evaluate_variant(cfg, rs, episodes, var, 0, 0)["_series"]
+        return np.concatenate([s[id(e)] for e in episodes])
+
+    single = by_name["single_prompt"]
+    np.testing.assert_array_equal(shaped(single, eps), shaped(single, flat))
+    base = by_name["base"]  # micro-task prompts: the phases matter (the test can fail)
+    assert not np.allclose(shaped(base, eps), shaped(base, flat))

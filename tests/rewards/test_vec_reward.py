@@ -210,3 +210,47 @@ def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
         got = [i["rmtl/rule_reward"] for i in infos]
         np.testing.assert_allclose(got, want, rtol=1e-6)
         assert (np.asarray(got) < rew).all()  # grasp's band pays more: what the hazard exploits
+
+
+class _AlwaysFirst(RuleSelector):
+    """The rule's bookkeeping, but micro-task 0 always."""
+
+    def select(self, states, episode_start):
+        super().select(states, episode_start)
+        return np.zeros(len(states), dtype=np.int64)
+
+    def peek(self, states, env_idx):
+        return np.zeros(len(env_idx), dtype=np.int64)
+
+
+def test_a_single_prompt_reward_is_shaped_as_one_task_whatever_the_rule_says():
+    """One prompt, one task: one calibration, no switch offsets, no carry at the rule's switches
+    -- the shaped sequence is the same whether the rule says 0..1..2 or 0 throughout."""
+    from rmtl.rewards.shaping import RewardShaper
+
+    cfg = ShapingConfig(mode="calibrated")
+
+    def run(selector):
+        venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
+        rm = VLMRewardModel(FakeEmbedder(), ["the one prompt"], "baseline", 0.9)
+        w = VecRewardWrapper(
+            venv, VLMTerm(rm, single_prompt=True, n_phases=3), selector, cfg, rest_height=0.0
+        )
+        w.reset()
+        out, raw, acted = [], [], []
+        for _ in range(8):
+            acted.append(int(w.phases[0]))
+            _, rew, _, infos = w.step(np.array([[-1.0, 0, 0, 0]]))
+            out.append(float(rew[0]))
+            raw.append(infos[0]["rmtl/raw_reward"])
+        return out, raw, acted, w
+
+    by_rule, raw, acted, w = run(RuleSelector())
+    flat, raw_flat, acted_flat, _ = run(_AlwaysFirst())
+    assert len(set(acted)) == 3 and set(acted_flat) == {0}  # the rule did switch
+    assert raw == raw_flat and by_rule == flat
+    assert w.pop_switches() == []  # no micro-task switches in a one-task reward
+    # the test can fail: the same raw scores shaped under the rule's phases come out differently
+    ref = RewardShaper(cfg, 1, 3)
+    under_rule = [ref.step(0, r, k)["shaped"] for r, k in zip(raw, acted)]
+    assert not np.allclose(under_rule, by_rule, atol=1e-6)

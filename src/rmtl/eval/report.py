@@ -244,12 +244,18 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
     shaping_cfg = cfg.shaping.model_copy(update={"mode": var.shaping})
     shaper = RewardShaper(shaping_cfg, 1, K)
     raw = {id(e): rs.per_view(e, var.single_prompt, var.alpha)[:, vix].mean(1) for e in episodes}
+
+    def shaping_phases(e):  # a single prompt is shaped as one task, as in training
+        return np.zeros_like(e.phases) if var.single_prompt else e.phases
+
     # Bounds live across episodes: one pass over everything calibrates them, as a run would have
     # by the time it meets such episodes; the measured pass follows with the calibration carried.
     for e in episodes:
-        shaper.shape_episode(raw[id(e)], e.phases)
+        shaper.shape_episode(raw[id(e)], shaping_phases(e))
     shaped = {
-        id(e): np.array([t["shaped"] for t in shaper.shape_episode(raw[id(e)], e.phases)])
+        id(e): np.array(
+            [t["shaped"] for t in shaper.shape_episode(raw[id(e)], shaping_phases(e))]
+        )
         for e in episodes
     }
     expert = [e for e in episodes if e.kind == "expert"]

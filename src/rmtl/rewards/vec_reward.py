@@ -70,6 +70,7 @@ class VecRewardWrapper(VecEnvWrapper):
         if self.phaser is None:
             raise ValueError("VecRewardWrapper needs a VecPhaseWrapper below it (or a selector)")
         self.term = term
+        self.single_prompt = bool(getattr(term, "single_prompt", False))
         self.rule_reward = bool(rule_reward)
         if self.rule_reward:
             term.score_all = True
@@ -164,9 +165,12 @@ class VecRewardWrapper(VecEnvWrapper):
         self.reward_seconds += time.perf_counter() - t0
         raw = self._clean(np.asarray(raw, dtype=np.float64))
         rewards = np.empty(n, dtype=np.float32)
+        # The shaping's micro-task: the acted one, except for a single-prompt reward, which is
+        # one prompt for one task (one calibration, no switches, no carry at the rule's switches).
+        shape_phase = np.zeros_like(acted_phase) if self.single_prompt else acted_phase
         if self.shaper is not None:
             for i in range(n):
-                terms = self.shaper.step(i, float(raw[i]), int(acted_phase[i]))
+                terms = self.shaper.step(i, float(raw[i]), int(shape_phase[i]))
                 rewards[i] = terms["shaped"]
                 infos[i]["rmtl/shaping"] = terms
         else:
@@ -182,7 +186,7 @@ class VecRewardWrapper(VecEnvWrapper):
         else:
             extras.pop("all_phases", None)
         np.add.at(self.phase_counts, acted_phase, 1)
-        self._record_switches(acted_phase, raw, rewards)
+        self._record_switches(shape_phase, raw, rewards)
         for i, info in enumerate(infos):
             info["rmtl/phase"] = int(acted_phase[i])
             info["rmtl/raw_reward"] = float(raw[i])
