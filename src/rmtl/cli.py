@@ -135,10 +135,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--worker",
-        metavar="RUN_OR_CHECKPOINT",
+        metavar="RUN[@STEP]",
         default=None,
-        help="Stage 2: the Stage-1 worker (run directory or checkpoint folder); CONFIG is then a "
-        "Stage-2 preset (default `stage2`: the one made for the worker's preset)",
+        help="Stage 2: the Stage-1 worker: a run directory (its newest checkpoint), RUN@STEP "
+        "(the checkpoint at that env step, e.g. RUN@560k, the paper's worker) or a checkpoint "
+        "folder; CONFIG is then a Stage-2 preset (default `stage2`: the one made for the "
+        "worker's preset)",
     )
 
     p = sub.add_parser(

@@ -344,3 +344,17 @@ def test_a_worker_of_another_task_and_rows_of_different_tasks_are_one_line(
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "different tasks" in err[0], err
+
+
+def test_worker_at_step_picks_that_checkpoint(worker, tmp_path, capsys):
+    cfg, ckpt = stage2_config("stage2", f"{worker}@80", [*S2, f"run.out_dir={tmp_path}"])
+    assert ckpt.name == "step_000000080" and cfg.stage2.worker.endswith("step_000000080")
+    _, newest = stage2_config("stage2", str(worker), [*S2, f"run.out_dir={tmp_path}"])
+    assert newest.name == "step_000000160"
+    # a periodic checkpoint lands at the first rollout boundary past its step: @0.1k -> 160
+    _, near = stage2_config("stage2", f"{worker}@0.1k", [*S2, f"run.out_dir={tmp_path}"])
+    assert near.name == "step_000000160"
+    for at, msg in [("999", "checkpoints there: 80, 160"), ("soon", "not a step count")]:
+        rc = cli_main(["train", "stage2", "--worker", f"{worker}@{at}"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and msg in err[0], err

@@ -253,9 +253,7 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
     for e in episodes:
         shaper.shape_episode(raw[id(e)], shaping_phases(e))
     shaped = {
-        id(e): np.array(
-            [t["shaped"] for t in shaper.shape_episode(raw[id(e)], shaping_phases(e))]
-        )
+        id(e): np.array([t["shaped"] for t in shaper.shape_episode(raw[id(e)], shaping_phases(e))])
         for e in episodes
     }
     expert = [e for e in episodes if e.kind == "expert"]

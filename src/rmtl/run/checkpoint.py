@@ -477,6 +477,52 @@ def resolve_checkpoint(target: Path, warn: Callable[[str], None] | None = None):
     )
 
 
+def parse_step(text: str) -> int:
+    """``560000``, ``560k``, ``1.2M`` -> env steps (an int)."""
+    t = text.strip().lower().replace("_", "")
+    mult = {"k": 10**3, "m": 10**6}.get(t[-1:], 1)
+    try:
+        value = float(t[:-1] if mult > 1 else t)
+    except ValueError:
+        raise RmtlError(f"@{text}: not a step count (e.g. @560000 or @560k)") from None
+    if value < 0 or value != value:
+        raise RmtlError(f"@{text}: a step count is >= 0")
+    return int(round(value * mult))
+
+
+def split_at_step(target: str | Path) -> tuple[Path, int | None]:
+    """``RUN@STEP`` -> (RUN, STEP); a plain path -> (path, None)."""
+    text = str(target)
+    if Path(text).exists():  # a folder whose name holds an "@"
+        return Path(text), None
+    base, sep, at = text.rpartition("@")
+    if not sep or not base or "/" in at:
+        return Path(text), None
+    return Path(base), parse_step(at)
+
+
+def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
+    """The run's checkpoint at env step ``step``: exactly, or the first one after it within
+    ``slack`` steps (periodic checkpoints land at the first rollout boundary past their step).
+
+    Raises:
+        RmtlError: no such checkpoint; the message lists the steps there are.
+    """
+    cks = list_checkpoints(run_dir)
+    steps = [int(c.name.removeprefix("step_")) for c in cks]
+    for c, s in zip(cks, steps):
+        if step <= s <= step + slack:
+            why = verify_checkpoint(c)
+            if why is not None:
+                raise RmtlError(f"{c}: checkpoint {why}")
+            return c
+    have = ", ".join(f"{s:,}" for s in steps) or "none"
+    raise RmtlError(
+        f"{run_dir}: no checkpoint at step {step:,} (checkpoints there: {have}; older ones are "
+        "rotated away unless run.keep_checkpoints keeps them)"
+    )
+
+
 def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = None):
     """Config, PPO model, normaliser statistics and checkpoint path of a run or checkpoint."""
     from rmtl.config.load import config_from_dict, read_yaml_with_extends

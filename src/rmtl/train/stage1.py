@@ -512,7 +512,7 @@ def train_command(args) -> int:
         from rmtl.train.stage2 import stage2_config
 
         preset = "stage2" if args.config == "smoke" else args.config
-        cfg, wckpt = stage2_config(preset, Path(worker), args.overrides)
+        cfg, wckpt = stage2_config(preset, worker, args.overrides)
         print(f"Stage 2 ({cfg.preset}) over the worker {wckpt}")
         summary = run_training(cfg, argv=sys.argv)
     else:

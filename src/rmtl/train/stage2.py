@@ -61,16 +61,25 @@ def stage2_preset_for(worker_preset: str) -> str:
         return "stage2"
 
 
-def stage2_config(preset: str, worker: Path, overrides: list[str]) -> tuple[Config, Path]:
+def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Path]:
     """The Stage-2 config: the worker run's reward and shapes + the Stage-2 preset + ``--set``.
 
-    ``preset`` ``stage2`` picks the preset made for the worker's preset (``stage2/oracle``,
-    ``stage2/surrogate``, ``paper/stage2_rmtl``), else the generic ``stage2``.
+    ``worker`` is a run directory (its newest intact checkpoint), ``RUN@STEP`` (the checkpoint
+    at that env step, e.g. ``RUN@560k``) or a checkpoint folder. ``preset`` ``stage2`` picks the
+    preset made for the worker's preset (``stage2/oracle``, ``stage2/surrogate``,
+    ``paper/stage2_rmtl``), else the generic ``stage2``.
     """
-    worker = Path(worker)
+    worker, step = ck.split_at_step(worker)
     if not worker.exists():
         raise RmtlError(f"--worker {worker}: no such run directory or checkpoint")
-    run_dir, ckpt = ck.resolve_checkpoint(worker, warn=_say)
+    if step is None:
+        run_dir, ckpt = ck.resolve_checkpoint(worker, warn=_say)
+    else:
+        if not (worker / "config.yaml").is_file():
+            raise RmtlError(f"--worker {worker}@{step}: @STEP needs a run directory")
+        run_dir = worker
+        w = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
+        ckpt = ck.checkpoint_at(run_dir, step, slack=w.ppo.n_steps * w.env.n_envs)
     wdata = read_yaml_with_extends(run_dir / "config.yaml")
     wcfg = config_from_dict(wdata)
     if wcfg.selector.kind != "rule":

@@ -61,3 +61,4 @@ eval:
 run:
   total_steps: 600000
   checkpoint_every: 40000
+  keep_checkpoints: 5          # 560k, the paper's Stage-2 worker (--worker RUN@560k), stays

@@ -1,6 +1,7 @@
-# The paper's Stage 2: a learned micro-task manager over the Stage-1 worker
-# (`rmtl train paper/stage2_rmtl --worker RUN_DIR`). The reward, env, views and PPO shapes come
-# from the worker's run; this file gives the manager and the run. MLP [128, 128] + softmax, one
+# The paper's Stage 2: a learned micro-task manager over the Stage-1 worker -- in the paper its
+# 560k checkpoint: `rmtl train paper/stage2_rmtl --worker RUN_DIR@560k` (paper/stage1_rmtl
+# checkpoints every 40k and keeps the last 5, 560k among them). The reward, env, views and PPO
+# shapes come from the worker's run; this file gives the manager and the run. MLP [128, 128] + softmax, one
 # decision every H = 3 steps, BC warm start on 250 rule-guided episodes (3500 updates, batch 64),
 # then REINFORCE on z-scored segment returns (entropy 0.01, KL-to-rule 0.30, epsilon 0.2); the
 # worker's actor frozen for 50k env steps, then fine-tuned at lr 1e-4; ~200k env steps.
