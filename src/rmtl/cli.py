@@ -41,6 +41,13 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _shipped_sweeps() -> list[str]:
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent / "configs" / "sweeps"
+    return sorted(p.stem for p in here.glob("*.yaml"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rmtl",
@@ -198,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "target",
-        help="sweep file (or a shipped one: oracle_grid, surrogate_grid, paper_grid); a sweep "
+        help=f"sweep file (or a shipped one: {', '.join(_shipped_sweeps())}); a sweep "
         "directory with --resume or --report",
     )
     p.add_argument("--address", default=None, help="Ray cluster to join (default: a local one)")

@@ -116,26 +116,60 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return data
 
 
-def _allowed_keys(loc: tuple) -> list[str]:
-    model: type[BaseModel] = Config
-    for part in loc[:-1]:
-        field = model.model_fields.get(str(part))
+def _union_member(ann, tag: str) -> type[BaseModel] | None:
+    """The member of a tagged union (``selector``: rule | manager) whose ``kind`` is ``tag``."""
+    import typing
+
+    for arg in typing.get_args(ann):
+        for member in typing.get_args(arg) or (arg,):
+            if isinstance(member, type) and issubclass(member, BaseModel):
+                kind = member.model_fields.get("kind")
+                if kind is not None and tag in typing.get_args(kind.annotation):
+                    return member
+    return None
+
+
+def _walk(loc: tuple) -> tuple[list[str], type[BaseModel] | None, str | None]:
+    """The dotted key of a validation error's location (without a tagged union's tag), the
+    model holding its last part, and the union tag passed on the way (if any)."""
+    model: type[BaseModel] | None = Config
+    key: list[str] = []
+    tag = None
+    i = 0
+    while i < len(loc):
+        part = str(loc[i])
+        key.append(part)
+        if i == len(loc) - 1:
+            break
+        field = model.model_fields.get(part) if model else None
         ann = getattr(field, "annotation", None) if field else None
         if isinstance(ann, type) and issubclass(ann, BaseModel):
             model = ann
+        elif ann is not None and i + 1 < len(loc) and _union_member(ann, str(loc[i + 1])):
+            tag = str(loc[i + 1])
+            model = _union_member(ann, tag)
+            i += 1  # the tag is not a key the user wrote
         else:
-            return []
-    return sorted(model.model_fields)
+            model = None
+        i += 1
+    return key, model, tag
+
+
+def _allowed_keys(loc: tuple) -> list[str]:
+    _, model, _ = _walk(loc)
+    return sorted(model.model_fields) if model is not None else []
 
 
 def format_validation_error(exc: ValidationError) -> str:
     """The first problem, as one line naming the dotted key."""
     err = exc.errors()[0]
     loc = tuple(err.get("loc", ()))
-    key = ".".join(str(p) for p in loc) or "<config>"
+    parts, _, tag = _walk(loc) if loc else ([], None, None)
+    key = ".".join(parts) or "<config>"
     if err["type"] == "extra_forbidden":
         allowed = _allowed_keys(loc)
-        hint = f"; allowed: {', '.join(allowed)}" if allowed else ""
+        hint = f"; allowed with {parts[0]}.kind={tag}: " if tag else "; allowed: "
+        hint = f"{hint}{', '.join(allowed)}" if allowed else ""
         return f"unknown config key '{key}'{hint}"
     msg = err["msg"]
     if msg.startswith("Value error, "):

@@ -163,7 +163,7 @@ def _how_to_fix(model: str) -> str:
     # an hf-hub: name is already org/repo; a built-in PE-Core name lives under timm/
     repo = model[len(HF_HUB_PREFIX) :] if model.startswith(HF_HUB_PREFIX) else f"timm/{model}"
     return (
-        f"download the weights where there is internet (e.g. huggingface-cli download "
+        f"download the weights where there is internet (e.g. hf download "
         f"{repo}) and set vlm.pretrained=/path/to/weights "
         "(a file or folder), or copy the huggingface cache here and set HF_HUB_CACHE"
     )
