@@ -63,3 +63,45 @@ def test_bootstrap_ci_generic():
     groups = [[1.0], [2.0], [3.0], [4.0]]
     out = q.bootstrap_ci(groups, lambda gs: float(np.mean([g[0] for g in gs])), n_boot=300)
     assert out["mean"] == 2.5 and 1.0 <= out["lo"] <= 2.5 <= out["hi"] <= 4.0
+
+
+def test_t_quantiles_match_the_table():
+    from rmtl.eval.quality import t_quantile
+
+    for df, want in [(4, 2.776), (9, 2.262), (19, 2.093), (39, 2.023), (1000, 1.962)]:
+        assert abs(t_quantile(0.975, df) - want) < 2e-3
+    assert abs(t_quantile(0.025, 19) + 2.093) < 2e-3
+
+
+def test_bootstrap_ratio_counts_the_resamples_it_drops():
+    import numpy as np
+
+    from rmtl.eval.quality import bootstrap_ratio
+
+    num, den = np.array([0.5, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0])
+    r = bootstrap_ratio(num, den, n_boot=500, seed=3)
+    rng = np.random.default_rng(3)
+    idx = rng.integers(0, 4, (500, 4))
+    assert r["dropped"] == int((den[idx].sum(1) == 0).sum()) > 0
+    assert r["mean"] == 0.5 and r["lo"] == r["hi"] == 0.5  # every defined resample is 0.5
+
+
+def test_expanded_bca_covers_where_the_percentile_interval_does_not():
+    """20 episodes of a skewed statistic (bench/intervals.py's population): the percentile
+    interval under-covers; the expanded BCa is close to 95%."""
+    import numpy as np
+
+    from rmtl.eval.quality import bootstrap_ratio
+
+    rng = np.random.default_rng(7)
+    truth = 2 * 4.0 / 5.5 - 1
+    hits = {"percentile": 0, "bca": 0}
+    trials = 300
+    for t in range(trials):
+        m = 1 + rng.poisson(0.8, 20)
+        num = np.array([np.sum(2 * rng.beta(4.0, 1.5, k) - 1) for k in m])
+        for method in hits:
+            r = bootstrap_ratio(num, m.astype(float), 400, seed=t, method=method)
+            hits[method] += r["lo"] <= truth <= r["hi"]
+    cov = {k: v / trials for k, v in hits.items()}
+    assert cov["bca"] >= 0.925 and cov["bca"] > cov["percentile"] + 0.01, cov

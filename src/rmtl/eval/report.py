@@ -400,6 +400,33 @@ def _ci(d) -> str:
     return f"{d['mean']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}]"
 
 
+def dropped_resamples(tree) -> tuple[int, int]:
+    """(most resamples dropped by one interval, intervals with any dropped) over a report."""
+    worst, count = 0, 0
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, dict):
+            d = node.get("dropped")
+            if isinstance(d, int) and "lo" in node:
+                worst, count = max(worst, d), count + (d > 0)
+            stack.extend(v for v in node.values() if isinstance(v, (dict, list)))
+        elif isinstance(node, list):
+            stack.extend(v for v in node if isinstance(v, (dict, list)))
+    return worst, count
+
+
+def _dropped_text(report: dict) -> str:
+    worst, count = dropped_resamples(report["variants"])
+    n = report.get("bootstrap", 0)
+    if not count:
+        return f"{n} resamples; none undefined"
+    return (
+        f"{n} resamples; {count} intervals left out undefined resamples (no stretch of the "
+        f"micro-task drawn), at most {worst}"
+    )
+
+
 def write_markdown(report: dict, path: Path) -> None:
     names = [n for n in report["variants"]["base"]["voc"] if n != "overall"]
     lines = [
@@ -411,8 +438,8 @@ def write_markdown(report: dict, path: Path) -> None:
         f"{report['episodes']['failed']} failed, {report['episodes']['reversed']} reversed episodes "
         f"(expert success {report['episodes']['expert_success']:.2f}, failed success "
         f"{report['episodes']['failed_success']:.2f}); seed {report['seed']}, d = "
-        f"{report['difficulty']}; 95% bootstrap intervals over episodes. Wall time "
-        f"{report['wall_s']:.1f} s.",
+        f"{report['difficulty']}; 95% expanded-BCa bootstrap intervals over episodes "
+        f"({_dropped_text(report)}). Wall time {report['wall_s']:.1f} s.",
         "",
         "VOC: Spearman of the active prompt's score with privileged progress while that micro-task"
         " is active (per stretch, averaged). AUROC: prompt k scores its own micro-task's frames"
@@ -599,6 +626,8 @@ def reward_report(
         "views": view_metrics(cfg, rs, eps, n_boot, seed),
         "variants": variants,
         "figures": figures,
+        "bootstrap": int(n_boot),
+        "interval": "expanded BCa (bias-corrected, accelerated; t-expanded for small n)",
         "record_s": round(t_rec, 2),
     }
     report["wall_s"] = round(time.perf_counter() - t0, 2)
