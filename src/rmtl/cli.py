@@ -322,6 +322,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rmtl {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:  # the checkpoints an eval/compare held for reading (rotation waits for them)
+        ck = sys.modules.get("rmtl.run.checkpoint")
+        if ck is not None:
+            ck.release_reads()
     return 0
 
 
