@@ -127,10 +127,7 @@ def check(doc: str, command: str) -> None:
     if args.command in ("train", "config", "score", "reward-report") and not placeholder_config:
         if getattr(args, "resume", None):
             return
-        preset = args.config
-        if getattr(args, "worker", None) and preset == "stage2":
-            preset = "stage2"
-        load_config(preset, args.overrides)  # the preset and every --set key as written
+        load_config(args.config, args.overrides)  # the preset and every --set key as written
     elif args.command == "sweep" and not _PLACEHOLDER.match(argv[1]) and not args.resume:
         if not args.report and not Path(args.target).suffix:
             from rmtl.sweep.spec import load_sweep

@@ -152,20 +152,26 @@ def test_old_format_run_is_refused_in_one_line(trained, tmp_path, capsys):
     assert len(err) == 1 and "rmtl 0.1" in err[0]
 
 
-def test_a_run_dir_is_owned_by_one_process(trained, tmp_path):
-    run = copy_run(trained, tmp_path / "run")
+def hold_lock(path: Path) -> subprocess.Popen:
+    """Another process holding ``RunLock(path)`` (kill it when done)."""
     holder = subprocess.Popen(
         [
             sys.executable,
             "-c",
-            "import sys, time; from rmtl.run.lock import RunLock; "
-            f"RunLock({str(run)!r}).acquire(); print('held', flush=True); time.sleep(60)",
+            "import time; from rmtl.run.lock import RunLock; "
+            f"RunLock({str(path)!r}).acquire(); print('held', flush=True); time.sleep(60)",
         ],
         stdout=subprocess.PIPE,
         text=True,
     )
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_a_run_dir_is_owned_by_one_process(trained, tmp_path):
+    run = copy_run(trained, tmp_path / "run")
+    holder = hold_lock(run)
     try:
-        assert holder.stdout.readline().strip() == "held"
         res = subprocess.run(
             [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
             capture_output=True,
@@ -477,18 +483,8 @@ def test_a_sweep_directory_has_one_driver(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text(f"out_dir: {tmp_path}/out\ntrials: [{{preset: oracle}}]\nseeds: [0]\n")
     _, sweep_dir, _ = prepare(f, resume=False)
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import time; from rmtl.run.lock import RunLock; "
-            f"RunLock({str(sweep_dir)!r}).acquire(); print('held', flush=True); time.sleep(60)",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    holder = hold_lock(sweep_dir)
     try:
-        assert holder.stdout.readline().strip() == "held"
         with pytest.raises(RmtlError, match=f"pid {holder.pid}"):
             run_sweep(sweep_dir, resume=True)
     finally:

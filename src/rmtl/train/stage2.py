@@ -74,14 +74,14 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
         raise RmtlError(f"--worker {worker}: no such run directory or checkpoint")
     if step is None:
         run_dir, ckpt = ck.resolve_checkpoint(worker, warn=_say)
+    elif not (worker / "config.yaml").is_file():
+        raise RmtlError(f"--worker {worker}@{step}: @STEP needs a run directory")
     else:
-        if not (worker / "config.yaml").is_file():
-            raise RmtlError(f"--worker {worker}@{step}: @STEP needs a run directory")
         run_dir = worker
-        w = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
-        ckpt = ck.checkpoint_at(run_dir, step, slack=w.ppo.n_steps * w.env.n_envs)
     wdata = read_yaml_with_extends(run_dir / "config.yaml")
     wcfg = config_from_dict(wdata)
+    if step is not None:
+        ckpt = ck.checkpoint_at(run_dir, step, slack=wcfg.ppo.n_steps * wcfg.env.n_envs)
     if wcfg.selector.kind != "rule":
         raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
     if not wcfg.env.phases:
