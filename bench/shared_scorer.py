@@ -29,7 +29,15 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMING = {"time_s", "steps_per_s", "rollout_s", "reward_s", "render_cpu_s", "update_s"}
+TIMING = {
+    "time_s",
+    "steps_per_s",
+    "rollout_s",
+    "reward_s",
+    "reward_wait_s",
+    "render_cpu_s",
+    "update_s",
+}
 
 
 def _children() -> dict[int, list[int]]:

@@ -24,7 +24,15 @@ from rmtl.tasks import fetch_common as fc
 from tests.train.test_train import TINY, rows
 
 PIN = Path(__file__).parents[1] / "data" / "pin_tiny_runs.json"
-TIMING = ("time_s", "steps_per_s", "rollout_s", "reward_s", "render_cpu_s", "update_s")
+TIMING = (
+    "time_s",
+    "steps_per_s",
+    "rollout_s",
+    "reward_s",
+    "reward_wait_s",
+    "render_cpu_s",
+    "update_s",
+)
 
 
 # -- the refactor keeps every number of the lift task -----------------------------------------

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from rmtl.tasks import DEFAULT_TASK, UnknownTaskError, get_task
 
 SURROGATE = "surrogate"
+SIMULATED = "simulated"
 SINGLE_TO_LAST_COS = 0.9  # the surrogate's global prompt ~ the last micro-task's target
 
 
@@ -74,6 +75,10 @@ class RenderConfig(_Section):
     paper rendered 720 and resized)."""
     extra_cameras: dict[str, CameraConfig] = Field(default_factory=dict)
     """Additional free cameras by name (or overrides of built-in ones)."""
+    transport: Literal["shared", "pickle"] = "shared"
+    """How frames reach the learner from env worker processes: ``shared``: a shared-memory ring
+    (only slot indices go through the pipes); ``pickle``: inside ``info`` (SB3's default, a copy
+    through each pipe). In-process envs (``env.vec_env: dummy``) pass arrays either way."""
 
     @field_validator("views")
     @classmethod
@@ -162,6 +167,26 @@ class SurrogateConfig(_Section):
         return None
 
 
+class SimulatedConfig(_Section):
+    """Knobs of ``vlm.model: simulated``: a stand-in accelerator for timing the pipeline.
+
+    Each batch of images takes ``latency_s * n / images`` seconds of wall time spent sleeping
+    (it holds neither the GIL nor a core, as a GPU kernel would not) and returns deterministic
+    embeddings computed cheaply from the frames. Its rewards mean nothing: it exists so that
+    overlapped scoring can be measured on a CPU (``bench/pipeline.py``).
+    """
+
+    latency_s: float = Field(0.5, ge=0.0, le=60.0)
+    """Seconds per ``images`` images (default: PE-Core-bigG-14-448 on one H100 at the FLOP bound,
+    96 images ~ 0.5 s)."""
+    images: int = Field(96, ge=1)
+    """The batch size ``latency_s`` is for; other sizes scale linearly."""
+    image_size: int = Field(448, ge=16, le=1024)
+    """Its input size (``render.resolution: model`` renders at it)."""
+    dim: int = Field(64, ge=4, le=4096)
+    """Embedding size."""
+
+
 class SharedScorerConfig(_Section):
     """The shared VLM scorer (``vlm.backend: ray``): one Ray actor per node (CPU) or per GPU holds
     the model once and embeds the frames of every run on it, batching requests across runs."""
@@ -203,10 +228,22 @@ class VLMConfig(_Section):
     """Override the model's input size (smoke runs shrink it; positional embeddings are resized)."""
     surrogate: SurrogateConfig = Field(default_factory=SurrogateConfig)
     """Knobs of ``model: surrogate`` (ignored otherwise)."""
+    simulated: SimulatedConfig = Field(default_factory=SimulatedConfig)
+    """Knobs of ``model: simulated`` (a timing stand-in; ignored otherwise)."""
+    overlap: bool = True
+    """Score frames on a background thread while the envs keep stepping (rewards are made final
+    before PPO computes returns; bit-identical to ``false``, the synchronous path, which makes the
+    envs and the VLM wait for each other)."""
+    overlap_depth: int = Field(2, ge=1, le=16)
+    """Env steps in flight at most while overlapped (the frame ring holds this + 2 steps)."""
 
     @property
     def is_surrogate(self) -> bool:
         return self.model == SURROGATE
+
+    @property
+    def is_simulated(self) -> bool:
+        return self.model == SIMULATED
 
 
 class ScorerConfig(_Section):
@@ -607,6 +644,8 @@ class Config(_Section):
                 "selector.kind: the manager drives the worker's phase one-hot; it needs "
                 "env.phases=true"
             )
+        if self.vlm.is_simulated and self.vlm.backend == "ray":
+            raise ValueError("vlm.backend: ray loads an open_clip model; use vlm.backend=local")
         if self.vlm.is_surrogate and self.vlm.backend == "ray":
             raise ValueError(
                 "vlm.backend: ray shares an open_clip model between runs; the surrogate has none "

@@ -107,6 +107,9 @@ class FetchTaskEnv(gym.Env):
             rendering path used by ``bench/render.py``).
         fast_render: Render ``cameras`` every step with :class:`MultiViewRenderer` (False: only
             :meth:`render_views_plain`, for comparisons).
+        frame_sink: A :class:`~rmtl.envs.frames.RingWriter`: render each step's frames into the
+            shared frame ring and put only ``info["rmtl/frame_slot"]`` in ``info`` (no pickled
+            frames through a worker pipe); None: the frames go in ``info["rmtl/frames"]``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -123,6 +126,7 @@ class FetchTaskEnv(gym.Env):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         fast_render: bool = True,
+        frame_sink=None,
     ):
         ensure_gl_backend()
         if render_mode is not None:
@@ -168,6 +172,7 @@ class FetchTaskEnv(gym.Env):
         self._difficulty = 0.0
         self._object_start = np.zeros(3)
         self.render_seconds = 0.0
+        self.frame_sink = frame_sink if self.cameras else None
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
     def set_phase(self, phase: int) -> None:
@@ -290,7 +295,12 @@ class FetchTaskEnv(gym.Env):
         if self._renderer is not None:
             # Inside step, before any auto-reset: these frames show this step's resulting state.
             t0 = time.perf_counter()
-            info["rmtl/frames"] = self._renderer.render()
+            if self.frame_sink is not None:
+                slot, view = self.frame_sink.next_view()
+                self._renderer.render(out=view)
+                info["rmtl/frame_slot"] = slot
+            else:
+                info["rmtl/frames"] = self._renderer.render()
             # cumulative, read by the metrics callback (not in info: info must stay deterministic)
             self.render_seconds += time.perf_counter() - t0
         return obs, reward, terminated, truncated, info

@@ -17,6 +17,7 @@ def make_env(
     difficulty_range: tuple[float, float] = (1.0, 1.0),
     max_episode_steps: int | None = None,
     seed: int | None = None,
+    frame_sink=None,
 ):
     """One :class:`~rmtl.envs.fetch.FetchTaskEnv` of ``task`` (a
     :class:`~rmtl.tasks.base.TaskSpec`), reset once with ``seed`` if given."""
@@ -30,6 +31,7 @@ def make_env(
         phases=phases,
         difficulty_range=difficulty_range,
         max_episode_steps=max_episode_steps,
+        frame_sink=frame_sink,
     )
     if seed is not None:
         env.reset(seed=seed)
@@ -48,10 +50,16 @@ def _env_fn(kwargs: dict, worker: bool):
     return make_env(**kwargs)
 
 
+def uses_subprocesses(kind: str, n_envs: int) -> bool:
+    """Whether :func:`make_vec_env` runs the envs in worker processes."""
+    return kind == "subproc" or (kind == "auto" and n_envs > 1)
+
+
 def make_vec_env(
     n_envs: int,
     seed: int,
     kind: str = "auto",
+    frame_ring=None,
     **env_kwargs,
 ):
     """``n_envs`` envs seeded ``seed, seed + 1, ...`` in a SubprocVecEnv (or DummyVecEnv).
@@ -60,12 +68,20 @@ def make_vec_env(
         n_envs: Number of envs.
         seed: Seed of env 0.
         kind: ``auto`` (subprocesses for more than one env), ``subproc`` or ``dummy``.
+        frame_ring: A :class:`~rmtl.envs.frames.FrameRing`: env ``i`` renders into its slots
+            (``info["rmtl/frame_slot"]``) instead of returning frames in ``info``.
         **env_kwargs: Passed to :func:`make_env` (``task`` among them).
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    use_subproc = kind == "subproc" or (kind == "auto" and n_envs > 1)
-    fns = [functools.partial(_env_fn, env_kwargs, use_subproc) for _ in range(n_envs)]
+    use_subproc = uses_subprocesses(kind, n_envs)
+
+    def kwargs(i: int) -> dict:
+        return (
+            env_kwargs if frame_ring is None else {**env_kwargs, "frame_sink": frame_ring.writer(i)}
+        )
+
+    fns = [functools.partial(_env_fn, kwargs(i), use_subproc) for i in range(n_envs)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if use_subproc else DummyVecEnv(fns)
     venv.seed(seed)
     return venv

@@ -22,21 +22,54 @@ Per step (``step_wait``):
 With ``rule_reward=True`` (Stage 2's choice-invariant segment return) it also reports the raw
 reward the step would have had under the distance rule's micro-task for the acted state, plus
 the bonus, in ``info["rmtl/rule_reward"]``.
+
+Overlapped scoring (``vlm.overlap: true``): PPO needs a step's reward only when the rollout ends,
+so the VLM need not hold the envs up. ``step_wait`` then gathers everything of the step that
+needs no score (states, frames -- a view of the shared frame ring --, success, the acted
+micro-task), hands the reward term to one background scorer thread and returns placeholder
+rewards of 0 at once; the envs step on while the VLM scores. Steps are *finished* (steps 4-5
+above, then the listeners) strictly in step order, all envs of a step together -- exactly the
+order of the synchronous path, so the shaping's per-env and run-level state evolves identically.
+At most ``overlap_depth`` steps are in flight. :meth:`drain` finishes them all; it runs before
+PPO computes returns (``rmtl.rewards.buffer.DeferredRewardBuffer`` then adds each final reward to
+the placeholder plus SB3's truncation bootstrap, the same float32 sum as the synchronous
+``reward + gamma * V``), before a checkpoint, and before anything reads or resets this wrapper's
+state. Whatever reads rewards during a rollout (episode returns, the metrics row, Stage 2's
+segment returns) registers in :attr:`listeners` and is called once per step with the final
+rewards, on both paths. Same seed, either path: bit-identical rewards, metrics rows and policy
+parameters (``tests/rewards/test_overlap.py``).
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 from rmtl.config.schema import ShapingConfig
 from rmtl.phases.base import Selector
 from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper
 from rmtl.rewards.shaping import RewardShaper
 from rmtl.rewards.terms import RewardTerm, StepBatch
+
+
+@dataclass
+class _Step:
+    """A stepped vec-env step whose reward is not final yet (what shaping needs of it)."""
+
+    step_id: int
+    batch: StepBatch
+    success: np.ndarray
+    acted_phase: np.ndarray
+    rule: np.ndarray | None
+    dones: np.ndarray
+    infos: list
+    future: Future | None = field(default=None, repr=False)
 
 
 class VecRewardWrapper(VecEnvWrapper):
@@ -51,6 +84,12 @@ class VecRewardWrapper(VecEnvWrapper):
         success_bonus: Added to the success step's reward, after shaping.
         rest_height: The object's resting height (None: the env's).
         rule_reward: Also report ``info["rmtl/rule_reward"]`` (see the module docstring).
+        overlap: Score on a background thread while the envs keep stepping (see "Overlapped
+            scoring" in the module docstring); rewards, ``info`` and every listener are final
+            after :meth:`drain`, bit-identical to the synchronous path.
+        overlap_depth: Steps in flight at most (overlapped scoring).
+        frame_ring: The :class:`~rmtl.envs.frames.FrameRing` the envs render into (None: frames
+            come in ``info["rmtl/frames"]``).
     """
 
     def __init__(
@@ -62,6 +101,9 @@ class VecRewardWrapper(VecEnvWrapper):
         success_bonus: float = 1.0,
         rest_height: float | None = None,
         rule_reward: bool = False,
+        overlap: bool = False,
+        overlap_depth: int = 2,
+        frame_ring=None,
     ):
         if selector is not None:
             venv = VecPhaseWrapper(venv, selector)
@@ -94,6 +136,27 @@ class VecRewardWrapper(VecEnvWrapper):
         self._prev_phase = np.full(self.num_envs, -1, dtype=np.int64)
         self._prev_raw = np.zeros(self.num_envs)
         self._prev_reward = np.zeros(self.num_envs)
+        # called with (rewards, dones, infos) of every step once its reward is final, in step
+        # order: what reads rewards during a rollout (episode returns, metrics, Stage 2's segment
+        # returns) listens here, so it reads final rewards on both paths
+        self.listeners: list = []
+        self.frame_ring = frame_ring
+        if frame_ring is not None and frame_ring.slots < overlap_depth + 2:
+            raise ValueError(f"a frame ring of {frame_ring.slots} slots holds < depth + 2 steps")
+        self.step_id = 0
+        self.overlap_depth = max(1, int(overlap_depth))
+        self.wait_seconds = 0.0  # learner time spent waiting for overlapped scores
+        self.deferred_steps = 0  # steps returned to PPO while their score was still running
+        self._pending: deque[_Step] = deque()
+        self._finals: dict[int, np.ndarray] = {}
+        self._scorer = (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="rmtl-scorer") if overlap else None
+        )
+
+    @property
+    def overlapped(self) -> bool:
+        """Whether rewards are scored in the background (placeholders at step time)."""
+        return self._scorer is not None
 
     @property
     def selector(self) -> Selector:
@@ -105,6 +168,7 @@ class VecRewardWrapper(VecEnvWrapper):
         return self.phaser.phases
 
     def reset(self):
+        self.drain()
         obs = self.venv.reset()
         if self.shaper is not None:
             self.shaper.reset()
@@ -143,26 +207,87 @@ class VecRewardWrapper(VecEnvWrapper):
             rewards = np.where(bad, 0.0, rewards).astype(np.float32)
         return rewards
 
+    # -- one step: gather at step time, score (now or in the background), finish in step order --
     def step_wait(self):
         obs, _env_reward, dones, infos = self.venv.step_wait()
-        n = self.num_envs
+        self.step_id += 1
+        step = self._gather(obs, dones, infos)
+        if self._scorer is None:
+            t0 = time.perf_counter()
+            raw, extras = self.term(step.batch)
+            self.reward_seconds += time.perf_counter() - t0
+            rewards = self._finish(step, raw, extras)
+            return obs, rewards, dones, infos
+        step.future = self._scorer.submit(self._score, step.batch)
+        self._pending.append(step)
+        # finish what is scored already; never hold more than `depth` steps (the ring's slots)
+        while self._pending and (
+            len(self._pending) > self.overlap_depth or self._pending[0].future.done()
+        ):
+            self._finish_oldest()
+        if self._pending and self._pending[-1] is step:
+            self.deferred_steps += 1  # returned before its score was in: the overlap at work
+        # placeholders: PPO's buffer gets the final rewards before it computes returns
+        # (DeferredRewardBuffer); the truncation bootstrap SB3 adds to them is additive
+        return obs, np.zeros(self.num_envs, dtype=np.float32), dones, infos
+
+    def _gather(self, obs, dones, infos) -> _Step:
+        """Everything of a step that does not need the VLM's score, read at step time."""
         task = self.phaser.task
         states = task.state_of(obs)
         for i in np.flatnonzero(dones):
             states[i] = task.state_of(infos[i]["terminal_observation"])
         frames = None
         if self.term.needs_frames:
-            frames = np.stack([info.pop("rmtl/frames") for info in infos])
+            if self.frame_ring is not None:
+                frames = self.frame_ring.read([info.pop("rmtl/frame_slot") for info in infos])
+            else:
+                frames = np.stack([info.pop("rmtl/frames") for info in infos])
         else:
             for info in infos:
                 info.pop("rmtl/frames", None)
+                info.pop("rmtl/frame_slot", None)
         success = np.array([bool(info.get("rmtl/success", False)) for info in infos])
         grasped = np.array([bool(info.get("rmtl/grasped", False)) for info in infos])
         acted_phase = np.array([info["rmtl/phase"] for info in infos], dtype=np.int64)
+        rule = None
+        if self.rule_reward:
+            rule = np.array([info["rmtl/rule_phase"] for info in infos], dtype=np.int64)
         batch = StepBatch(states, acted_phase, frames, self.rest_height, grasped)
+        return _Step(self.step_id, batch, success, acted_phase, rule, np.array(dones), infos)
+
+    def _score(self, batch: StepBatch):
+        """The reward term on one step (on the scorer thread when overlapped)."""
         t0 = time.perf_counter()
-        raw, extras = self.term(batch)
+        out = self.term(batch)
         self.reward_seconds += time.perf_counter() - t0
+        return out
+
+    def _finish_oldest(self) -> None:
+        step = self._pending.popleft()
+        t0 = time.perf_counter()
+        raw, extras = step.future.result()
+        self.wait_seconds += time.perf_counter() - t0
+        self._finals[step.step_id] = self._finish(step, raw, extras)
+
+    def drain(self) -> None:
+        """Finish every step in flight (in step order): rewards, infos, shaping state and the
+        listeners are then what the synchronous path would have made of them."""
+        while self._pending:
+            self._finish_oldest()
+
+    def final_rewards(self, step_ids) -> np.ndarray:
+        """The final ``(len(step_ids), n_envs)`` rewards of finished steps (overlapped scoring;
+        each is handed out once, and older ones are dropped: an interrupted rollout's)."""
+        self.drain()
+        out = np.stack([self._finals.pop(int(s)) for s in step_ids])
+        self._finals.clear()
+        return out
+
+    def _finish(self, step: _Step, raw, extras) -> np.ndarray:
+        """Shaping, bonus and ``info`` for one scored step, in step order per env."""
+        n = self.num_envs
+        infos, success, acted_phase = step.infos, step.success, step.acted_phase
         raw = self._clean(np.asarray(raw, dtype=np.float64))
         rewards = np.empty(n, dtype=np.float32)
         # The shaping's micro-task: the acted one, except for a single-prompt reward, which is
@@ -178,9 +303,8 @@ class VecRewardWrapper(VecEnvWrapper):
         rewards += self.success_bonus * success
         rewards = self._guard_final(rewards)
         if self.rule_reward:  # the step's reward under the rule's micro-task (choice-invariant)
-            rule = np.array([info["rmtl/rule_phase"] for info in infos], dtype=np.int64)
             all_phases = self._clean_all(np.asarray(extras.pop("all_phases"), dtype=np.float64))
-            rr = all_phases[np.arange(n), rule] + self.success_bonus * success
+            rr = all_phases[np.arange(n), step.rule] + self.success_bonus * success
             for i, info in enumerate(infos):
                 info["rmtl/rule_reward"] = float(rr[i])
         else:
@@ -193,14 +317,16 @@ class VecRewardWrapper(VecEnvWrapper):
             info["rmtl/reward"] = float(rewards[i])
             for k, v in extras.items():
                 info[f"rmtl/{k}"] = v[i]
-        done_idx = np.flatnonzero(dones)
+        done_idx = np.flatnonzero(step.dones)
         if len(done_idx):
             if self.shaper is not None:
                 for i in done_idx:
                     self.shaper.reset(int(i))
             self._last_finite[done_idx] = np.nan
             self._prev_phase[done_idx] = -1
-        return obs, rewards, dones, infos
+        for listener in list(self.listeners):
+            listener(rewards, step.dones, infos)
+        return rewards
 
     @staticmethod
     def _clean_all(x: np.ndarray) -> np.ndarray:
@@ -226,6 +352,7 @@ class VecRewardWrapper(VecEnvWrapper):
 
     def get_episode_state(self) -> dict:
         """The episodes in flight: every env's simulation and this wrapper's per-env state."""
+        self.drain()
         return {
             "envs": self.venv.env_method("get_state"),
             "phaser": self.phaser.get_episode_state(),
@@ -238,6 +365,7 @@ class VecRewardWrapper(VecEnvWrapper):
 
     def set_episode_state(self, state: dict) -> dict[str, np.ndarray]:
         """Restore :meth:`get_episode_state`; returns the batched raw observation."""
+        self.drain()
         if len(state["envs"]) != self.num_envs:
             raise ValueError(
                 f"episode state has {len(state['envs'])} envs, expected {self.num_envs}"
@@ -271,6 +399,7 @@ class VecRewardWrapper(VecEnvWrapper):
     def state_dict(self) -> dict:
         """Run-level counters (the selector's state is saved by the trainer; per-episode state:
         :meth:`get_episode_state`)."""
+        self.drain()
         calib = None if self.shaper is None else self.shaper.calibration
         return {
             "phase_counts": self.phase_counts.tolist(),
@@ -280,6 +409,7 @@ class VecRewardWrapper(VecEnvWrapper):
         }
 
     def load_state_dict(self, state: dict) -> None:
+        self.drain()
         self.phase_counts = np.asarray(state["phase_counts"], dtype=np.int64)
         self.nonfinite_count = int(state["nonfinite_count"])
         calib = None if self.shaper is None else self.shaper.calibration
@@ -288,3 +418,47 @@ class VecRewardWrapper(VecEnvWrapper):
             if saved is None:
                 raise ValueError("the checkpoint has no shaping calibration for this shaping mode")
             calib.load_state_dict(saved)
+
+    def close(self) -> None:
+        if self._scorer is not None:
+            self._pending.clear()  # closing: what is in flight is dropped (no checkpoint follows)
+            self._scorer.shutdown(wait=True, cancel_futures=True)
+            self._scorer = None
+        super().close()
+        if self.frame_ring is not None:
+            self.frame_ring.close()
+
+
+class RewardMonitor(VecMonitor):
+    """SB3's ``VecMonitor``, with episode returns summed from the *final* rewards.
+
+    It listens to the :class:`VecRewardWrapper` below it (``reward``): with overlapped scoring
+    the rewards passing through at step time are placeholders. The ``info["episode"]`` dict of a
+    finished episode is made at step time (length, time, ``info_keywords``; SB3 keeps a reference
+    to it) and gets its ``"r"`` when the episode's last reward is final -- before anything reads
+    it (SB3 logs episode returns after the rollout, when every reward is final). Unlike
+    ``VecMonitor`` it does not copy a finished env's ``info``: every reader sees one dict.
+    """
+
+    def __init__(self, reward: VecRewardWrapper, info_keywords: tuple[str, ...] = ()):
+        super().__init__(reward, info_keywords=info_keywords)
+        reward.listeners.append(self._on_final)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self.episode_lengths += 1
+        for i in np.flatnonzero(dones):
+            ep = infos[i].setdefault("episode", {})
+            ep["l"] = self.episode_lengths[i]
+            ep["t"] = round(time.time() - self.t_start, 6)
+            for key in self.info_keywords:
+                ep[key] = infos[i][key]
+            self.episode_count += 1
+            self.episode_lengths[i] = 0
+        return obs, rewards, dones, infos
+
+    def _on_final(self, rewards, dones, infos) -> None:
+        self.episode_returns += rewards
+        for i in np.flatnonzero(dones):
+            infos[i].setdefault("episode", {})["r"] = self.episode_returns[i]
+            self.episode_returns[i] = 0

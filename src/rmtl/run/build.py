@@ -20,6 +20,14 @@ def make_embedder(cfg: Config):
 
         return SurrogateVLM(cfg.vlm.surrogate, cfg.scorer, cfg.run.seed, task=cfg.task_spec)
 
+    if cfg.vlm.is_simulated:  # a timing stand-in: latency, no model
+        from rmtl.vlm.simulated import SimulatedEmbedder
+
+        sim = cfg.vlm.simulated
+        return SimulatedEmbedder(
+            sim.latency_s, sim.images, sim.image_size, sim.dim, seed=cfg.run.seed
+        )
+
     if cfg.vlm.backend == "ray":  # one model per node/GPU, shared with the other runs there
         from rmtl.vlm.shared import RayEmbedder
 
@@ -133,21 +141,37 @@ def build_env_stack(
     vec_kind: str | None = None,
     selector=None,
 ) -> EnvStack:
-    """``vec env -> VecPhaseWrapper -> VecRewardWrapper -> VecMonitor -> VecNormalize(obs)``.
+    """``vec env -> VecPhaseWrapper -> VecRewardWrapper -> RewardMonitor -> VecNormalize(obs)``.
 
-    ``selector`` defaults to the config's (:func:`make_selector`)."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    ``selector`` defaults to the config's (:func:`make_selector`). A training stack of a VLM
+    reward scores in the background (``vlm.overlap``); env worker processes render into a shared
+    frame ring (``render.transport: shared``)."""
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    from rmtl.envs.make import make_vec_env
+    from rmtl.envs.make import make_vec_env, uses_subprocesses
     from rmtl.phases.vec_phase import VecPhaseWrapper
-    from rmtl.rewards.vec_reward import VecRewardWrapper
+    from rmtl.rewards.vec_reward import RewardMonitor, VecRewardWrapper
 
-    base = make_vec_env(
-        n_envs,
-        seed,
-        kind=vec_kind or cfg.env.vec_env,
-        **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
-    )
+    kind = vec_kind or cfg.env.vec_env
+    overlap = training and cfg.needs_vlm and cfg.vlm.overlap
+    ring = None
+    if term.needs_frames and cfg.render.transport == "shared" and uses_subprocesses(kind, n_envs):
+        from rmtl.envs.frames import FrameRing
+
+        views = len(cfg.camera_specs())
+        ring = FrameRing(n_envs, views, resolution, resolution, slots=cfg.vlm.overlap_depth + 2)
+    try:
+        base = make_vec_env(
+            n_envs,
+            seed,
+            kind=kind,
+            frame_ring=ring,
+            **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
+        )
+    except BaseException:
+        if ring is not None:
+            ring.close()
+        raise
     phaser = VecPhaseWrapper(
         base,
         selector if selector is not None else make_selector(cfg),
@@ -160,8 +184,11 @@ def build_env_stack(
         shaping=cfg.shaping,
         success_bonus=cfg.reward.success_bonus,
         rule_reward=cfg.selector.kind == "manager" and cfg.selector.segment_return == "rule_reward",
+        overlap=overlap,
+        overlap_depth=cfg.vlm.overlap_depth,
+        frame_ring=ring,
     )
-    venv = monitor = VecMonitor(reward, info_keywords=("rmtl/success",))
+    venv = monitor = RewardMonitor(reward, info_keywords=("rmtl/success",))
     norm = None
     if cfg.ppo.normalize_obs:
         keys = ["observation", "achieved_goal", "desired_goal"]
@@ -179,12 +206,18 @@ def ppo_schedules(cfg: Config) -> dict:
     return {"learning_rate": lr}
 
 
-def make_ppo(cfg: Config, venv, device: str | None = None):
-    """The run's SB3 PPO from its config (new runs, and the shell a checkpoint's weights fill)."""
+def make_ppo(cfg: Config, venv, device: str | None = None, reward=None):
+    """The run's SB3 PPO from its config (new runs, and the shell a checkpoint's weights fill).
+
+    ``reward``: the stack's reward wrapper; when it scores in the background, PPO's rollout
+    buffer makes every reward final before computing returns (:mod:`rmtl.rewards.buffer`)."""
     from stable_baselines3 import PPO
 
+    from rmtl.rewards.buffer import DeferredRewardBuffer, attach
+
     p = cfg.ppo
-    return PPO(
+    deferred = reward is not None and reward.overlapped
+    model = PPO(
         "MultiInputPolicy",
         venv,
         n_steps=p.n_steps,
@@ -201,8 +234,12 @@ def make_ppo(cfg: Config, venv, device: str | None = None):
         seed=cfg.run.seed,
         device=device or p.device,
         verbose=0,
+        rollout_buffer_class=DeferredRewardBuffer if deferred else None,
         **ppo_schedules(cfg),
     )
+    if deferred:
+        attach(model, reward)
+    return model
 
 
 def spaces_env(cfg: Config):

@@ -1,7 +1,9 @@
 """SB3 callbacks of an rmtl run: curriculum, metrics, evaluation, checkpoints, progress.
 
 All of them read episode ends from ``locals["infos"]``/``["dones"]`` of PPO's rollout loop, so PPO
-itself stays vanilla. They share one :class:`RunState` (counters that go into checkpoints).
+itself stays vanilla; what reads rewards listens to the reward wrapper instead
+(``VecRewardWrapper.listeners``), which calls it once a step's reward is final (with overlapped
+scoring, after the step). They share one :class:`RunState` (counters that go into checkpoints).
 """
 
 from __future__ import annotations
@@ -84,7 +86,8 @@ class MetricsCallback(BaseCallback):
     """One row per PPO rollout to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
 
     Where the time goes: ``rollout_s`` (env stepping incl. rendering, plus reward), of which
-    ``reward_s`` is the learner-side reward (VLM) time; ``update_s`` is the PPO update;
+    ``reward_s`` is the learner-side reward (VLM) time (with ``vlm.overlap``, on the scorer
+    thread, of which the learner waited ``reward_wait_s``); ``update_s`` is the PPO update;
     ``render_cpu_s`` is the rendering time summed over env workers (they run in parallel).
     """
 
@@ -116,6 +119,7 @@ class MetricsCallback(BaseCallback):
         self._steps0 = None
         self._phase0 = self.reward.phase_counts.copy()
         self._reward_s0 = self.reward.reward_seconds
+        self._wait_s0 = self.reward.wait_seconds
         self._render_s0 = self._render_seconds()
         self._raw, self._rew, self._shaped, self._norm = [], [], [], []
         self._ep_success = []
@@ -127,14 +131,26 @@ class MetricsCallback(BaseCallback):
         self._reset_window()
         self._steps0 = self.num_timesteps
 
-    def _on_step(self) -> bool:
-        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+    def _on_training_start(self) -> None:
+        self.reward.listeners.append(self._on_final)
+
+    def _on_training_end(self) -> None:
+        if self._on_final in self.reward.listeners:
+            self.reward.listeners.remove(self._on_final)
+
+    def _on_final(self, rewards, dones, infos) -> None:
+        """A step's final rewards (the reward wrapper calls it, in step order; with overlapped
+        scoring after the step itself)."""
+        for info in infos:
             self._raw.append(info.get("rmtl/raw_reward", np.nan))
             self._rew.append(info.get("rmtl/reward", np.nan))
             sh = info.get("rmtl/shaping")
             if sh:
                 self._shaped.append(sh["shaped"])
                 self._norm.append(sh["normalised"])
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
             if done:
                 self._ep_success.append(bool(info.get("rmtl/success", False)))
         return True
@@ -154,6 +170,9 @@ class MetricsCallback(BaseCallback):
             "steps_per_s": round(steps / rollout_s, 1) if rollout_s > 0 else None,
             "rollout_s": round(rollout_s, 3),
             "reward_s": round(self.reward.reward_seconds - self._reward_s0, 3),
+            # overlapped scoring: the part of reward_s the learner waited for (the rest ran
+            # while the envs stepped); synchronous: 0 (all of reward_s is in rollout_s)
+            "reward_wait_s": round(self.reward.wait_seconds - self._wait_s0, 3),
             "render_cpu_s": round(self._render_seconds() - self._render_s0, 3),
             "update_s": round(getattr(self, "_update_s", float("nan")), 3),
             "episodes": self.run_state.episodes,

@@ -173,7 +173,7 @@ class Stage1Trainer:
             self.stack.normalize.obs_rms = obs_rms
         sync_envs(self.stack.venv, self.curriculum)
 
-        self.model = make_ppo(cfg, self.stack.venv)
+        self.model = make_ppo(cfg, self.stack.venv, reward=self.stack.reward)
         if ckpt:
             self.stack.reward.load_state_dict(state["reward"])
             saved = ck.read_tree(ckpt, "selector")
@@ -240,6 +240,7 @@ class Stage1Trainer:
 
     def save_checkpoint(self, step: int | None = None) -> Path:
         step = int(self.model.num_timesteps if step is None else step)
+        self.stack.reward.drain()  # scores in flight (overlapped): shaping state, segments, returns
         return ck.save_checkpoint(
             self.run_dir,
             step,
@@ -521,7 +522,13 @@ def train_command(args) -> int:
             raise RmtlError(
                 f"{args.config}: a Stage-2 preset; give the Stage-1 worker with --worker RUN_DIR"
             )
-        if cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
+        if cfg.needs_vlm and cfg.vlm.is_simulated:
+            print(
+                "note: vlm.model is simulated: a timing stand-in (sleeps a GPU's latency, "
+                "embeds pixel subsamples); the reward is meaningless",
+                file=sys.stderr,
+            )
+        elif cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
             print(
                 "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
                 "(fine for a smoke test; the paper run is `rmtl train paper/stage1_rmtl`)",

@@ -127,9 +127,17 @@ class Stage2Callback(BaseCallback):
         self._choice: list[int] = []
         self._rule: list[int] = []
 
+    def _on_training_start(self) -> None:
+        # segment returns sum final rewards: the reward wrapper feeds the tracker (in step order)
+        self.t.stack.reward.listeners.append(self.t.tracker.step)
+
+    def _on_training_end(self) -> None:
+        listeners = self.t.stack.reward.listeners
+        if self.t.tracker.step in listeners:
+            listeners.remove(self.t.tracker.step)
+
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
-        self.t.tracker.step(self.locals["rewards"], self.locals["dones"], infos)
         for info in infos:
             if info.get("rmtl/decision"):
                 self._choice.append(info["rmtl/phase"])

@@ -310,6 +310,27 @@ class OpenClipEmbedder:
     def random_weights(self) -> bool:
         return self.pretrained is None
 
+    def _to_device(self, t: torch.Tensor) -> torch.Tensor:
+        """uint8 frames to the model's device; to a GPU through one reused pinned buffer
+        (uint8 -> pinned -> device, asynchronous), never as floats."""
+        if t.device == self.device:
+            return t
+        if self.device.type != "cuda" or t.device.type != "cpu":
+            return t.to(self.device)
+        n = t.numel()
+        buf = getattr(self, "_pinned", None)
+        if buf is None or buf.numel() < n:
+            buf = self._pinned = torch.empty(n, dtype=torch.uint8, pin_memory=True)
+            self._copied = None
+        if self._copied is not None:
+            self._copied.synchronize()  # the previous batch has left the buffer
+        staged = buf[:n].view(t.shape)
+        staged.copy_(t)
+        out = staged.to(self.device, non_blocking=True)
+        self._copied = torch.cuda.Event()
+        self._copied.record()
+        return out
+
     def _autocast(self):
         if self.autocast_dtype is None:
             return contextlib.nullcontext()
@@ -326,10 +347,8 @@ class OpenClipEmbedder:
     @torch.no_grad()
     def embed_images(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
         """uint8 ``(N, H, W, 3)`` -> ``(N, D)`` float32 l2-normalised image embeddings."""
-        t = torch.as_tensor(frames)
-        if t.device != self.device:
-            t = t.to(self.device, non_blocking=True)
-        x = preprocess_frames(t, self.preprocess)
+        t = self._to_device(torch.as_tensor(frames))
+        x = preprocess_frames(t, self.preprocess)  # resize + normalise on the model's device
         with self._autocast():
             e = self.model.encode_image(x)
         return F.normalize(e.float(), dim=-1)
