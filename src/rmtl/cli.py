@@ -195,6 +195,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="compare", help="output folder")
 
     p = sub.add_parser(
+        "figures",
+        help="every data figure of the paper from runs, sweeps, compare and report folders",
+        description="Find run directories (in sweeps too), rmtl compare folders and reward "
+        "reports under the given paths and write, each as PNG + CSV/JSON: success vs env steps "
+        "with a band over seeds, the reverse-curriculum progression, the behaviour bars, the "
+        "alpha figures, and (from a VLM-reward run's policy) the per-view snapshot and the "
+        "multi-view story on two evaluation rollouts. figures.md lists what came from where.",
+    )
+    p.add_argument("paths", nargs="+", metavar="PATH", help="run/sweep/compare/report folders")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--story",
+        default=None,
+        metavar="RUN",
+        help="the run whose policy the snapshot and story roll out (default: the first "
+        "micro-task VLM run found)",
+    )
+    p.add_argument(
+        "--story-episodes",
+        type=int,
+        default=10,
+        help="paired-seed rollouts at most, to find one success and one failure",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the first rollout")
+
+    p = sub.add_parser(
         "sweep",
         help="run a grid of runs (presets x seeds) on Ray Tune, resumable, with one report",
         description="Run a sweep file's trials (each an ordinary run directory inside the "
@@ -298,6 +324,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.compare import compare_command
 
             return compare_command(args)
+        if args.command == "figures":
+            from rmtl.eval.figures import figures_command
+
+            return figures_command(args)
         if args.command == "sweep":
             from rmtl.sweep.run import sweep_command
 

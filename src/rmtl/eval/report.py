@@ -499,11 +499,14 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     cmap = plt.get_cmap("viridis")
     files = []
 
+    data: dict = {"phases": [int(p) for p in ep.phases], "alphas": [float(a) for a in alphas]}
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for ax in axes:
         _bands(ax, ep.phases, PHASE_COLOURS)
+    data["raw_by_alpha"] = {}
     for i, a in enumerate(alphas):
         s = rs.per_view(ep, single, a).mean(1)
+        data["raw_by_alpha"][f"{a:g}"] = s.tolist()
         c = cmap(i / max(len(alphas) - 1, 1))
         axes[0].plot(t, s, color=c, lw=1.3, label=f"α={a:g}")
         axes[1].plot(t, _rescale(s), color=c, lw=1.3)
@@ -515,7 +518,9 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     fig.tight_layout()
     fig.savefig(out / "alpha_timeseries.png", dpi=110)
     plt.close(fig)
-    files.append("alpha_timeseries.png")
+    (out / "alpha_timeseries.json").write_text(json.dumps(data))
+    files += ["alpha_timeseries.png", "alpha_timeseries.json"]
+    sweep: dict = {"features": {}, "alphas": [float(a) for a in alphas]}
 
     pool = [e for e in episodes if e.kind in ("expert", "failed")]
     labels = list(pool[0].features)
@@ -528,7 +533,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     for i, a in enumerate(alphas):
         s = np.concatenate([rs.per_view(e, single, a).mean(1) for e in pool])
         c = cmap(i / max(len(alphas) - 1, 1))
-        for ax, x, edges in zip(axes, feats, edges_all):
+        for ax, x, edges, label in zip(axes, feats, edges_all, labels):
             b = np.clip(np.digitize(x, edges[1:-1]), 0, len(edges) - 2)
             centres = 0.5 * (edges[:-1] + edges[1:])
             m = np.array(
@@ -536,6 +541,9 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
             )
             ok = np.isfinite(m)
             ax.plot(centres[ok], _rescale(m[ok]), "-o", ms=3, color=c, label=f"α={a:g}")
+            rec = sweep["features"].setdefault(label, {})
+            rec.setdefault("bin_centres", centres.tolist())
+            rec[f"mean_score_alpha_{a:g}"] = [None if not np.isfinite(v) else float(v) for v in m]
     for ax, label in zip(axes, labels):
         ax.set_xlabel(label)
     for ax in axes:
@@ -545,7 +553,8 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     fig.tight_layout()
     fig.savefig(out / "alpha_state_sweep.png", dpi=110)
     plt.close(fig)
-    files.append("alpha_state_sweep.png")
+    (out / "alpha_state_sweep.json").write_text(json.dumps(sweep))
+    files += ["alpha_state_sweep.png", "alpha_state_sweep.json"]
 
     fig, ax = plt.subplots(figsize=(9, 3.8))
     _bands(ax, ep.phases, PHASE_COLOURS)

@@ -1,6 +1,6 @@
 """The one owner of the micro-task choice: a ``VecEnvWrapper`` around the env workers.
 
-Placement: ``vec env -> VecPhaseWrapper -> VecRewardWrapper -> VecMonitor -> VecNormalize``. Per
+Placement: ``vec env -> VecPhaseWrapper -> VecRewardWrapper -> RewardMonitor -> VecNormalize``. Per
 step it
 
 1. reports the micro-task the worker just acted under in ``info["rmtl/phase"]``, whether that

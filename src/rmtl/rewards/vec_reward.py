@@ -1,6 +1,6 @@
 """The batched reward ``VecEnvWrapper``: frames -> VLM -> shaping, under the acted micro-task.
 
-Placement: ``SubprocVecEnv -> VecPhaseWrapper -> VecRewardWrapper -> VecMonitor ->
+Placement: ``SubprocVecEnv -> VecPhaseWrapper -> VecRewardWrapper -> RewardMonitor ->
 VecNormalize(obs only) -> PPO``. The micro-task is chosen by
 :class:`~rmtl.phases.vec_phase.VecPhaseWrapper` (the one owner of that choice); this wrapper only
 reads the acted micro-task from ``info["rmtl/phase"]``.

@@ -124,10 +124,10 @@ def env_kwargs(cfg: Config, resolution: int, with_frames: bool, difficulty=(1.0,
 class EnvStack:
     """The training env and the pieces of it that callbacks and checkpoints need."""
 
-    venv: Any  # outermost (VecNormalize or VecMonitor)
+    venv: Any  # outermost (VecNormalize or RewardMonitor)
     reward: Any  # VecRewardWrapper (its .phaser is the VecPhaseWrapper)
     normalize: Any | None  # VecNormalize or None
-    monitor: Any = None  # VecMonitor
+    monitor: Any = None  # RewardMonitor
 
 
 def build_env_stack(

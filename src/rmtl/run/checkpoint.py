@@ -13,7 +13,7 @@
   exploration RNG, input normaliser); Stage 2 adds ``stage2.json`` + ``.npz`` (the manager's
   optimiser, open segments, freeze state);
 * ``episodes.json`` + ``episodes.npz`` -- the episodes in flight: every env's simulation state,
-  step counter and RNG, the reward wrapper's per-env state, VecMonitor's running returns, PPO's
+  step counter and RNG, the reward wrapper's per-env state, the monitor's running returns, PPO's
   last observation / episode-start flags;
 * ``manifest.json`` -- size and SHA-256 of every file above (written last).
 

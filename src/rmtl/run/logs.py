@@ -8,12 +8,20 @@ from pathlib import Path
 
 def read_jsonl(path: Path) -> list[dict]:
     """Every row of a JSON-lines file; a missing file is empty, and blank lines and lines torn by
-    a kill or a full disk (not a JSON object) are dropped."""
+    a kill or a full disk (not a JSON object) are dropped. ``NAME.jsonl`` that is missing is read
+    from ``NAME.jsonl.gz`` where that exists (logs archived beside results)."""
     path = Path(path)
-    if not path.is_file():
+    gz = path.with_name(path.name + ".gz")
+    if not path.is_file() and gz.is_file():
+        import gzip
+
+        text = gzip.decompress(gz.read_bytes()).decode()
+    elif path.is_file():
+        text = path.read_text()
+    else:
         return []
     rows = []
-    for line in path.read_text().splitlines():
+    for line in text.splitlines():
         try:
             row = json.loads(line)
         except ValueError:

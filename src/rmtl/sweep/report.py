@@ -174,34 +174,10 @@ def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
 
 
 def plot(records: list[dict], table: list[dict], out: Path, title: str) -> Path:
-    import matplotlib
+    """Success vs env steps per group (``rmtl figures`` draws the same figure)."""
+    from rmtl.eval.figures import plot_success_curves
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    priv = {r["group"]: r["privileged"] for r in table}
-    for g in [r["group"] for r in table]:
-        curves = [r["curve"] for r in records if r["group"] == g and r["curve"]]
-        if not curves:
-            continue
-        end = min(c[-1][0] for c in curves)
-        grid = np.array(sorted({s for c in curves for s, _ in c if s <= end}), dtype=float)
-        ys = np.array([np.interp(grid, [s for s, _ in c], [v for _, v in c]) for c in curves])
-        label = g + (" (PRIVILEGED)" if priv[g] else "") + f", {len(curves)} seeds"
-        (line,) = ax.plot(grid, ys.mean(0), label=label)
-        if len(curves) > 1:
-            ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("eval success (d = 1)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(title + "\n(line: mean over seeds; band: min to max over seeds)", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return plot_success_curves(records, out, title)
 
 
 def write_report(sweep_dir: Path) -> dict:

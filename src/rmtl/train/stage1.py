@@ -1,6 +1,6 @@
 """Stage 1: a PPO worker trained on the (VLM) reward with the distance-rule selector.
 
-``rmtl train PRESET`` builds ``SubprocVecEnv -> VecRewardWrapper -> VecMonitor -> VecNormalize``
+``rmtl train PRESET`` builds ``SubprocVecEnv -> VecRewardWrapper -> RewardMonitor -> VecNormalize``
 and a vanilla SB3 PPO with the paper's hyperparameters (docs/method.md), then runs with the
 curriculum, metrics, periodic evaluation at d = 1 on fixed seeds, and checkpoints (periodic and on
 Ctrl-C/SIGTERM). ``rmtl train --resume RUN_DIR`` continues from the newest intact checkpoint with

@@ -1,0 +1,160 @@
+"""``rmtl figures``: each figure's data file against the logs it was drawn from."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from rmtl.cli import main as cli_main
+from rmtl.errors import RmtlError
+from rmtl.eval.figures import _aligned, level_spans, make_figures, run_record
+
+
+def _run(root: Path, name: str, seed: int, evals, levels, end=300, privileged=True):
+    d = root / name
+    d.mkdir(parents=True)
+    stages = [{"difficulty": 0.2 * (i + 1)} for i in range(3)]
+    cfg = {
+        "preset": "oracle",
+        "privileged": privileged,
+        "run": {"seed": seed},
+        "curriculum": {"stages": stages},
+        "reward": {"mode": "oracle"},
+    }
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (d / "eval.jsonl").write_text(
+        "".join(
+            json.dumps({"env_steps": s, "success_rate": v, "episodes": 10, "ci95": [v / 2, v]})
+            + "\n"
+            for s, v in evals
+        )
+    )
+    (d / "curriculum.jsonl").write_text(
+        "".join(json.dumps({"env_steps": s, "stage": k}) + "\n" for k, s in levels)
+    )
+    rows = []
+    for step in range(50, end + 1, 50):
+        stage = max([0] + [k for k, s in levels if s <= step])
+        rows.append(
+            {
+                "env_steps": step,
+                "curriculum_stage": stage,
+                "curriculum_rolling_success": round(step / 1000, 3),
+            }
+        )
+    (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return d
+
+
+def _csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_log_figures_carry_exactly_the_logged_numbers(tmp_path):
+    sweep = tmp_path / "sweep" / "trials"
+    _run(sweep, "rmtl-seed0", 0, [(100, 0.1), (200, 0.5), (300, 0.9)], [(1, 100), (2, 250)])
+    _run(sweep, "rmtl-seed1", 1, [(100, 0.3), (200, 0.7)], [(1, 150)], end=200)
+    _run(tmp_path, "other", 5, [(100, 0.0)], [], end=100, privileged=False)
+    out = tmp_path / "figs"
+    files = make_figures([tmp_path / "sweep", tmp_path / "other"], out)
+    for f in ("success_vs_steps.png", "rc_progression.png"):
+        assert f in files and (out / f).stat().st_size > 10_000
+    rows = _csv(out / "success_vs_steps.csv")
+    got = {
+        (r["group"], int(r["seed"]), int(r["env_steps"])): float(r["success_rate"]) for r in rows
+    }
+    assert got == {
+        ("rmtl", 0, 100): 0.1,
+        ("rmtl", 0, 200): 0.5,
+        ("rmtl", 0, 300): 0.9,
+        ("rmtl", 1, 100): 0.3,
+        ("rmtl", 1, 200): 0.7,
+        ("oracle", 5, 100): 0.0,
+    }  # sweep trials grouped by their name; a lone run by its preset
+    assert {r["privileged"] for r in rows if r["group"] == "rmtl"} == {"True"}
+    levels = {
+        (r["run"], int(r["level"])): (int(r["entered_at"]), int(r["env_steps"]))
+        for r in _csv(out / "rc_levels.csv")
+    }
+    assert levels == {
+        ("rmtl-seed0", 1): (0, 100),
+        ("rmtl-seed0", 2): (100, 150),
+        ("rmtl-seed0", 3): (250, 50),
+        ("rmtl-seed1", 1): (0, 150),
+        ("rmtl-seed1", 2): (150, 50),
+        ("other", 1): (0, 100),
+    }
+    prog = [r for r in _csv(out / "rc_progression.csv") if r["run"] == "rmtl-seed0"]
+    assert [(int(r["env_steps"]), int(r["level"])) for r in prog][:4] == [
+        (50, 1),
+        (100, 2),
+        (150, 2),
+        (200, 2),
+    ]
+    assert float(prog[-1]["rolling_level_success"]) == 0.3
+    md = (out / "figures.md").read_text()
+    assert "success_vs_steps.png" in md and "Not made" in md
+
+
+def test_the_band_is_min_to_max_over_seeds_on_a_common_grid():
+    grid, ys = _aligned([[(0, 0.0), (100, 1.0)], [(0, 0.2), (50, 0.4), (100, 0.6), (150, 0.9)]])
+    np.testing.assert_array_equal(grid, [0, 50, 100])  # up to the shortest curve's end
+    np.testing.assert_allclose(ys, [[0.0, 0.5, 1.0], [0.2, 0.4, 0.6]])
+    np.testing.assert_allclose(ys.mean(0), [0.1, 0.45, 0.8])
+
+
+def test_level_spans_of_a_run_that_never_advanced(tmp_path):
+    rec = run_record(_run(tmp_path, "r", 0, [(50, 0.0)], [], end=200))
+    assert level_spans(rec) == [{"level": 1, "entered_at": 0, "env_steps": 200}]
+
+
+def test_behaviour_bars_are_the_compare_rows(tmp_path):
+    src = Path(__file__).parents[2] / "docs" / "tasks" / "pp-stage2"
+    out = tmp_path / "figs"
+    make_figures([src], out)
+    assert json.loads((out / "behaviour.json").read_text()) == json.loads(
+        (src / "compare.json").read_text()
+    )
+    assert (out / "behaviour.png").stat().st_size > 10_000
+
+
+def test_policy_figures_on_a_trained_run(tmp_path):
+    from rmtl.train.stage1 import run_training
+    from tests.train.test_train import tiny
+
+    run_training(tiny("surrogate", tmp_path, "eval.every_steps=0"), argv=["t"])
+    out = tmp_path / "figs"
+    assert (
+        cli_main(["figures", str(tmp_path / "run"), "--out", str(out), "--story-episodes", "2"])
+        == 0
+    )
+    snap = json.loads((out / "per_view_snapshot.json").read_text())
+    assert len(snap["scores"]) == len(snap["views"]) == 6
+    assert snap["mean"] == pytest.approx(np.mean(snap["scores"]))
+    assert snap["raw_reward"] == pytest.approx(snap["mean"])  # the step's reward: the views' mean
+    story = json.loads((out / "multiview_story.json").read_text())
+    assert 1 <= len(story["episodes"]) <= 2 and [e["seed"] for e in story["episodes"]][0] in (0, 1)
+    for e in story["episodes"]:
+        pv = np.asarray(e["per_view"])
+        np.testing.assert_allclose(e["mean_of_views"], pv.mean(1))
+        np.testing.assert_allclose(e["raw"], e["mean_of_views"])
+        np.testing.assert_allclose(e["wide_view"], pv[:, story["views"].index("wide_view")])
+        assert min(e["dense_rescaled"]) == 0.0 and max(e["dense_rescaled"]) == 1.0
+        assert len(e["phase"]) == len(pv)
+    for f in ("per_view_snapshot.png", "multiview_story.png"):
+        assert (out / f).stat().st_size > 10_000
+
+
+def test_bad_paths_are_one_line(tmp_path, capsys):
+    with pytest.raises(RmtlError, match="no such folder"):
+        make_figures([tmp_path / "nope"], tmp_path / "o")
+    (tmp_path / "empty").mkdir()
+    assert cli_main(["figures", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "found no run directory" in err[0]
