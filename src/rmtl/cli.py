@@ -221,6 +221,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the first rollout")
 
     p = sub.add_parser(
+        "reproduce",
+        help="the paper's whole evidence as one resumable job (Stage 1 x baselines x seeds, "
+        "Stage 2, compare, figures, report.md)",
+        description="Stage 1 for RMTL and every baseline/ablation x seeds (a sweep), Stage 2 over "
+        "each RMTL worker (a sweep), rmtl compare per seed (manager, rule on the same worker, "
+        "rule on the Stage-1 worker, non-hierarchical worker, single prompt), the reward report, "
+        "rmtl figures, and report.md beside the paper's numbers. --reward surrogate|oracle are "
+        "PRIVILEGED rehearsals that run on a CPU; vlm is the real run (weights + GPUs). Ctrl-C "
+        "stops it; --resume continues.",
+    )
+    p.add_argument("--reward", choices=["vlm", "surrogate", "oracle"], default="vlm")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds (0..N-1)")
+    p.add_argument("--steps", type=int, default=600_000, help="Stage-1 env steps per run")
+    p.add_argument(
+        "--stage2-steps",
+        type=int,
+        default=None,
+        help="Stage-2 env steps (default: a third of --steps; the paper: 200k after 600k)",
+    )
+    p.add_argument("--episodes", type=int, default=1000, help="paired seeds per compared policy")
+    p.add_argument("--eval-episodes", type=int, default=200, help="each run's own final evaluation")
+    p.add_argument("--report-episodes", type=int, default=20, help="episodes of the reward report")
+    p.add_argument("--address", default=None, help="Ray cluster to join (default: a local one)")
+    p.add_argument("--out", required=True, metavar="DIR", help="the job's folder")
+    p.add_argument("--resume", action="store_true", help="continue the job in --out")
+    p.add_argument("--dry-run", action="store_true", help="print and write the plan; run nothing")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an override for every run of the job (repeatable)",
+    )
+    p.add_argument(
+        "--stage2-set",
+        dest="stage2_overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an override for the Stage-2 runs only (selector.*, stage2.*; repeatable)",
+    )
+
+    p = sub.add_parser(
         "sweep",
         help="run a grid of runs (presets x seeds) on Ray Tune, resumable, with one report",
         description="Run a sweep file's trials (each an ordinary run directory inside the "
@@ -328,6 +372,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.figures import figures_command
 
             return figures_command(args)
+        if args.command == "reproduce":
+            from rmtl.sweep.reproduce import reproduce_command
+
+            return reproduce_command(args)
         if args.command == "sweep":
             from rmtl.sweep.run import sweep_command
 

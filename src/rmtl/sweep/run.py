@@ -235,6 +235,8 @@ def run_trial(config: dict) -> dict:
                 raise RmtlError(f"{run_dir} is in use by another rmtl process")
             shutil.rmtree(run_dir)  # started but never checkpointed: start over
         cmd = [*py, "train", trial.preset]
+        if trial.worker is not None:  # a Stage-2 trial over its Stage-1 worker
+            cmd += ["--worker", trial.worker]
         for o in [*trial.overrides, f"run.name={trial.name}", f"run.out_dir={run_dir.parent}"]:
             cmd += ["--set", o]
         cmd += ["--set", "run.progress=false"]

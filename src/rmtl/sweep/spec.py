@@ -15,6 +15,9 @@ A sweep file is YAML::
         preset: oracle
         set: {curriculum.enabled: false}
         resources: {cpu: 2}      # this entry's own resources
+      - name: manager            # Stage 2 over another sweep's trial of the same seed
+        preset: stage2
+        worker: runs/sweeps/oracle-grid/trials/oracle-seed{seed}@140k
 
 ``set`` is a mapping of dotted keys to values (or a list of ``KEY=VALUE`` strings, as ``--set``).
 Each trial is an ordinary rmtl run directory ``SWEEP_DIR/trials/<label>-seed<seed>``.
@@ -102,6 +105,9 @@ class TrialSpec(_Named):
     """This entry's resources (default: the sweep's)."""
     seeds: list[int] | None = None
     """This entry's seeds (default: the sweep's)."""
+    worker: str | None = None
+    """A Stage-2 entry: the Stage-1 worker (run directory, ``RUN@STEP`` or checkpoint) its
+    preset trains a manager over; ``{seed}`` is replaced by the trial's seed."""
 
     @property
     def label(self) -> str:
@@ -138,6 +144,7 @@ class Trial(BaseModel):
     preset: str
     overrides: list[str]
     resources: Resources
+    worker: str | None = None
 
     def run_dir(self, sweep_dir: Path) -> Path:
         return Path(sweep_dir) / "trials" / self.name
@@ -207,16 +214,22 @@ def expand(spec: SweepSpec, check: bool = True) -> list[Trial]:
                 preset=entry.preset,
                 overrides=overrides,
                 resources=entry.resources or spec.resources,
+                worker=None if entry.worker is None else entry.worker.format(seed=seed),
             )
             if check:
                 try:
                     cfg = load_config(t.preset, [*t.overrides, f"run.name={t.name}"])
                 except ConfigError as exc:
                     raise ConfigError(f"trials[{i}] ({label}): {exc}") from None
-                if cfg.selector.kind == "manager":
+                if cfg.selector.kind == "manager" and t.worker is None:
                     raise ConfigError(
-                        f"trials[{i}] ({label}): Stage-2 presets need a worker; sweeps run "
-                        "Stage-1 presets"
+                        f"trials[{i}] ({label}): a Stage-2 preset needs a worker (the entry's "
+                        "`worker:`, a Stage-1 run directory)"
+                    )
+                if t.worker is not None and cfg.selector.kind != "manager":
+                    raise ConfigError(
+                        f"trials[{i}] ({label}): `worker:` is for Stage-2 presets; "
+                        f"{t.preset} is a Stage-1 preset"
                     )
             trials.append(t)
     return trials

@@ -1,0 +1,439 @@
+"""``rmtl reproduce``: the paper's whole evidence as one resumable job, built on ``rmtl sweep``.
+
+Phases, each skipped when a previous session finished it (``--resume``):
+
+1. ``stage1`` -- a sweep: RMTL and every Stage-1 baseline / ablation x seeds (the paper's
+   preset and the ``ablations/*`` presets; with ``--reward surrogate|oracle`` the same presets
+   with their reward swapped for the PRIVILEGED stand-in). Every run checkpoints at 14/15 of its
+   budget: the paper's Stage-2 worker is its 560k-of-600k checkpoint.
+2. ``stage2`` -- a sweep: the learned manager (``paper/stage2_rmtl``) over each seed's RMTL worker
+   at that checkpoint.
+3. ``compare-seedK`` -- ``rmtl compare`` on 1000 paired seeds per seed: the learned manager, the
+   rule on the same (Stage-2) worker -- the paper's pair, which differ only in the selector --,
+   the rule on the Stage-1 worker, the non-hierarchical worker and the single prompt.
+4. ``reward-report`` -- ``rmtl reward-report`` of the RMTL Stage-1 config (the alpha figures).
+5. ``figures`` -- ``rmtl figures`` over all of it.
+6. ``report.md`` -- the paper's table beside this run's numbers, the Stage-1 sweep table, the
+   figures.
+
+``--dry-run`` writes and prints the plan (which runs, in which order, which depends on which)
+and runs nothing. Ctrl-C stops at the current phase (sweeps checkpoint their trials);
+``rmtl reproduce --out DIR --resume`` continues.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from rmtl.errors import ConfigError, RmtlError
+
+# The paper's behavioural comparison (fetch grasp-and-lift, 1000 paired seeds, random init).
+PAPER = {
+    "manager": 0.98,
+    "rule (same worker)": 0.94,
+    "non-hierarchical worker": 0.89,
+    "single prompt": 0.0,
+    "agreement": 0.73,
+}
+
+# Stage-1 entries: (label, preset); the reward swap applies to all of them.
+STAGE1 = [
+    ("rmtl", "paper/stage1_rmtl"),
+    ("single_prompt_6views", "ablations/single_prompt_6views"),
+    ("single_prompt_wide_view", "ablations/single_prompt_wide_view"),
+    ("no_curriculum", "ablations/no_curriculum"),
+    ("plain_ppo", "ablations/plain_ppo"),
+]
+REWARDS = {
+    "vlm": [],
+    # the surrogate preset's changes to the paper's run (its PPO schedule included)
+    "surrogate": [
+        "privileged=true",
+        "vlm.model=surrogate",
+        "vlm.device=cpu",
+        "ppo.lr_schedule=linear",
+        "env.vec_env=dummy",
+    ],
+    "oracle": ["privileged=true", "reward.mode=oracle", "env.vec_env=dummy"],
+}
+PLAN_NAME = "plan.json"
+
+
+def _say(msg: str) -> None:
+    print(f"rmtl reproduce: {msg}", file=sys.stderr)
+
+
+def worker_step(steps: int) -> int:
+    """The Stage-2 worker's checkpoint: 14/15 of the budget (the paper's 560k of 600k)."""
+    return steps * 14 // 15
+
+
+def make_plan(
+    reward: str,
+    seeds: int,
+    steps: int,
+    stage2_steps: int,
+    episodes: int,
+    out: Path,
+    overrides: list[str] = (),
+    report_episodes: int = 20,
+    eval_episodes: int = 200,
+    stage2_overrides: list[str] = (),
+) -> dict:
+    """Everything ``rmtl reproduce`` will run, in order, with what each phase needs."""
+    if reward not in REWARDS:
+        raise ConfigError(f"--reward: one of {', '.join(REWARDS)}, not {reward!r}")
+    if seeds < 1 or steps < 15 or stage2_steps < 1 or episodes < 1:
+        raise ConfigError(
+            "--seeds, --steps (>= 15), --stage2-steps and --episodes must be positive"
+        )
+    out = Path(out)
+    swap = REWARDS[reward]
+    entries = [
+        (label, preset)
+        for label, preset in STAGE1
+        # the oracle ignores prompts: a single-prompt baseline has no meaning with it
+        if not (reward == "oracle" and label.startswith("single_prompt"))
+    ]
+    every = max(steps // 15, 1)
+    stage1 = {
+        "name": "stage1",
+        "out_dir": str(out),
+        "seeds": list(range(seeds)),
+        "set": [
+            *swap,
+            f"run.total_steps={steps}",
+            f"run.checkpoint_every={every}",
+            "run.keep_checkpoints=3",
+            "run.threads=1",
+            *overrides,
+        ],
+        "resources": {"cpu": 1},
+        "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
+        "trials": [{"name": label, "preset": preset} for label, preset in entries],
+    }
+    wstep = worker_step(steps)
+    wstep -= wstep % every  # on a checkpoint
+    stage1_trials = out / "stage1" / "trials"
+    stage2 = {
+        "name": "stage2",
+        "out_dir": str(out),
+        "seeds": list(range(seeds)),
+        "set": [
+            f"run.total_steps={stage2_steps}",
+            f"stage2.freeze_steps={max(stage2_steps // 4, 1)}",
+            "run.threads=1",
+            *overrides,
+            *stage2_overrides,
+        ],
+        "resources": {"cpu": 1},
+        "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
+        "trials": [
+            {
+                "name": "manager",
+                "preset": "paper/stage2_rmtl",
+                "worker": str(stage1_trials / f"rmtl-seed{{seed}}@{wstep}"),
+            }
+        ],
+    }
+    phases = [
+        {"id": "stage1", "kind": "sweep", "needs": [], "trials": len(entries) * seeds},
+        {"id": "stage2", "kind": "sweep", "needs": ["stage1"], "trials": seeds},
+    ]
+    compares = []
+    for k in range(seeds):
+        s1 = stage1_trials / f"rmtl-seed{k}"
+        rows = [
+            ("learned manager", str(out / "stage2" / "trials" / f"manager-seed{k}")),
+            ("rule (same worker)", str(out / "stage2" / "trials" / f"manager-seed{k}") + "@rule"),
+            ("rule (Stage-1 worker)", f"{s1}@{wstep}"),
+            ("non-hierarchical worker", str(stage1_trials / f"plain_ppo-seed{k}")),
+        ]
+        if reward != "oracle":
+            rows.append(("single prompt", str(stage1_trials / f"single_prompt_6views-seed{k}")))
+        compares.append(f"compare-seed{k}")
+        phases.append(
+            {
+                "id": f"compare-seed{k}",
+                "kind": "compare",
+                "needs": ["stage1", "stage2"],
+                "rows": rows,
+                "episodes": episodes,
+            }
+        )
+    phases.append(
+        {
+            "id": "reward-report",
+            "kind": "reward-report",
+            "needs": [],
+            "preset": "paper/stage1_rmtl",
+            "set": [*swap, *overrides],
+            "episodes": report_episodes,
+        }
+    )
+    phases.append(
+        {
+            "id": "figures",
+            "kind": "figures",
+            "needs": ["stage1", "stage2", *compares, "reward-report"],
+        }
+    )
+    phases.append({"id": "report", "kind": "report", "needs": ["figures"]})
+    return {
+        "reward": reward,
+        "privileged": reward != "vlm",
+        "seeds": seeds,
+        "steps": steps,
+        "stage2_steps": stage2_steps,
+        "worker_step": wstep,
+        "episodes": episodes,
+        "overrides": list(overrides),
+        "stage2_overrides": list(stage2_overrides),
+        "sweeps": {"stage1": stage1, "stage2": stage2},
+        "phases": phases,
+    }
+
+
+def describe(plan: dict) -> str:
+    lines = [
+        f"rmtl reproduce: reward {plan['reward']}"
+        + (" (PRIVILEGED rehearsal)" if plan["privileged"] else "")
+        + f", {plan['seeds']} seed(s), Stage 1 {plan['steps']:,} env steps, Stage 2 "
+        f"{plan['stage2_steps']:,} over the worker at {plan['worker_step']:,}"
+    ]
+    for i, ph in enumerate(plan["phases"], 1):
+        needs = f" (after {', '.join(ph['needs'])})" if ph["needs"] else ""
+        lines.append(f"{i}. {ph['id']}{needs}")
+        if ph["kind"] == "sweep":
+            sw = plan["sweeps"][ph["id"]]
+            for t in sw["trials"]:
+                w = f" over {t['worker']}" if "worker" in t else ""
+                lines.append(f"   {t['name']} x seeds {sw['seeds']}: {t['preset']}{w}")
+        if ph["kind"] == "compare":
+            for label, target in ph["rows"]:
+                lines.append(f"   {label}: {target}")
+    return "\n".join(lines)
+
+
+# -- running ------------------------------------------------------------------------------------
+def _done_path(out: Path) -> Path:
+    return out / "done.json"
+
+
+def _done(out: Path) -> dict:
+    p = _done_path(out)
+    return json.loads(p.read_text()) if p.is_file() else {}
+
+
+def _mark(out: Path, phase: str, wall_s: float) -> None:
+    d = _done(out)
+    d[phase] = {"wall_s": round(wall_s, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    _done_path(out).write_text(json.dumps(d, indent=1))
+
+
+def _resolve_target(target: str) -> str:
+    """``RUN@STEP`` (a step count) -> that checkpoint's folder; ``RUN@rule`` and plain runs stay."""
+    from rmtl.config.load import config_from_dict, read_yaml_with_extends
+    from rmtl.run import checkpoint as ck
+
+    base, _, at = target.rpartition("@")
+    if not base or not at[:1].isdigit():
+        return target
+    run, step = ck.split_at_step(target)
+    cfg = config_from_dict(read_yaml_with_extends(run / "config.yaml"))
+    return str(ck.checkpoint_at(run, step, slack=cfg.ppo.n_steps * cfg.env.n_envs))
+
+
+def run_phase(plan: dict, ph: dict, out: Path, address: str | None) -> int:
+    kind = ph["kind"]
+    if kind == "sweep":
+        from rmtl.sweep.run import run_sweep
+
+        spec_file = out / f"{ph['id']}.yaml"
+        spec_file.write_text(yaml.safe_dump(plan["sweeps"][ph["id"]], sort_keys=False))
+        resume = (out / ph["id"] / "sweep.yaml").is_file()
+        return run_sweep(spec_file, address=address, resume=resume)
+    if kind == "compare":
+        from rmtl.eval.compare import compare, markdown, plot
+
+        rows = compare(
+            [_resolve_target(t) for _, t in ph["rows"]],
+            ph["episodes"],
+            seed=0,
+            difficulty=1.0,
+            n_envs=8,
+            warn=_say,
+        )
+        for r, (label, _) in zip(rows, ph["rows"]):
+            r["role"] = label
+        d = out / ph["id"]
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "compare.json").write_text(json.dumps(rows, indent=1))
+        (d / "compare.md").write_text(markdown(rows))
+        plot(rows, d / "compare.png")
+        return 0
+    if kind == "reward-report":
+        from rmtl.config.load import load_config
+        from rmtl.eval.report import reward_report
+
+        cfg = load_config(ph["preset"], ph["set"])
+        reward_report(cfg, ph["episodes"], out / "reward-report", progress_bar=False)
+        return 0
+    if kind == "figures":
+        from rmtl.eval.figures import make_figures
+
+        paths = [out / "stage1", out / "stage2", out / "reward-report"]
+        paths += [out / p["id"] for p in plan["phases"] if p["kind"] == "compare"][:1]
+        story = out / "stage1" / "trials" / "rmtl-seed0"
+        make_figures([p for p in paths if p.is_dir()], out / "figures", story=story)
+        return 0
+    if kind == "report":
+        write_report(plan, out)
+        return 0
+    raise RmtlError(f"unknown phase kind {kind!r}")
+
+
+def reproduce(plan: dict, out: Path, address: str | None = None) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / PLAN_NAME).write_text(json.dumps(plan, indent=1))
+    t_all = time.perf_counter()
+    for ph in plan["phases"]:
+        if ph["id"] in _done(out):
+            _say(f"{ph['id']}: done in an earlier session")
+            continue
+        _say(f"{ph['id']} ...")
+        t0 = time.perf_counter()
+        try:
+            rc = run_phase(plan, ph, out, address)
+        except KeyboardInterrupt:
+            rc = 130
+        if rc != 0:
+            _say(
+                f"{ph['id']} stopped (exit {rc}); continue with: rmtl reproduce --out {out} --resume"
+            )
+            return rc
+        _mark(out, ph["id"], time.perf_counter() - t0)
+    wall = sum(v["wall_s"] for v in _done(out).values())
+    _say(
+        f"done: {out / 'report.md'} ({time.perf_counter() - t_all:.0f} s this session, {wall:.0f} s in all)"
+    )
+    return 0
+
+
+# -- the report ---------------------------------------------------------------------------------
+def _pct(x) -> str:
+    return "—" if x is None or x != x else f"{100 * x:.1f}"
+
+
+def write_report(plan: dict, out: Path) -> Path:
+    """``report.md``: the paper's behaviour table beside this run's, Stage 1 over seeds, figures."""
+    import numpy as np
+
+    from rmtl.sweep.report import seed_interval
+    from rmtl.sweep.report import write_report as sweep_report
+
+    tag = " (PRIVILEGED reward: the machinery, not a VLM)" if plan["privileged"] else ""
+    per_role: dict[str, list[dict]] = {}
+    for ph in plan["phases"]:
+        if ph["kind"] == "compare" and (out / ph["id"] / "compare.json").is_file():
+            for r in json.loads((out / ph["id"] / "compare.json").read_text()):
+                per_role.setdefault(r["role"], []).append(r)
+    lines = [
+        f"# rmtl reproduce: reward {plan['reward']}{tag}",
+        "",
+        f"{plan['seeds']} training seed(s); Stage 1 {plan['steps']:,} env steps per run; Stage 2 "
+        f"{plan['stage2_steps']:,} over the worker at {plan['worker_step']:,}; each policy on "
+        f"{plan['episodes']} paired seeds at d = 1. The paper's numbers are for the real VLM "
+        "(PE-Core-bigG-14-448, 600k + 200k steps).",
+        "",
+        "| policy | paper | this run: success, mean over seeds (%) | 95% CI across seeds | per seed (95% Wilson) | agreement with the rule |",
+        "|---|---|---|---|---|---|",
+    ]
+    for role in [
+        "learned manager",
+        "rule (same worker)",
+        "rule (Stage-1 worker)",
+        "non-hierarchical worker",
+        "single prompt",
+    ]:
+        rs = per_role.get(role)
+        paper = {
+            "learned manager": PAPER["manager"],
+            "rule (same worker)": PAPER["rule (same worker)"],
+            "non-hierarchical worker": PAPER["non-hierarchical worker"],
+            "single prompt": PAPER["single prompt"],
+        }.get(role)
+        if not rs:
+            lines.append(f"| {role} | {_pct(paper)} | not run | | | |")
+            continue
+        m, lo, hi = seed_interval([r["success_rate"] for r in rs])
+        per_seed = ", ".join(
+            f"{100 * r['success_rate']:.1f} [{100 * r['ci95'][0]:.1f}, {100 * r['ci95'][1]:.1f}]"
+            for r in rs
+        )
+        agree = [r["agreement"] for r in rs if r.get("agreement") is not None]
+        ag = (
+            f"{100 * float(np.mean(agree)):.1f} (paper {100 * PAPER['agreement']:.0f})"
+            if role == "learned manager" and agree
+            else "—"
+        )
+        lines.append(
+            f"| {role} | {_pct(paper)} | {_pct(m)} | [{_pct(lo)}, {_pct(hi)}] | {per_seed} | {ag} |"
+        )
+    lines += ["", "## Stage 1 over seeds", ""]
+    if (out / "stage1" / "sweep.yaml").is_file():
+        lines.append(sweep_report(out / "stage1")["markdown_text"])
+    lines += ["## Figures", ""]
+    figs = out / "figures"
+    for png in sorted(figs.glob("*.png")):
+        lines.append(f"![{png.stem}](figures/{png.name})")
+    lines += [
+        "",
+        "Data behind each figure: `figures/` (`figures/figures.md` says what came from where).",
+    ]
+    done = _done(out)
+    if done:
+        lines += ["", "## Where the time went", "", "| phase | wall s |", "|---|---|"]
+        lines += [f"| {k} | {v['wall_s']:.0f} |" for k, v in done.items()]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def reproduce_command(args) -> int:
+    out = Path(args.out)
+    if args.resume:
+        if not (out / PLAN_NAME).is_file():
+            raise RmtlError(f"--resume: {out} has no {PLAN_NAME}; start it without --resume")
+        plan = json.loads((out / PLAN_NAME).read_text())
+    else:
+        left = {p.name for p in out.iterdir()} if out.is_dir() else set()
+        if left - {PLAN_NAME}:  # a dry run's plan alone may be replaced
+            raise RmtlError(
+                f"{out} exists and is not empty: continue it with --resume, or pick another --out"
+            )
+        steps = args.steps
+        plan = make_plan(
+            args.reward,
+            args.seeds,
+            steps,
+            args.stage2_steps if args.stage2_steps is not None else max(steps // 3, 1),
+            args.episodes,
+            out,
+            overrides=args.overrides,
+            report_episodes=args.report_episodes,
+            eval_episodes=args.eval_episodes,
+            stage2_overrides=args.stage2_overrides,
+        )
+    print(describe(plan))
+    if args.dry_run:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / PLAN_NAME).write_text(json.dumps(plan, indent=1))
+        print(f"(dry run: nothing ran; the plan is in {out / PLAN_NAME})")
+        return 0
+    return reproduce(plan, out, address=args.address)

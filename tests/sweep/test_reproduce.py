@@ -1,0 +1,140 @@
+"""``rmtl reproduce``: the plan on a dry run, the report from hand-made results, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rmtl.cli import main as cli_main
+from rmtl.errors import ConfigError
+from rmtl.sweep.reproduce import PAPER, make_plan, write_report
+from rmtl.sweep.spec import expand, parse_sweep
+
+
+def test_dry_run_plan_runs_what_the_paper_needs_in_order(tmp_path, capsys):
+    out = tmp_path / "job"
+    rc = cli_main(
+        [
+            "reproduce",
+            "--reward",
+            "surrogate",
+            "--seeds",
+            "2",
+            "--steps",
+            "300000",
+            "--out",
+            str(out),
+            "--dry-run",
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "PRIVILEGED rehearsal" in text and "nothing ran" in text
+    plan = json.loads((out / "plan.json").read_text())
+    assert [p["id"] for p in plan["phases"]] == [
+        "stage1",
+        "stage2",
+        "compare-seed0",
+        "compare-seed1",
+        "reward-report",
+        "figures",
+        "report",
+    ]
+    needs = {p["id"]: p["needs"] for p in plan["phases"]}
+    assert needs["stage2"] == ["stage1"] and needs["compare-seed1"] == ["stage1", "stage2"]
+    assert set(needs["figures"]) == {
+        "stage1",
+        "stage2",
+        "compare-seed0",
+        "compare-seed1",
+        "reward-report",
+    }
+    assert needs["report"] == ["figures"]
+    # Stage 1: RMTL and every baseline/ablation x 2 seeds, the surrogate swapped in, a
+    # checkpoint at 14/15 of the budget (the paper's 560k of 600k)
+    s1 = parse_sweep(plan["sweeps"]["stage1"])
+    trials = expand(s1)
+    assert sorted(t.name for t in trials) == sorted(
+        f"{g}-seed{k}"
+        for g in (
+            "rmtl",
+            "single_prompt_6views",
+            "single_prompt_wide_view",
+            "no_curriculum",
+            "plain_ppo",
+        )
+        for k in (0, 1)
+    )
+    assert "vlm.model=surrogate" in s1.set and "run.checkpoint_every=20000" in s1.set
+    assert plan["worker_step"] == 280_000 and 280_000 % 20_000 == 0
+    # Stage 2: one manager per seed over that seed's RMTL worker at that checkpoint
+    t2 = expand(parse_sweep(plan["sweeps"]["stage2"]))
+    assert [t.worker for t in t2] == [
+        str(out / "stage1" / "trials" / f"rmtl-seed{k}@280000") for k in (0, 1)
+    ]
+    assert "run.total_steps=100000" in t2[0].overrides  # a third of Stage 1, as 200k of 600k
+    rows = dict(next(p for p in plan["phases"] if p["id"] == "compare-seed1")["rows"])
+    assert rows["rule (same worker)"].endswith("stage2/trials/manager-seed1@rule")
+    assert rows["single prompt"].endswith("stage1/trials/single_prompt_6views-seed1")
+    # a dry run's plan alone does not block the real start; other contents do
+    assert cli_main(["reproduce", "--out", str(out), "--resume", "--dry-run"]) == 0
+
+
+def test_the_oracle_rehearsal_has_no_single_prompt_rows(tmp_path):
+    plan = make_plan("oracle", 1, 1500, 500, 10, tmp_path)
+    groups = [t["name"] for t in plan["sweeps"]["stage1"]["trials"]]
+    assert groups == ["rmtl", "no_curriculum", "plain_ppo"]
+    rows = dict(plan["phases"][2]["rows"])
+    assert "single prompt" not in rows and "reward.mode=oracle" in plan["sweeps"]["stage1"]["set"]
+
+
+def test_bad_input_is_one_line(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="--reward"):
+        make_plan("clip", 1, 1000, 10, 10, tmp_path)
+    assert cli_main(["reproduce", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "x").write_text("")
+    assert cli_main(["reproduce", "--out", str(tmp_path / "busy"), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "no plan.json" in err[0] and "not empty" in err[1]
+
+
+def test_report_puts_the_papers_numbers_beside_the_runs(tmp_path):
+    plan = make_plan("surrogate", 2, 1500, 500, 10, tmp_path)
+    vals = {
+        "learned manager": (0.9, 0.8),
+        "rule (same worker)": (0.7, 0.6),
+        "single prompt": (0.0, 0.1),
+    }
+    for k in range(2):
+        rows = [
+            {
+                "role": role,
+                "success_rate": v[k],
+                "ci95": [v[k] - 0.05, v[k] + 0.05],
+                "agreement": 0.5 if role == "learned manager" else None,
+            }
+            for role, v in vals.items()
+        ]
+        (tmp_path / f"compare-seed{k}").mkdir()
+        (tmp_path / f"compare-seed{k}" / "compare.json").write_text(json.dumps(rows))
+    text = write_report(plan, tmp_path).read_text()
+    assert "PRIVILEGED" in text.splitlines()[0]
+    line = next(x for x in text.splitlines() if x.startswith("| learned manager"))
+    assert f"| {100 * PAPER['manager']:.1f} | 85.0 |" in line and "(paper 73)" in line
+    assert "90.0 [85.0, 95.0], 80.0 [75.0, 85.0]" in line
+    assert next(x for x in text.splitlines() if x.startswith("| non-hierarchical")).count("not run")
+
+
+def test_a_stage2_sweep_entry_needs_a_stage2_preset():
+    spec = parse_sweep({"trials": [{"preset": "oracle", "worker": "runs/w-seed{seed}"}]})
+    with pytest.raises(ConfigError, match="worker:. is for Stage-2 presets"):
+        expand(spec)
+    spec = parse_sweep({"trials": [{"preset": "stage2"}]})
+    with pytest.raises(ConfigError, match="needs a worker"):
+        expand(spec)
+    spec = parse_sweep(
+        {"seeds": [3], "trials": [{"preset": "stage2", "worker": "w-seed{seed}@5k"}]}
+    )
+    assert expand(spec)[0].worker == "w-seed3@5k"
