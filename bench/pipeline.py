@@ -13,9 +13,11 @@ Two measurements, each side by side in one run (this machine is shared and noisy
    synchronous and overlapped. The render bound is the same training with an instant VLM; the
    VLM bound is 16 env steps per scored step's latency. Judged by: overlapped env-steps/s over
    the smaller of the two bounds' rates (>= 0.85 wanted), and synchronous for comparison.
+   ``--balanced`` adds a latency equal to the measured render-bound step time (both bounds
+   equal), where synchronous scoring costs the most.
 
     MUJOCO_GL=egl .venv/bin/python bench/pipeline.py [--latency 0.5 0.1] [--rollouts 4]
-        [--envs 16] [--px 448] [--json OUT.json]
+        [--envs 16] [--px 448] [--balanced] [--json OUT.json]
 
 The simulated VLM's numbers are timings of the machinery, never rewards.
 """
@@ -208,6 +210,11 @@ def main(argv=None) -> int:
     ap.add_argument("--transport-steps", type=int, default=20)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the learner")
     ap.add_argument("--skip-pipeline", action="store_true")
+    ap.add_argument(
+        "--balanced",
+        action="store_true",
+        help="also a latency equal to the measured render-bound step time",
+    )
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -229,7 +236,11 @@ def main(argv=None) -> int:
             print(
                 f"render bound: {bound['steps_per_s']:.2f} env-steps/s ({bound['ms_per_vec_step']:.0f} ms/vec-step)"
             )
-            for lat in args.latency:
+            lats = list(args.latency)
+            if args.balanced:  # a VLM exactly as slow as the envs: where the overlap matters most
+                per_step = bound["ms_per_vec_step"] / 1000
+                lats.append(round(per_step * 96 / (args.envs * 6), 3))
+            for lat in lats:
                 per_step = lat * args.envs * 6 / 96  # the paper's 6 views per env
                 vlm_rate = args.envs / per_step
                 limit = min(bound["steps_per_s"], vlm_rate)

@@ -243,6 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1000, help="paired seeds per compared policy")
     p.add_argument("--eval-episodes", type=int, default=200, help="each run's own final evaluation")
     p.add_argument("--report-episodes", type=int, default=20, help="episodes of the reward report")
+    p.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        help="runs at once at most (default: as many as the CPUs/GPUs allow)",
+    )
     p.add_argument("--address", default=None, help="Ray cluster to join (default: a local one)")
     p.add_argument("--out", required=True, metavar="DIR", help="the job's folder")
     p.add_argument("--resume", action="store_true", help="continue the job in --out")

@@ -69,3 +69,37 @@ def test_env_renders_into_its_sink_in_process():
     _, _, _, _, rinfo = ref.step(np.zeros(4))
     np.testing.assert_array_equal(ring.read([info["rmtl/frame_slot"]])[0], rinfo["rmtl/frames"])
     env.close(), ref.close(), ring.close()
+
+
+def test_a_training_stack_leaves_no_file_behind(tmp_path):
+    """Once every env worker has mapped the ring, its file is removed: a killed run leaves
+    nothing in /dev/shm, and the frames still arrive."""
+    import glob
+
+    from rmtl.config.load import load_config
+    from rmtl.run.build import build_env_stack, make_embedder, make_reward_model, make_term
+
+    cfg = load_config(
+        "smoke",
+        [
+            "env.n_envs=2",
+            "env.vec_env=subproc",
+            "render.views=[front,close_up]",
+            "vlm.model=simulated",
+            "vlm.simulated.latency_s=0",
+            "vlm.simulated.image_size=32",
+        ],
+    )
+    before = set(glob.glob("/dev/shm/rmtl-frames-*"))
+    emb = make_embedder(cfg)
+    stack = build_env_stack(cfg, 2, 0, make_term(cfg, make_reward_model(cfg, emb)), 32)
+    try:
+        ring = stack.reward.frame_ring
+        assert ring is not None and not Path(ring.path).exists()
+        assert set(glob.glob("/dev/shm/rmtl-frames-*")) == before
+        stack.venv.reset()
+        _, rewards, _, infos = stack.venv.step(np.zeros((2, 4), np.float32))
+        stack.reward.drain()
+        assert np.isfinite(infos[0]["rmtl/raw_reward"]) and ring.array[0].max() > 0
+    finally:
+        stack.venv.close()

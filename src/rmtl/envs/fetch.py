@@ -173,6 +173,8 @@ class FetchTaskEnv(gym.Env):
         self._object_start = np.zeros(3)
         self.render_seconds = 0.0
         self.frame_sink = frame_sink if self.cameras else None
+        if self.frame_sink is not None:
+            self.frame_sink.open()  # mapped now: the learner unlinks the ring once all envs are built
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
     def set_phase(self, phase: int) -> None:

@@ -16,7 +16,9 @@ Terminal frames stay the terminal step's: the env renders inside ``step``, befor
 auto-reset, and a reset renders nothing.
 
 The array lives in a file under ``/dev/shm`` (POSIX shared memory; the system temp folder where
-there is none), made by the learner and removed by :meth:`FrameRing.close`.
+there is none), made by the learner; each env maps it when it is built, and the learner then
+removes the file (:meth:`FrameRing.seal`): the memory lives exactly as long as the processes that
+map it, even when a run is killed.
 """
 
 from __future__ import annotations
@@ -54,10 +56,15 @@ class RingWriter:
     def slots(self) -> int:
         return int(self.shape[0])
 
-    def next_view(self) -> tuple[int, np.ndarray]:
-        """The slot of this env's next step and its ``(V, H, W, 3)`` view to render into."""
+    def open(self) -> None:
+        """Map the ring (the env does it when it is built, so the learner can then unlink the
+        file: :meth:`FrameRing.seal`)."""
         if self._array is None:
             self._array = np.memmap(self.path, dtype=np.uint8, mode="r+", shape=self.shape)
+
+    def next_view(self) -> tuple[int, np.ndarray]:
+        """The slot of this env's next step and its ``(V, H, W, 3)`` view to render into."""
+        self.open()
         slot = self.step % self.slots
         self.step += 1
         return slot, self._array[slot, self.index]
@@ -102,6 +109,11 @@ class FrameRing:
         if (slots == slots[0]).all():
             return self.array[int(slots[0])]
         return self.array[slots, np.arange(len(slots))]
+
+    def seal(self) -> None:
+        """Remove the file once every env has mapped it: the mappings stay valid, and a run that
+        is killed (SIGKILL, OOM) leaves nothing in ``/dev/shm``."""
+        Path(self.path).unlink(missing_ok=True)
 
     def close(self) -> None:
         if self._closed:

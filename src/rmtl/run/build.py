@@ -168,6 +168,9 @@ def build_env_stack(
             frame_ring=ring,
             **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
         )
+        if ring is not None:
+            base.get_attr("render_seconds")  # a round trip: every env is built, the ring mapped
+            ring.seal()
     except BaseException:
         if ring is not None:
             ring.close()

@@ -84,6 +84,7 @@ def make_plan(
     report_episodes: int = 20,
     eval_episodes: int = 200,
     stage2_overrides: list[str] = (),
+    max_concurrent: int | None = None,
 ) -> dict:
     """Everything ``rmtl reproduce`` will run, in order, with what each phase needs."""
     if reward not in REWARDS:
@@ -114,6 +115,7 @@ def make_plan(
             *overrides,
         ],
         "resources": {"cpu": 1},
+        "max_concurrent": max_concurrent,
         "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
         "trials": [{"name": label, "preset": preset} for label, preset in entries],
     }
@@ -132,6 +134,7 @@ def make_plan(
             *stage2_overrides,
         ],
         "resources": {"cpu": 1},
+        "max_concurrent": max_concurrent,
         "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
         "trials": [
             {
@@ -429,6 +432,7 @@ def reproduce_command(args) -> int:
             report_episodes=args.report_episodes,
             eval_episodes=args.eval_episodes,
             stage2_overrides=args.stage2_overrides,
+            max_concurrent=args.max_concurrent,
         )
     print(describe(plan))
     if args.dry_run:
