@@ -213,10 +213,7 @@ class VecRewardWrapper(VecEnvWrapper):
         self.step_id += 1
         step = self._gather(obs, dones, infos)
         if self._scorer is None:
-            t0 = time.perf_counter()
-            raw, extras = self.term(step.batch)
-            self.reward_seconds += time.perf_counter() - t0
-            rewards = self._finish(step, raw, extras)
+            rewards = self._finish(step, *self._score(step.batch))
             return obs, rewards, dones, infos
         step.future = self._scorer.submit(self._score, step.batch)
         self._pending.append(step)
