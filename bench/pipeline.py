@@ -14,9 +14,13 @@ Two measurements, each side by side in one run (this machine is shared and noisy
    VLM bound is 16 env steps per scored step's latency. Judged by: overlapped env-steps/s over
    the smaller of the two bounds' rates (>= 0.85 wanted), and synchronous for comparison.
    ``--balanced`` adds a latency equal to the measured render-bound step time (both bounds
-   equal), where synchronous scoring costs the most.
+   equal), where synchronous scoring costs the most. The render bound is measured before and
+   after the other configurations (their mean; the machine drifts). Each configuration runs
+   ``--rollouts`` PPO rollouts of ``--n-steps`` (the paper's 40) steps per env; the first warms
+   up. Overlapped scoring still waits for the last step's score at each rollout's end (PPO needs
+   every reward before it updates): latency / n_steps per step.
 
-    MUJOCO_GL=egl .venv/bin/python bench/pipeline.py [--latency 0.5 0.1] [--rollouts 4]
+    MUJOCO_GL=egl .venv/bin/python bench/pipeline.py [--latency 0.5 0.1] [--rollouts 2]
         [--envs 16] [--px 448] [--balanced] [--json OUT.json]
 
 The simulated VLM's numbers are timings of the machinery, never rewards.
@@ -178,8 +182,9 @@ def _fmt(x, spec: str) -> str:
 
 
 def print_table(rows: list[dict]) -> None:
-    """The pipeline rows as a markdown table (the first row is the render bound)."""
-    bound = rows[0]["steps_per_s"]
+    """The pipeline rows as a markdown table (the render bound: a row's own, else the first
+    row's rate)."""
+    first = rows[0]["steps_per_s"]
     print(
         "| VLM latency (s / 96 img) | path | env-steps/s | ms / vec-step | render (CPU, summed "
         "over workers) | scoring | learner waits | PPO update | VLM bound | render bound | "
@@ -192,7 +197,8 @@ def print_table(rows: list[dict]) -> None:
             f"{r['ms_per_vec_step']:.0f} | {r['render_cpu_ms_per_vec_step']:.0f} ms | "
             f"{r['scoring_ms_per_vec_step']:.0f} ms | {r['waiting_ms_per_vec_step']:.0f} ms | "
             f"{r['ppo_update_ms_per_vec_step']:.0f} ms | "
-            f"{_fmt(r.get('vlm_bound_steps_per_s'), '.1f')} | {bound:.2f} | "
+            f"{_fmt(r.get('vlm_bound_steps_per_s'), '.1f')} | "
+            f"{r.get('render_bound_steps_per_s', first):.2f} | "
             f"{_fmt(r.get('ratio_to_bound'), '.2f')} |"
         )
 
@@ -203,9 +209,11 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", type=int, default=16)
     ap.add_argument("--views", type=int, default=6, help="views per env in the transport probe")
     ap.add_argument("--px", type=int, default=448)
-    ap.add_argument("--n-steps", type=int, default=8, help="PPO steps per env per rollout")
     ap.add_argument(
-        "--rollouts", type=int, default=4, help="per configuration (the first warms up)"
+        "--n-steps", type=int, default=40, help="PPO steps per env per rollout (the paper: 40)"
+    )
+    ap.add_argument(
+        "--rollouts", type=int, default=2, help="per configuration (the first warms up)"
     )
     ap.add_argument("--transport-steps", type=int, default=20)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the learner")
@@ -234,22 +242,35 @@ def main(argv=None) -> int:
             bound["kind"] = "render-bound (instant VLM)"
             result["pipeline"].append(bound)
             print(
-                f"render bound: {bound['steps_per_s']:.2f} env-steps/s ({bound['ms_per_vec_step']:.0f} ms/vec-step)"
+                f"render bound: {bound['steps_per_s']:.2f} env-steps/s "
+                f"({bound['ms_per_vec_step']:.0f} ms/vec-step)",
+                flush=True,
             )
             lats = list(args.latency)
             if args.balanced:  # a VLM exactly as slow as the envs: where the overlap matters most
                 per_step = bound["ms_per_vec_step"] / 1000
                 lats.append(round(per_step * 96 / (args.envs * 6), 3))
+            rows = []
             for lat in lats:
-                per_step = lat * args.envs * 6 / 96  # the paper's 6 views per env
-                vlm_rate = args.envs / per_step
-                limit = min(bound["steps_per_s"], vlm_rate)
                 for overlap in (False, True):
                     r = pipeline(lat, overlap, args, out)
                     r["kind"] = "overlapped" if overlap else "synchronous"
-                    r["vlm_bound_steps_per_s"] = vlm_rate
-                    r["ratio_to_bound"] = r["steps_per_s"] / limit
-                    result["pipeline"].append(r)
+                    r["vlm_bound_steps_per_s"] = args.envs / (lat * args.envs * 6 / 96)
+                    rows.append(r)
+                    print(
+                        f"  {lat:g} s, {r['kind']}: {r['steps_per_s']:.2f} env-steps/s", flush=True
+                    )
+            # the render bound again at the end: the machine drifts, so the bound is their mean
+            again = pipeline(0.0, False, args, out)
+            again["kind"] = "render-bound again (instant VLM)"
+            render_rate = (bound["steps_per_s"] + again["steps_per_s"]) / 2
+            for r in rows:
+                r["render_bound_steps_per_s"] = render_rate
+                r["ratio_to_bound"] = r["steps_per_s"] / min(
+                    render_rate, r["vlm_bound_steps_per_s"]
+                )
+            result["pipeline"] += [*rows, again]
+            result["render_bound_steps_per_s"] = render_rate
         print()
         print_table(result["pipeline"])
     if args.json:
