@@ -110,7 +110,7 @@ def make_plan(
             *swap,
             f"run.total_steps={steps}",
             f"run.checkpoint_every={every}",
-            "run.keep_checkpoints=3",
+            "run.keep_checkpoints=5",  # the 14/15 one survives interruptions near the end
             "run.threads=1",
             *overrides,
         ],
