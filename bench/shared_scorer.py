@@ -29,15 +29,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TIMING = {
-    "time_s",
-    "steps_per_s",
-    "rollout_s",
-    "reward_s",
-    "reward_wait_s",
-    "render_cpu_s",
-    "update_s",
-}
 
 
 def _children() -> dict[int, list[int]]:
@@ -150,6 +141,7 @@ def main() -> None:
     import ray
 
     from rmtl.config.load import load_config
+    from rmtl.train.callbacks import TIMING_COLUMNS
     from rmtl.vlm import shared
 
     ray.init(namespace=shared.NAMESPACE, include_dashboard=False, log_to_driver=False)
@@ -181,8 +173,8 @@ def main() -> None:
         own, sh = (next(r for r in results if r["k"] == k and r["backend"] == b)
                    for b in ("local", "ray"))  # fmt: skip
         same = all(
-            [{a: v for a, v in row.items() if a not in TIMING} for row in ro]
-            == [{a: v for a, v in row.items() if a not in TIMING} for row in rs]
+            [{a: v for a, v in row.items() if a not in TIMING_COLUMNS} for row in ro]
+            == [{a: v for a, v in row.items() if a not in TIMING_COLUMNS} for row in rs]
             for ro, rs in zip(own["rows"], sh["rows"])
         )
         print(

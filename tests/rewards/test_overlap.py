@@ -15,18 +15,10 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from rmtl.run import checkpoint as ck
+from rmtl.train.callbacks import TIMING_COLUMNS
 from rmtl.train.stage1 import Stage1Trainer, run_training
 from tests.train.test_train import _set_budget, rows, tiny
 
-TIMING = {
-    "time_s",
-    "steps_per_s",
-    "rollout_s",
-    "reward_s",
-    "reward_wait_s",
-    "render_cpu_s",
-    "update_s",
-}
 # a VLM with a GPU's shape: 20 ms per 4 images, spent asleep (scores arrive steps late)
 SIMULATED = [
     "vlm.model=simulated",
@@ -39,7 +31,9 @@ SIMULATED = [
 def _metrics(run):
     if not (run / "metrics.jsonl").exists():  # stopped before its first rollout ended
         return []
-    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows(run / "metrics.jsonl")]
+    return [
+        {k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows(run / "metrics.jsonl")
+    ]
 
 
 def _same_runs(a, b):

@@ -21,18 +21,10 @@ from rmtl.tasks import (
     unregister,
 )
 from rmtl.tasks import fetch_common as fc
+from rmtl.train.callbacks import TIMING_COLUMNS
 from tests.train.test_train import TINY, rows
 
 PIN = Path(__file__).parents[1] / "data" / "pin_tiny_runs.json"
-TIMING = (
-    "time_s",
-    "steps_per_s",
-    "rollout_s",
-    "reward_s",
-    "reward_wait_s",
-    "render_cpu_s",
-    "update_s",
-)
 
 
 # -- the refactor keeps every number of the lift task -----------------------------------------
@@ -46,7 +38,7 @@ def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_p
     run_training(cfg, argv=["test"])
     want = json.loads(PIN.read_text())[preset]
     got = [
-        {k: v for k, v in r.items() if k not in TIMING}
+        {k: v for k, v in r.items() if k not in TIMING_COLUMNS}
         for r in rows(tmp_path / "run" / "metrics.jsonl")
     ]
     assert got == want["metrics"]

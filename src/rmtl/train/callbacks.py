@@ -82,6 +82,13 @@ class CurriculumCallback(BaseCallback):
         return float(np.mean(recent)) if recent else float("nan")
 
 
+# The metrics row's wall-clock columns: everything else in a row is a function of the seed and
+# the config (two runs that trained alike agree in all but these).
+TIMING_COLUMNS = frozenset(
+    {"time_s", "steps_per_s", "rollout_s", "reward_s", "reward_wait_s", "render_cpu_s", "update_s"}
+)
+
+
 class MetricsCallback(BaseCallback):
     """One row per PPO rollout to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
 
