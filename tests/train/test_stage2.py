@@ -279,6 +279,10 @@ def test_compare_refuses_runs_of_different_tasks(worker, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "different tasks" in err[0], err
     assert cli_main(["compare", f"{worker}@boss", "--out", str(tmp_path / "c")]) == 2
+    no_step = ["compare", f"{worker}@300", "--episodes", "2", "--out", str(tmp_path / "c")]
+    assert cli_main(no_step) == 2  # no checkpoint at (or one rollout after) step 300
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "rule, manager or a step count" in err[0] and "step" in err[1]
 
 
 def test_compare_writes_the_table(worker, tmp_path, capsys):
@@ -287,6 +291,7 @@ def test_compare_writes_the_table(worker, tmp_path, capsys):
             "compare",
             str(worker),
             f"{worker}@rule",
+            f"{worker}@80@rule",  # the checkpoint at env step 80, under the rule
             "--episodes",
             "3",
             "--n-envs",
@@ -297,7 +302,9 @@ def test_compare_writes_the_table(worker, tmp_path, capsys):
     )
     assert rc == 0
     rows_ = json.loads((tmp_path / "c" / "compare.json").read_text())
-    assert len(rows_) == 2 and rows_[0]["success_rate"] == rows_[1]["success_rate"]  # same seeds
+    assert len(rows_) == 3 and rows_[0]["success_rate"] == rows_[1]["success_rate"]  # same seeds
+    assert rows_[0]["checkpoint"].endswith("step_000000160")
+    assert rows_[2]["checkpoint"].endswith("step_000000080")
     assert (tmp_path / "c" / "compare.png").stat().st_size > 0
     assert "PRIVILEGED" in (tmp_path / "c" / "compare.md").read_text()
 

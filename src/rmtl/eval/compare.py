@@ -3,7 +3,8 @@
 Every run is evaluated on the *same* paired seeds (episode i starts from seed + i at difficulty
 d), so differences between rows are differences between policies, not between start states.
 A row is a run directory or checkpoint with its own selector, or ``RUN@rule`` / ``RUN@manager``
-for the same worker under another selector (e.g. a Stage-2 run's worker under the rule). The
+for the same worker under another selector (e.g. a Stage-2 run's worker under the rule);
+``RUN@STEP`` (``RUN@560k``, also ``RUN@560k@rule``) takes the run's checkpoint at that step. The
 paper's four rows: the learned manager (a Stage-2 run), the rule (its Stage-1 worker), the
 non-hierarchical worker (``ablations/plain_ppo``) and the single prompt
 (``ablations/single_prompt_6views``).
@@ -23,10 +24,20 @@ from rmtl.errors import RmtlError
 
 
 def parse_target(text: str) -> tuple[Path, str]:
-    path, _, sel = text.rpartition("@") if "@" in text else (text, "", "run")
-    if sel not in ("run", "rule", "manager"):
-        raise RmtlError(f"{text}: the selector after @ is rule or manager, not {sel!r}")
-    return Path(path), sel
+    """``RUN``, ``RUN@rule`` / ``RUN@manager`` (another selector), ``RUN@STEP`` (the checkpoint at
+    that env step, e.g. ``RUN@560k``) or ``RUN@STEP@rule`` -> (run dir or checkpoint, selector)."""
+    from rmtl.run.checkpoint import at_step
+
+    sel = "run"
+    head, _, last = text.rpartition("@")
+    if head and last in ("rule", "manager"):
+        text, sel = head, last
+    head, _, last = text.rpartition("@")
+    if head and not last[:1].isdigit() and not Path(text).exists():
+        raise RmtlError(
+            f"{text}: after @ comes rule, manager or a step count (e.g. @560k), not {last!r}"
+        )
+    return at_step(text), sel
 
 
 def task_of(cfg) -> tuple:

@@ -501,6 +501,20 @@ def split_at_step(target: str | Path) -> tuple[Path, int | None]:
     return Path(base), parse_step(at)
 
 
+def at_step(target: str | Path) -> Path:
+    """``RUN@STEP`` -> that run's checkpoint at env step STEP (within one rollout after it, where
+    periodic checkpoints land); anything else is returned as a path."""
+    from rmtl.config.load import config_from_dict, read_yaml_with_extends
+
+    run, step = split_at_step(target)
+    if step is None:
+        return run
+    if not (run / "config.yaml").is_file():
+        raise RmtlError(f"{target}: @STEP needs a run directory ({run} has no config.yaml)")
+    cfg = config_from_dict(read_yaml_with_extends(run / "config.yaml"))
+    return checkpoint_at(run, step, slack=cfg.ppo.n_steps * cfg.env.n_envs)
+
+
 def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
     """The run's checkpoint at env step ``step``: exactly, or the first one after it within
     ``slack`` steps (periodic checkpoints land at the first rollout boundary past their step).

@@ -239,19 +239,6 @@ def _mark(out: Path, phase: str, wall_s: float) -> None:
     _done_path(out).write_text(json.dumps(d, indent=1))
 
 
-def _resolve_target(target: str) -> str:
-    """``RUN@STEP`` (a step count) -> that checkpoint's folder; ``RUN@rule`` and plain runs stay."""
-    from rmtl.config.load import config_from_dict, read_yaml_with_extends
-    from rmtl.run import checkpoint as ck
-
-    base, _, at = target.rpartition("@")
-    if not base or not at[:1].isdigit():
-        return target
-    run, step = ck.split_at_step(target)
-    cfg = config_from_dict(read_yaml_with_extends(run / "config.yaml"))
-    return str(ck.checkpoint_at(run, step, slack=cfg.ppo.n_steps * cfg.env.n_envs))
-
-
 def run_phase(plan: dict, ph: dict, out: Path, address: str | None) -> int:
     kind = ph["kind"]
     if kind == "sweep":
@@ -265,7 +252,7 @@ def run_phase(plan: dict, ph: dict, out: Path, address: str | None) -> int:
         from rmtl.eval.compare import compare, markdown, plot
 
         rows = compare(
-            [_resolve_target(t) for _, t in ph["rows"]],
+            [t for _, t in ph["rows"]],
             ph["episodes"],
             seed=0,
             difficulty=1.0,

@@ -69,19 +69,15 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     preset made for the worker's preset (``stage2/oracle``, ``stage2/surrogate``,
     ``paper/stage2_rmtl``), else the generic ``stage2``.
     """
-    worker, step = ck.split_at_step(worker)
-    if not worker.exists():
-        raise RmtlError(f"--worker {worker}: no such run directory or checkpoint")
-    if step is None:
-        run_dir, ckpt = ck.resolve_checkpoint(worker, warn=_say)
-    elif not (worker / "config.yaml").is_file():
-        raise RmtlError(f"--worker {worker}@{step}: @STEP needs a run directory")
-    else:
-        run_dir = worker
+    base, _ = ck.split_at_step(worker)
+    if not base.exists():
+        raise RmtlError(f"--worker {base}: no such run directory or checkpoint")
+    try:
+        run_dir, ckpt = ck.resolve_checkpoint(ck.at_step(worker), warn=_say)
+    except RmtlError as exc:
+        raise RmtlError(f"--worker {exc}") from None
     wdata = read_yaml_with_extends(run_dir / "config.yaml")
     wcfg = config_from_dict(wdata)
-    if step is not None:
-        ckpt = ck.checkpoint_at(run_dir, step, slack=wcfg.ppo.n_steps * wcfg.env.n_envs)
     if wcfg.selector.kind != "rule":
         raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
     if not wcfg.env.phases:
