@@ -135,7 +135,6 @@ def eval_stack(
     """``PairedSeedVecEnv -> VecPhaseWrapper -> VecNormalize(frozen)``: the training stack's
     micro-task owner and normaliser, with paired-seed resets and no reward (``difficulty`` None:
     start states drawn from ``d_range``)."""
-    from stable_baselines3.common.vec_env import VecNormalize
 
     from rmtl.envs.make import make_env
     from rmtl.phases.vec_phase import VecPhaseWrapper
@@ -156,18 +155,27 @@ def eval_stack(
         )
 
     base = PairedSeedVecEnv([fn(j) for j in range(n_envs)], seed, episodes, difficulty)
-    venv = phaser = VecPhaseWrapper(base, selector, cfg.selector.bins, task=task)
-    if obs_rms is not None:
-        venv = VecNormalize(
-            phaser,
-            training=False,
-            norm_obs=True,
-            norm_reward=False,
-            norm_obs_keys=list(obs_rms),
-            clip_obs=clip_obs,
-        )
-        venv.obs_rms = {k: v for k, v in obs_rms.items()}
-    return venv, phaser
+    phaser = VecPhaseWrapper(base, selector, cfg.selector.bins, task=task)
+    return frozen_normalizer(phaser, obs_rms, clip_obs), phaser
+
+
+def frozen_normalizer(venv, obs_rms: dict | None, clip_obs: float):
+    """``venv`` under a ``VecNormalize`` holding a checkpoint's statistics, never updated (the
+    actor was trained on them); ``venv`` itself when the run normalised nothing."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if obs_rms is None:
+        return venv
+    norm = VecNormalize(
+        venv,
+        training=False,
+        norm_obs=True,
+        norm_reward=False,
+        norm_obs_keys=list(obs_rms),
+        clip_obs=clip_obs,
+    )
+    norm.obs_rms = dict(obs_rms)
+    return norm
 
 
 def evaluate(

@@ -277,10 +277,10 @@ def alpha_figures(report_dir: Path, out: Path) -> list[str]:
 def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float = 1.0) -> dict:
     """Paired-seed evaluation rollouts of a run's policy (its own selector) through the training
     reward path, every view rendered and scored: per-step series and the frames of each step."""
-    from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+    from stable_baselines3.common.vec_env import VecEnvWrapper
 
     from rmtl.envs.make import make_env
-    from rmtl.eval.evaluate import PairedSeedVecEnv, pick_selector
+    from rmtl.eval.evaluate import PairedSeedVecEnv, frozen_normalizer, pick_selector
     from rmtl.rewards.terms import StepBatch
     from rmtl.rewards.vec_reward import VecRewardWrapper
     from rmtl.run.build import (
@@ -290,9 +290,10 @@ def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float =
         make_term,
         render_resolution,
     )
-    from rmtl.run.checkpoint import load_checkpoint_for_eval
+    from rmtl.run.checkpoint import load_checkpoint_for_eval, load_obs_rms
 
     cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(run_dir)
+    clip_obs = load_obs_rms(ckpt)[1]
     if cfg.reward.mode != "vlm":
         raise RmtlError(
             f"{run_dir}: the multi-view figures need a VLM-reward run (reward.mode {cfg.reward.mode})"
@@ -321,56 +322,42 @@ def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float =
             )
             return obs, r, d, infos
 
+    # one stack for all rollouts: episode i resets with seed + i (the paired seeds of rmtl eval)
+    base = PairedSeedVecEnv([lambda: make_env(**kwargs)], seed, episodes, difficulty)
+    keep = KeepFrames(base)
+    selector = pick_selector(cfg, ckpt, "run")
+    wrapper = VecRewardWrapper(keep, term, selector, cfg.shaping, cfg.reward.success_bonus)
+    venv = frozen_normalizer(wrapper, obs_rms, clip_obs)
     eps = []
-    for i in range(episodes):
-        base = PairedSeedVecEnv([lambda: make_env(**kwargs)], seed + i, 1, difficulty)
-        keep = KeepFrames(base)
-        wrapper = VecRewardWrapper(
-            keep, term, pick_selector(cfg, ckpt, "run"), cfg.shaping, cfg.reward.success_bonus
-        )
-        venv = wrapper
-        if obs_rms is not None:
-            venv = VecNormalize(
-                wrapper,
-                training=False,
-                norm_obs=True,
-                norm_reward=False,
-                norm_obs_keys=list(obs_rms),
-            )
-            venv.obs_rms = dict(obs_rms)
-        ep = {k: [] for k in ("per_view", "raw", "shaped", "phase", "dense", "success")}
-        frames = []
-        try:
-            obs = venv.reset()
+    try:
+        obs = venv.reset()
+        for i in range(episodes):
+            ep = {k: [] for k in ("per_view", "raw", "shaped", "phase", "dense", "success")}
+            frames = []
             for _ in range(cfg.env.max_episode_steps):
                 action, _ = model.predict(obs, deterministic=True)
                 obs, _, dones, infos = venv.step(action)
                 info = infos[0]
                 one = StepBatch(
-                    keep.state[None],
-                    np.zeros(1, np.int64),
-                    None,
-                    wrapper.rest_height,
+                    keep.state[None], np.zeros(1, np.int64), None, wrapper.rest_height,
                     np.zeros(1, bool),
-                )
+                )  # fmt: skip
                 ep["per_view"].append(np.asarray(info["rmtl/per_view"], dtype=float).tolist())
                 ep["raw"].append(float(info["rmtl/raw_reward"]))
-                ep["shaped"].append(
-                    float(info["rmtl/shaping"]["shaped"]) if "rmtl/shaping" in info else None
-                )
+                sh = info.get("rmtl/shaping")
+                ep["shaped"].append(None if sh is None else float(sh["shaped"]))
                 ep["phase"].append(int(info["rmtl/phase"]))
                 ep["dense"].append(-float(task.dense(one)[0]))
                 ep["success"].append(bool(info.get("rmtl/success", False)))
                 frames.append(keep.frames)
                 if dones[0]:
                     break
-        finally:
-            venv.close()
-        ep["seed"], ep["succeeded"] = seed + i, any(ep["success"])
-        eps.append((ep, frames))
-        have = {e["succeeded"] for e, _ in eps}
-        if have == {True, False}:
-            break
+            ep["seed"], ep["succeeded"] = seed + i, any(ep["success"])
+            eps.append((ep, frames))
+            if {e["succeeded"] for e, _ in eps} == {True, False}:
+                break
+    finally:
+        venv.close()
     return {
         "cfg": cfg,
         "run": str(run_dir),
