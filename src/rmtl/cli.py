@@ -24,6 +24,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _add_set(p: argparse.ArgumentParser, flag: str, dest: str, help: str) -> None:
+    """A repeatable ``KEY=VALUE`` config override option."""
+    p.add_argument(flag, dest=dest, action="append", default=[], metavar="KEY=VALUE", help=help)
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "config",
@@ -31,13 +36,11 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
         default="smoke",
         help="preset name (smoke, oracle, paper/stage1_rmtl, ...) or a YAML path",
     )
-    p.add_argument(
+    _add_set(
+        p,
         "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set ppo.learning_rate=1e-4 (repeatable)",
+        "overrides",
+        "override a config value, e.g. --set ppo.learning_rate=1e-4 (repeatable)",
     )
 
 
@@ -253,21 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="the job's folder")
     p.add_argument("--resume", action="store_true", help="continue the job in --out")
     p.add_argument("--dry-run", action="store_true", help="print and write the plan; run nothing")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="an override for every run of the job (repeatable)",
-    )
-    p.add_argument(
+    _add_set(p, "--set", "overrides", "an override for every run of the job (repeatable)")
+    _add_set(
+        p,
         "--stage2-set",
-        dest="stage2_overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="an override for the Stage-2 runs only (selector.*, stage2.*; repeatable)",
+        "stage2_overrides",
+        "an override for the Stage-2 runs only (selector.*, stage2.*; repeatable)",
     )
 
     p = sub.add_parser(
