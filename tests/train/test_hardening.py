@@ -508,6 +508,46 @@ def test_a_checkpoint_being_read_survives_rotation(trained, tmp_path):
     assert [c.name for c in ck.list_checkpoints(run)] == ["step_000000320"]
 
 
+def test_stage2_holds_its_worker_checkpoint_against_rotation(trained, tmp_path, monkeypatch):
+    import shutil
+
+    from rmtl.train.stage2 import stage2_config
+
+    run = copy_run(trained, tmp_path / "run")
+    ck.release_reads()
+    try:
+        _, got = stage2_config("stage2", run, [])  # the newest, 160, held until released
+        assert got.name == "step_000000160"
+        _, model, _, _ = ck.load_checkpoint_for_eval(run)
+        ck.save_checkpoint(run, 240, model, None, {"env_steps": 240}, keep=1)
+        assert "step_000000160" in [c.name for c in ck.list_checkpoints(run)]
+    finally:
+        ck.release_reads()
+
+    # the newest vanishes between listing and locking: a run directory falls back ...
+    run2 = copy_run(trained, tmp_path / "run2")
+    real = ck.hold_for_reading
+    gone = []
+
+    def vanishing(c):
+        if not gone:
+            gone.append(c.name)
+            shutil.rmtree(c)
+        return real(c)
+
+    monkeypatch.setattr(ck, "hold_for_reading", vanishing)
+    try:
+        _, got = stage2_config("stage2", run2, [])
+        assert gone == ["step_000000160"] and got.name == "step_000000080"
+        # ... a named checkpoint is one line
+        gone.clear()
+        run3 = copy_run(trained, tmp_path / "run3")
+        with pytest.raises(RmtlError, match="removed while being read"):
+            stage2_config("stage2", f"{run3}@80", [])
+    finally:
+        ck.release_reads()
+
+
 def test_eval_retries_when_the_checkpoint_vanishes_and_never_calls_it_a_refusal(
     trained, tmp_path, monkeypatch
 ):

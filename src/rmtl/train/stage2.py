@@ -61,6 +61,27 @@ def stage2_preset_for(worker_preset: str) -> str:
         return "stage2"
 
 
+def _hold_worker(worker) -> tuple[Path, Path]:
+    """The worker's run directory and checkpoint, held for reading (a shared lock until the
+    process ends): a worker still training does not rotate it away before Stage 2 has loaded it.
+    A run directory whose newest checkpoint vanishes between listing and locking falls back to
+    the next newest; a named checkpoint (``RUN@STEP``, a folder) that vanishes is one line."""
+    for _attempt in range(5):
+        try:
+            run_dir, ckpt = ck.resolve_checkpoint(ck.at_step(worker), warn=_say)
+        except RmtlError as exc:
+            raise RmtlError(f"--worker {exc}") from None
+        if ck.hold_for_reading(ckpt):
+            return run_dir, ckpt
+        named = ck.split_at_step(worker)[1] is not None or Path(worker).resolve() == ckpt.resolve()
+        if named:  # that very checkpoint is gone: no other one is what was asked for
+            break
+    raise RmtlError(
+        f"--worker {worker}: its checkpoint was removed while being read (the worker's run "
+        "rotates checkpoints); give the run directory or a checkpoint it keeps"
+    )
+
+
 def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Path]:
     """The Stage-2 config: the worker run's reward and shapes + the Stage-2 preset + ``--set``.
 
@@ -72,10 +93,7 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     base, _ = ck.split_at_step(worker)
     if not base.exists():
         raise RmtlError(f"--worker {base}: no such run directory or checkpoint")
-    try:
-        run_dir, ckpt = ck.resolve_checkpoint(ck.at_step(worker), warn=_say)
-    except RmtlError as exc:
-        raise RmtlError(f"--worker {exc}") from None
+    run_dir, ckpt = _hold_worker(worker)
     wdata = read_yaml_with_extends(run_dir / "config.yaml")
     wcfg = config_from_dict(wdata)
     if wcfg.selector.kind != "rule":
