@@ -118,3 +118,23 @@ def test_sweep_files_are_not_presets():
 
     with pytest.raises(ConfigError, match="not found"):
         load_config("sweeps/oracle_150k")
+
+
+def test_tunes_warning_about_never_started_trials_is_dropped_and_no_other():
+    import logging
+
+    from rmtl.sweep.run import _not_unstarted_trials
+
+    def rec(msg):
+        return logging.LogRecord("ray", logging.WARNING, __file__, 1, msg, None, None)
+
+    unstarted = (
+        "Failed to fetch metrics for 2 trial(s):\n"
+        "- a-seed0: FileNotFoundError('Could not fetch metrics for a-seed0: both result.json "
+        "and progress.csv were not found at /x')\n"
+        "- b-seed0: FileNotFoundError('... were not found at /y')"
+    )
+    assert not _not_unstarted_trials(rec(unstarted))
+    other = "Failed to fetch metrics for 1 trial(s):\n- a-seed0: ValueError('bad csv')"
+    assert _not_unstarted_trials(rec(other))
+    assert _not_unstarted_trials(rec("something else entirely"))

@@ -421,6 +421,15 @@ def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address) -> int:
     return 0
 
 
+def _not_unstarted_trials(record) -> bool:
+    """False for Tune's warning that lists only trials with no results yet (never started)."""
+    msg = record.getMessage()
+    if not msg.startswith("Failed to fetch metrics"):
+        return True
+    items = [line for line in msg.splitlines()[1:] if line.startswith("- ")]
+    return not items or not all("FileNotFoundError" in line for line in items)
+
+
 def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) -> bool:
     # Tune's legacy output honours verbose=0 (the new one prints its own banner and tables);
     # progress is ours: one line per trial.
@@ -429,6 +438,9 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
 
     # Tune's "resume with Tuner.restore(...)": not how a sweep resumes (we print the command)
     logging.getLogger("ray.tune.tune").addFilter(lambda r: "Tuner.restore" not in r.getMessage())
+    # at Ctrl-C Tune lists the trials that never started as "Failed to fetch metrics ...
+    # FileNotFoundError": they are "new" in the sweep's own state, which --resume reads
+    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(_not_unstarted_trials)
     try:
         import ray
         from ray import tune
