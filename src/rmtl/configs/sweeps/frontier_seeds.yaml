@@ -1,13 +1,13 @@
 # The learnability frontier over training seeds (PRIVILEGED surrogate VLM): surrogate settings
 # default / hard / very_hard x shapings calibrated / banded, and the zero-signal control of each
 # shaping, 3 seeds, 300k env steps, 200 paired-seed episodes at d = 1 each. Seed 0 of the
-# default, hard and zero-signal cells is the single-seed frontier already measured (docs/results.md,
-# "The learnability frontier"; its runs' data in docs/learnability/), so those cells run seeds 1
-# and 2 here and very_hard, new, runs all three. The surrogate renders nothing, so in-process envs
-# (env.vec_env: dummy) save 16 worker processes per trial. Settings' VOC: `rmtl reward-report
-# surrogate/very_hard --episodes 20 --out DIR` (and the same for the others).
+# default, hard and zero-signal cells repeats the single-seed frontier (docs/results.md, "The
+# learnability frontier", measured with older code: a check that it reproduces), and every trial's
+# checkpoint is a worker for Stage 2 over seeds (`rmtl train stage2 --worker TRIAL`). The surrogate
+# renders nothing, so in-process envs (env.vec_env: dummy) save 16 worker processes per trial.
+# Settings' VOC: `rmtl reward-report surrogate/very_hard --episodes 20 --out DIR` (and the others).
 name: frontier_seeds
-seeds: [1, 2]
+seeds: [0, 1, 2]
 set:
   run.threads: 1
   run.total_steps: 300000
@@ -15,8 +15,8 @@ set:
 resources: {cpu: 1}
 eval: {episodes: 200, difficulty: 1.0, seed: 0, n_envs: 8}
 trials:
-  - {name: very_hard-calibrated, preset: surrogate/very_hard, seeds: [0, 1, 2]}
-  - {name: very_hard-banded, preset: surrogate/very_hard, seeds: [0, 1, 2], set: {shaping.mode: banded}}
+  - {name: very_hard-calibrated, preset: surrogate/very_hard}
+  - {name: very_hard-banded, preset: surrogate/very_hard, set: {shaping.mode: banded}}
   - {name: hard-calibrated, preset: surrogate/hard}
   - {name: hard-banded, preset: surrogate/hard, set: {shaping.mode: banded}}
   - {name: zero_signal-calibrated, preset: surrogate/zero_signal}
