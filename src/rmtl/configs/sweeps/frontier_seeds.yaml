@@ -1,6 +1,6 @@
 # The learnability frontier over training seeds (PRIVILEGED surrogate VLM): surrogate settings
 # default / hard / very_hard x shapings calibrated / banded, and the zero-signal control of each
-# shaping, 3 seeds, 300k env steps, 200 paired-seed episodes at d = 1 each. Seed 0 of the
+# shaping, and the PRIVILEGED oracle as the ceiling, 3 seeds, 300k env steps, 200 paired-seed episodes at d = 1 each. Seed 0 of the
 # default, hard and zero-signal cells repeats the single-seed frontier (docs/results.md, "The
 # learnability frontier", measured with older code: a check that it reproduces), and every trial's
 # checkpoint is a worker for Stage 2 over seeds (`rmtl train stage2 --worker TRIAL`). The surrogate
@@ -23,3 +23,4 @@ trials:
   - {name: zero_signal-banded, preset: surrogate/zero_signal, set: {shaping.mode: banded}}
   - {name: default-calibrated, preset: surrogate}
   - {name: default-banded, preset: surrogate, set: {shaping.mode: banded}}
+  - {name: oracle, preset: oracle}

@@ -1,0 +1,41 @@
+# Stage 2 over training seeds (PRIVILEGED rewards), over the workers of the frontier_seeds sweep
+# (run it first: `rmtl sweep frontier_seeds`): does the learned manager's *choice* add anything
+# beyond Stage 2's extra training of the worker? Per seed, compare the manager, its own fine-tuned
+# worker under the rule (`TRIAL@rule`) and the Stage-1 worker under the rule:
+#   rmtl compare runs/sweeps/stage2_seeds/trials/oracle-invariant-seed0 \
+#     runs/sweeps/stage2_seeds/trials/oracle-invariant-seed0@rule \
+#     runs/sweeps/frontier_seeds/trials/oracle-seed0 --episodes 1000 --seed 0 --out DIR
+# `paper`: the paper's recipe (segment_return: reward, baseline: none); `invariant`: the
+# choice-invariant return with the value baseline (segment_return: rule_reward, baseline: value),
+# the measured fix for a reward that pays a later micro-task more (docs/results.md, "Stage 2").
+# The banded worker is where that hazard is largest. 200k env steps each (50k frozen).
+name: stage2_seeds
+seeds: [0, 1, 2]
+set:
+  run.threads: 1
+  env.vec_env: dummy
+resources: {cpu: 1}
+eval: {episodes: 200, difficulty: 1.0, seed: 0, n_envs: 8}
+trials:
+  - name: oracle-paper
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
+  - name: oracle-invariant
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value}
+  - name: default-invariant
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/default-calibrated-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value}
+  - name: hard-invariant
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/hard-calibrated-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value}
+  - name: hard_banded-paper
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/hard-banded-seed{seed}
+  - name: hard_banded-invariant
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/hard-banded-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value}
