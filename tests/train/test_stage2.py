@@ -111,6 +111,48 @@ def test_the_freeze_freezes_the_actor_and_unfreezes_at_its_step(worker, tmp_path
         t.close()
 
 
+def test_worker_drift_is_zero_in_the_freeze_then_grows_and_matches_a_hand_computed_kl(
+    worker, tmp_path
+):
+    import math
+
+    from rmtl.train.stage2 import Stage2Trainer
+
+    cfg = s2(worker, tmp_path, "run.total_steps=240", "stage2.freeze_steps=80")
+    run_training(cfg, argv=["test"])
+    r = rows(tmp_path / "s2" / "metrics.jsonl")
+    kl = [x["worker_kl_to_stage1_on_rule"] for x in r]
+    # rollouts end at 80, 160, 240; the first update past the freeze follows the 160 rollout
+    assert kl[:2] == [0.0, 0.0] and kl[2] > 0
+    assert all(x["worker_kl_to_stage1_off_rule"] in (None, 0.0) for x in r[:2])
+
+    # KL(N(mu, s) || N(mu, 2 s)) = log 2 + 1/8 - 1/2 per action dimension
+    cfg = s2(worker, tmp_path / "b", "run.total_steps=80", "stage2.freeze_steps=80")
+    (tmp_path / "b" / "s2").mkdir(parents=True)
+    t = Stage2Trainer(cfg, tmp_path / "b" / "s2")
+    t.setup()
+    try:
+        t.train()
+        with torch.no_grad():
+            t.reference.log_std += math.log(2.0)
+        buf = t.model.rollout_buffer
+        on = np.zeros((buf.buffer_size, buf.n_envs), dtype=bool)
+        on[:, 0] = True
+        d = t.worker_drift(on)
+        n_act = t.model.action_space.shape[0]
+        want = n_act * (math.log(2.0) + 1 / 8 - 1 / 2)
+        assert d["worker_kl_to_stage1_on_rule"] == pytest.approx(want, rel=1e-5)
+        assert d["worker_kl_to_stage1_off_rule"] == pytest.approx(want, rel=1e-5)
+        assert (
+            t.worker_drift(np.ones((buf.buffer_size, buf.n_envs), bool))[
+                "worker_kl_to_stage1_off_rule"
+            ]
+            is None
+        )
+    finally:
+        t.close()
+
+
 def test_default_freeze_and_rates_are_the_papers():
     from rmtl.config.load import load_config
 
@@ -159,6 +201,8 @@ def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path,
         rows(tmp_path / "b" / "s2" / "metrics.jsonl"),
     )
     keys = ["reward_mean", "manager_entropy", "manager_agreement", "segment_return_mean"]
+    keys += ["worker_kl_to_stage1_on_rule", "worker_kl_to_stage1_off_rule"]
+    assert ra[-1]["worker_kl_to_stage1_on_rule"] > 0  # fine-tuned past the freeze
     if baseline == "value":
         keys += ["manager_baseline_mse", "manager_baseline_explained_variance"]
         assert all(r["manager_baseline_mse"] is not None for r in ra)

@@ -140,6 +140,7 @@ class Stage2Callback(BaseCallback):
     def _reset(self):
         self._choice: list[int] = []
         self._rule: list[int] = []
+        self._on_rule: list[np.ndarray] = []  # per step, per env: acted micro-task == the rule's
 
     def _on_training_start(self) -> None:
         # segment returns sum final rewards: the reward wrapper feeds the tracker (in step order)
@@ -152,6 +153,7 @@ class Stage2Callback(BaseCallback):
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
+        self._on_rule.append(np.array([i["rmtl/phase"] == i["rmtl/rule_phase"] for i in infos]))
         for info in infos:
             if info.get("rmtl/decision"):
                 self._choice.append(info["rmtl/phase"])
@@ -186,6 +188,7 @@ class Stage2Callback(BaseCallback):
             # ... and the last one (the lift task's grasp; the name is kept for its old logs)
             "manager_grasp_when_far": float(np.mean(c[far] == last)) if far.any() else None,
             "worker_frozen": int(t.frozen),  # for the PPO update after this rollout
+            **t.worker_drift(np.array(self._on_rule)),
         }
         if t.learner.baseline is not None:
             t.metrics_extra["manager_baseline_mse"] = stats.get("baseline_mse")
@@ -217,6 +220,46 @@ class Stage2Trainer(Stage1Trainer):
         for q in self.actor_parameters():
             q.requires_grad_(not frozen)
         self.frozen = bool(frozen)
+
+    reference = None  # the Stage-1 worker's policy as loaded (the drift's reference)
+
+    def worker_drift(self, on_rule: np.ndarray) -> dict[str, float | None]:
+        """How far fine-tuning has moved the worker: the mean KL(worker now || Stage-1 worker)
+        of the action distributions on this rollout's observations, split into the steps whose
+        micro-task was the rule's and the others (the manager's other choices and exploration).
+        0 while the actor is frozen; None where a split has no steps (or no reference)."""
+        out = {"worker_kl_to_stage1_on_rule": None, "worker_kl_to_stage1_off_rule": None}
+        buf = self.model.rollout_buffer
+        if self.reference is None or on_rule.shape != (buf.buffer_size, buf.n_envs):
+            return out
+        import torch
+
+        obs = buf.observations
+        # (steps, envs, ...) during collection; SB3's update flattens it env-major in place
+        flat_dims = 1 if buf.generator_ready else 2
+        mask = (on_rule.T if buf.generator_ready else on_rule).reshape(-1)
+
+        def flat_of(v):
+            return torch.as_tensor(v.reshape(-1, *v.shape[flat_dims:]))
+
+        flat = {k: flat_of(v) for k, v in obs.items()} if isinstance(obs, dict) else flat_of(obs)
+        with torch.no_grad():
+            now = self.model.policy.get_distribution(flat).distribution
+            ref = self.reference.get_distribution(flat).distribution
+            kl = torch.distributions.kl_divergence(now, ref).sum(-1).cpu().numpy()
+        for key, sel in (("on_rule", mask), ("off_rule", ~mask)):
+            if sel.any():
+                out[f"worker_kl_to_stage1_{key}"] = float(kl[sel].mean())
+        return out
+
+    def _keep_reference(self, state: dict | None = None) -> None:
+        import copy
+
+        self.reference = copy.deepcopy(self.model.policy)
+        if state is not None:
+            self.reference.load_state_dict(state)
+        self.reference.requires_grad_(False)
+        self.reference.set_training_mode(False)
 
     def _learning_rate(self, _progress: float) -> float:
         return self.cfg.ppo.learning_rate if self.frozen else self.cfg.stage2.finetune_lr
@@ -257,8 +300,11 @@ class Stage2Trainer(Stage1Trainer):
             self.tracker.load_state_dict(saved["tracker"])
             self.bc = saved["bc"]
             self.set_frozen(bool(saved["frozen"]))
+            if saved.get("reference") is not None:  # checkpoints before the drift metric: none
+                self._keep_reference(saved["reference"])
             return
         self.load_worker(Path(cfg.stage2.worker))
+        self._keep_reference()
         self.bc = self.warm_start()
         self.set_frozen(cfg.stage2.freeze_steps > 0)
 
@@ -370,5 +416,6 @@ class Stage2Trainer(Stage1Trainer):
                 "tracker": self.tracker.state_dict(),
                 "frozen": self.frozen,
                 "bc": self.bc,
+                "reference": None if self.reference is None else self.reference.state_dict(),
             },
         }
