@@ -1,11 +1,11 @@
 # The learnability frontier over training seeds (PRIVILEGED surrogate VLM): surrogate settings
-# default / hard / very_hard x shapings calibrated / banded, and the zero-signal control of each
-# shaping, and the PRIVILEGED oracle as the ceiling, 3 seeds, 300k env steps, 200 paired-seed episodes at d = 1 each. Seed 0 of the
-# default, hard and zero-signal cells repeats the single-seed frontier (docs/results.md, "The
-# learnability frontier", measured with older code: a check that it reproduces), and every trial's
-# checkpoint is a worker for Stage 2 over seeds (`rmtl train stage2 --worker TRIAL`). The surrogate
-# renders nothing, so in-process envs (env.vec_env: dummy) save 16 worker processes per trial.
-# Settings' VOC: `rmtl reward-report surrogate/very_hard --episodes 20 --out DIR` (and the others).
+# default / hard / very_hard x shapings calibrated / banded, the zero-signal control of each
+# shaping, and the PRIVILEGED oracle as the ceiling; 3 seeds, 300k env steps, 200 paired-seed
+# episodes at d = 1 each. Seed 0 of the default, hard and zero-signal cells repeats the one-seed
+# frontier (docs/results.md, "The learnability frontier", measured with older code: a check that
+# it reproduces), and every trial is a worker for Stage 2 over seeds (the stage2_seeds sweep).
+# The surrogate renders nothing, so in-process envs (env.vec_env: dummy) save 16 worker processes
+# per trial. Each setting's VOC: `rmtl reward-report surrogate/very_hard --episodes 20 --out DIR`.
 name: frontier_seeds
 seeds: [0, 1, 2]
 set:
