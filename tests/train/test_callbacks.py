@@ -61,3 +61,14 @@ def test_periodic_callback_fires_once_per_period_after_the_update():
     # the first rollout start at or past each multiple of 100
     assert fired == [128, 256, 320]
     assert rs.next_checkpoint == 400
+
+
+def test_progress_bars_write_a_line_per_30_s_into_a_log_file_and_live_on_a_terminal(monkeypatch):
+    import sys
+
+    from rmtl.run.logs import bar_interval
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
+    assert bar_interval() == 30.0
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    assert bar_interval() == 0.5

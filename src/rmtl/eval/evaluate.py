@@ -231,7 +231,9 @@ def evaluate(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=episodes, desc="eval", unit="ep", leave=False)
+        from rmtl.run.logs import bar_interval
+
+        bar = tqdm(total=episodes, desc="eval", unit="ep", leave=False, mininterval=bar_interval())
     try:
         obs = venv.reset()
         while finished < episodes:

@@ -87,7 +87,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
     jobs = [("expert", "expert", seed + i) for i in range(n)]
     kinds = task.failure_kinds
     jobs += [("failed", kinds[i % len(kinds)], seed + i) for i in range(n)]
-    import sys
+    from rmtl.run.logs import bar_interval
 
     bar = tqdm(
         jobs,
@@ -95,7 +95,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
         unit="ep",
         disable=not progress_bar,
         leave=False,
-        mininterval=0.5 if sys.stderr.isatty() else 30.0,  # a log file gets a line per 30 s
+        mininterval=bar_interval(),
     )
     try:
         for kind, picker_kind, s in bar:

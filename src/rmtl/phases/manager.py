@@ -467,7 +467,9 @@ def behaviour_clone(
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(it, desc="BC warm start", unit="upd", leave=False)
+        from rmtl.run.logs import bar_interval
+
+        it = tqdm(it, desc="BC warm start", unit="upd", leave=False, mininterval=bar_interval())
     for _ in it:
         idx = torch.as_tensor(rng.integers(0, len(x), size=min(batch_size, len(x))))
         loss = nn.functional.cross_entropy(manager.net(x[idx]), y[idx])

@@ -1,9 +1,17 @@
-"""Reading a run's JSON-lines logs (``metrics.jsonl``, ``eval.jsonl``, ``curriculum.jsonl``)."""
+"""Reading a run's JSON-lines logs (``metrics.jsonl``, ``eval.jsonl``, ``curriculum.jsonl``), and
+how often progress bars write."""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
+
+
+def bar_interval() -> float:
+    """tqdm's ``mininterval``: 0.5 s on a terminal; in a log file (no TTY) a line every 30 s, not
+    one every few steps."""
+    return 0.5 if sys.stderr.isatty() else 30.0
 
 
 def read_jsonl(path: Path) -> list[dict]:

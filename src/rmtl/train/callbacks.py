@@ -275,9 +275,9 @@ class ProgressCallback(BaseCallback):
         self.bar = None
 
     def _on_training_start(self) -> None:
-        import sys
-
         from tqdm import tqdm
+
+        from rmtl.run.logs import bar_interval
 
         self.bar = tqdm(
             total=self.total,
@@ -286,8 +286,7 @@ class ProgressCallback(BaseCallback):
             unit="step",
             dynamic_ncols=True,
             smoothing=0.05,
-            # in a log file (no TTY) a line every 30 s, not every few steps
-            mininterval=0.5 if sys.stderr.isatty() else 30.0,
+            mininterval=bar_interval(),
         )
 
     def _on_step(self) -> bool:
