@@ -102,6 +102,30 @@ def test_log_figures_carry_exactly_the_logged_numbers(tmp_path):
     assert "success_vs_steps.png" in md and "Not made" in md
 
 
+def test_a_stage2_run_is_plotted_after_its_workers_steps(tmp_path):
+    from rmtl.eval.figures import run_record
+
+    w = _run(tmp_path, "worker", 0, [(100, 0.5), (300, 0.9)], [])
+    ck = w / "checkpoints" / "step_000000280"
+    ck.mkdir(parents=True)
+    (ck / "state.json").write_text(json.dumps({"env_steps": 281}))
+    s2 = _run(tmp_path, "manager", 0, [(50, 0.8), (100, 0.95)], [], end=100)
+    cfg = yaml.safe_load((s2 / "config.yaml").read_text())
+    cfg.update(selector={"kind": "manager"}, stage2={"worker": str(ck)})
+    (s2 / "config.yaml").write_text(yaml.safe_dump(cfg))
+    assert run_record(s2)["curve"] == [(331, 0.8), (381, 0.95)]  # state.json's env steps
+    (ck / "state.json").unlink()  # rotated away: the folder's name
+    assert run_record(s2)["curve"] == [(330, 0.8), (380, 0.95)]
+    assert run_record(w)["step_offset"] == 0
+    out = tmp_path / "figs"
+    make_figures([s2], out)
+    rows = _csv(out / "success_vs_steps.csv")
+    assert [(int(r["env_steps"]), int(r["total_env_steps"])) for r in rows] == [
+        (50, 330),
+        (100, 380),
+    ]
+
+
 def test_the_band_is_min_to_max_over_seeds_on_a_common_grid():
     grid, ys = _aligned([[(0, 0.0), (100, 1.0)], [(0, 0.2), (50, 0.4), (100, 0.6), (150, 0.9)]])
     np.testing.assert_array_equal(grid, [0, 50, 100])  # up to the shortest curve's end

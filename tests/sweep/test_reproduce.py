@@ -138,3 +138,31 @@ def test_a_stage2_sweep_entry_needs_a_stage2_preset():
         {"seeds": [3], "trials": [{"preset": "stage2", "worker": "w-seed{seed}@5k"}]}
     )
     assert expand(spec)[0].worker == "w-seed3@5k"
+
+
+def test_a_phase_stopped_and_resumed_counts_the_time_of_both_sessions(tmp_path, monkeypatch):
+    from rmtl.sweep import reproduce as rp
+
+    plan = make_plan("surrogate", 1, 1500, 500, 10, tmp_path)
+    clock = iter(range(0, 10_000, 10))  # every perf_counter() call 10 s later
+    monkeypatch.setattr(rp.time, "perf_counter", lambda: float(next(clock)))
+    calls = []
+
+    def fake_phase(plan, ph, out, address):
+        calls.append(ph["id"])
+        if calls == ["stage1"]:
+            raise KeyboardInterrupt  # Ctrl-C in the first session's Stage 1
+        return 0
+
+    monkeypatch.setattr(rp, "run_phase", fake_phase)
+    assert rp.reproduce(plan, tmp_path) == 130
+    assert json.loads((tmp_path / "partial.json").read_text()) == {"stage1": 10.0}
+    assert rp.reproduce(plan, tmp_path) == 0  # --resume
+    done = json.loads((tmp_path / "done.json").read_text())
+    assert done["stage1"]["wall_s"] == 20.0 and done["stage1"]["earlier_sessions_s"] == 10.0
+    assert done["stage2"]["wall_s"] == 10.0 and done["stage2"]["earlier_sessions_s"] == 0.0
+    assert json.loads((tmp_path / "partial.json").read_text()) == {}
+    write_report(plan, tmp_path)
+    text = (tmp_path / "report.md").read_text()
+    assert "| stage1 | 20 | 10 |" in text
+    assert f"| **all** | {sum(v['wall_s'] for v in done.values()):.0f} | |" in text

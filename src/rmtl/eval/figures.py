@@ -90,6 +90,7 @@ def run_record(run_dir: Path) -> dict:
     group = m["group"] if m else str(cfg.get("preset", run_dir.name))
     stages = (cfg.get("curriculum") or {}).get("stages") or []
     ev = read_jsonl(run_dir / "eval.jsonl")
+    offset = worker_steps(cfg)
     return {
         "run": run_dir.name,
         "path": str(run_dir),
@@ -99,12 +100,33 @@ def run_record(run_dir: Path) -> dict:
         "privileged": bool(cfg.get("privileged", False)),
         "n_stages": max(len(stages), 1),
         "eval": ev,
-        "curve": [(r["env_steps"], r["success_rate"]) for r in ev],
+        # a Stage-2 run goes on from its worker's checkpoint: plotted after the worker's steps
+        "step_offset": offset,
+        "curve": [(r["env_steps"] + offset, r["success_rate"]) for r in ev],
         "curriculum": read_jsonl(run_dir / "curriculum.jsonl"),
         "metrics": read_jsonl(run_dir / "metrics.jsonl"),
         "scorer_mode": (cfg.get("scorer") or {}).get("mode", "micro_task"),
         "reward_mode": (cfg.get("reward") or {}).get("mode", "vlm"),
     }
+
+
+_STEP_DIR = re.compile(r"^step_(?P<step>\d+)$")
+
+
+def worker_steps(cfg: dict) -> int:
+    """A Stage-2 run's worker checkpoint's env steps (0 for a Stage-1 run): from the checkpoint's
+    ``state.json`` where it is still there, else from its folder name (``step_000280000``)."""
+    worker = (cfg.get("stage2") or {}).get("worker")
+    if not worker or (cfg.get("selector") or {}).get("kind") != "manager":
+        return 0
+    state = Path(worker) / "state.json"
+    if state.is_file():
+        try:
+            return int(json.loads(state.read_text())["env_steps"])
+        except (ValueError, KeyError, TypeError):
+            pass
+    m = _STEP_DIR.match(Path(worker).name)
+    return int(m["step"]) if m else 0
 
 
 # -- success vs env steps --------------------------------------------------------------------------
@@ -157,6 +179,8 @@ def success_figure(records: list[dict], out: Path, title: str) -> list[str]:
                     "seed": r["seed"],
                     "privileged": r["privileged"],
                     "env_steps": e["env_steps"],
+                    # the x of the figure: a Stage-2 run's steps after its worker's
+                    "total_env_steps": e["env_steps"] + r["step_offset"],
                     "success_rate": e["success_rate"],
                     "episodes": e.get("episodes"),
                     "ci_lo": lo,

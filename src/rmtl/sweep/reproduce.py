@@ -233,10 +233,30 @@ def _done(out: Path) -> dict:
     return json.loads(p.read_text()) if p.is_file() else {}
 
 
+def _partial_path(out: Path) -> Path:
+    return out / "partial.json"  # wall time of phases stopped before they finished
+
+
+def _stopped(out: Path, phase: str, wall_s: float) -> None:
+    p = _partial_path(out)
+    d = json.loads(p.read_text()) if p.is_file() else {}
+    d[phase] = round(d.get(phase, 0.0) + wall_s, 1)
+    p.write_text(json.dumps(d, indent=1))
+
+
 def _mark(out: Path, phase: str, wall_s: float) -> None:
+    """A finished phase; its wall time includes the sessions it was stopped in."""
+    p = _partial_path(out)
+    partial = json.loads(p.read_text()) if p.is_file() else {}
+    earlier = partial.pop(phase, 0.0)
     d = _done(out)
-    d[phase] = {"wall_s": round(wall_s, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    d[phase] = {
+        "wall_s": round(wall_s + earlier, 1),
+        "earlier_sessions_s": earlier,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
     _done_path(out).write_text(json.dumps(d, indent=1))
+    p.write_text(json.dumps(partial, indent=1))
 
 
 def run_phase(plan: dict, ph: dict, out: Path, address: str | None) -> int:
@@ -303,6 +323,7 @@ def reproduce(plan: dict, out: Path, address: str | None = None) -> int:
         except KeyboardInterrupt:
             rc = 130
         if rc != 0:
+            _stopped(out, ph["id"], time.perf_counter() - t0)
             _say(
                 f"{ph['id']} stopped (exit {rc}); continue with: rmtl reproduce --out {out} --resume"
             )
@@ -388,8 +409,18 @@ def write_report(plan: dict, out: Path) -> Path:
     ]
     done = _done(out)
     if done:
-        lines += ["", "## Where the time went", "", "| phase | wall s |", "|---|---|"]
-        lines += [f"| {k} | {v['wall_s']:.0f} |" for k, v in done.items()]
+        lines += [
+            "",
+            "## Where the time went",
+            "",
+            "| phase | wall s (all sessions) | of it in sessions stopped before the end |",
+            "|---|---|---|",
+        ]
+        lines += [
+            f"| {k} | {v['wall_s']:.0f} | {v.get('earlier_sessions_s', 0):.0f} |"
+            for k, v in done.items()
+        ]
+        lines.append(f"| **all** | {sum(v['wall_s'] for v in done.values()):.0f} | |")
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
