@@ -124,6 +124,13 @@ def test_a_stage2_run_is_plotted_after_its_workers_steps(tmp_path):
         (50, 330),
         (100, 380),
     ]
+    # the curriculum figure is the worker's: Stage 2 starts at the last level's starts
+    make_figures([w, s2], tmp_path / "both")
+    assert {r["run"] for r in _csv(tmp_path / "both" / "rc_levels.csv")} == {"worker"}
+    assert (
+        "not drawn (no reverse curriculum): manager"
+        in (tmp_path / "both" / "figures.md").read_text()
+    )
 
 
 def test_the_band_is_min_to_max_over_seeds_on_a_common_grid():

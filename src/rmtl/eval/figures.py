@@ -7,7 +7,8 @@ From logs (run directories, found anywhere under the given paths):
   groups (``NAME-seedK`` run directories) or else the runs' presets. The paper's subtask vs
   one-task figure is the RMTL group beside the single-prompt group.
 * ``rc_progression`` -- the reverse curriculum: env steps spent at each level (bars, per run)
-  and the rolling per-level success the curriculum gates on, against env steps.
+  and the rolling per-level success the curriculum gates on, against env steps; runs without a
+  reverse curriculum (the no-curriculum ablation, Stage 2 at the last level's starts) are left out.
 
 From other outputs found under the paths:
 
@@ -99,6 +100,8 @@ def run_record(run_dir: Path) -> dict:
         "preset": cfg.get("preset"),
         "privileged": bool(cfg.get("privileged", False)),
         "n_stages": max(len(stages), 1),
+        # no reverse curriculum: an ablation without it, or Stage 2 (at the last stage's starts)
+        "has_curriculum": bool((cfg.get("curriculum") or {}).get("enabled", True)) and not offset,
         "eval": ev,
         # a Stage-2 run goes on from its worker's checkpoint: plotted after the worker's steps
         "step_offset": offset,
@@ -552,7 +555,11 @@ def make_figures(
 
     if records:
         note(success_figure(records, out, title), f"{len(records)} run(s)' eval.jsonl")
-        note(rc_figure(records, out, title), "curriculum.jsonl and metrics.jsonl")
+    rc = [r for r in records if r["has_curriculum"]]
+    if rc:
+        skipped = [r["run"] for r in records if not r["has_curriculum"]]
+        why = f"; not drawn (no reverse curriculum): {', '.join(skipped)}" if skipped else ""
+        note(rc_figure(rc, out, title), f"curriculum.jsonl and metrics.jsonl{why}")
     for c in found["compares"][:1]:
         note(behaviour_figure(c, out), str(c / "compare.json"))
     for r in found["reports"][:1]:
