@@ -1,0 +1,54 @@
+name: stage1
+out_dir: /work/main/runs/s24/reproduce
+seeds:
+- 0
+set:
+- privileged=true
+- vlm.model=surrogate
+- vlm.device=cpu
+- ppo.lr_schedule=linear
+- env.vec_env=dummy
+- run.total_steps=300000
+- run.checkpoint_every=20000
+- run.keep_checkpoints=5
+- run.threads=1
+resources:
+  cpu: 1.0
+  gpu: 0.0
+max_concurrent: null
+eval:
+  episodes: 200
+  difficulty: 1.0
+  seed: 0
+  n_envs: 8
+trials:
+- preset: paper/stage1_rmtl
+  name: rmtl
+  set: []
+  resources: null
+  seeds: null
+  worker: null
+- preset: ablations/single_prompt_6views
+  name: single_prompt_6views
+  set: []
+  resources: null
+  seeds: null
+  worker: null
+- preset: ablations/single_prompt_wide_view
+  name: single_prompt_wide_view
+  set: []
+  resources: null
+  seeds: null
+  worker: null
+- preset: ablations/no_curriculum
+  name: no_curriculum
+  set: []
+  resources: null
+  seeds: null
+  worker: null
+- preset: ablations/plain_ppo
+  name: plain_ppo
+  set: []
+  resources: null
+  seeds: null
+  worker: null
