@@ -513,10 +513,12 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     axes[0].set_ylabel("raw score (mean of views)")
     axes[1].set_ylabel("min-max rescaled")
     axes[1].set_xlabel("env step (background: active micro-task)")
-    axes[0].legend(fontsize=7, ncol=6)
+    axes[0].legend(
+        fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False
+    )  # outside: never over the data
     fig.suptitle(f"{title}\nα sweep on one expert episode", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "alpha_timeseries.png", dpi=110)
+    fig.savefig(out / "alpha_timeseries.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     (out / "alpha_timeseries.json").write_text(json.dumps(data))
     files += ["alpha_timeseries.png", "alpha_timeseries.json"]
@@ -548,10 +550,10 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
         ax.set_xlabel(label)
     for ax in axes:
         ax.set_ylabel("mean score per bin (rescaled)")
-    axes[0].legend(fontsize=7, ncol=2)
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.suptitle(f"{title}\nstate-conditioned α sweep (expert + failed steps)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "alpha_state_sweep.png", dpi=110)
+    fig.savefig(out / "alpha_state_sweep.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     (out / "alpha_state_sweep.json").write_text(json.dumps(sweep))
     files += ["alpha_state_sweep.png", "alpha_state_sweep.json"]
@@ -565,10 +567,10 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     ax.plot(t, _rescale(-ep.dense), "C2--", lw=1.3, label=f"{task.dense_text} (dense reference)")
     ax.set_ylabel("rescaled to [0, 1]")
     ax.set_xlabel("env step (background: active micro-task)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(f"{title}\nmulti-view vs single view, α={cfg.scorer.alpha}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "multiview_trace.png", dpi=110)
+    fig.savefig(out / "multiview_trace.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     files.append("multiview_trace.png")
     return files
