@@ -189,3 +189,12 @@ def test_bad_paths_are_one_line(tmp_path, capsys):
     assert cli_main(["figures", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "found no run directory" in err[0]
+
+
+def test_a_runs_own_success_curve_reads_its_curriculum_levels_from_its_config(tmp_path):
+    from rmtl.eval.plots import _n_levels, plot_training
+
+    d = _run(tmp_path, "r", 0, [(100, 0.2)], [])  # three levels in its config, never left the first
+    assert _n_levels(d) == 3
+    assert _n_levels(tmp_path / "nowhere") == 1
+    assert plot_training(d, "r", privileged=True).stat().st_size > 10_000

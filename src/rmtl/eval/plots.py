@@ -7,6 +7,17 @@ from pathlib import Path
 from rmtl.run.logs import read_jsonl
 
 
+def _n_levels(run_dir: Path) -> int:
+    """The curriculum levels of the run's config (1 where there is none to read)."""
+    import yaml
+
+    try:
+        cfg = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return 1
+    return max(len((cfg.get("curriculum") or {}).get("stages") or []), 1)
+
+
 def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> Path:
     """Write ``success_curve.png``: eval success (with 95% CI) and training success/stage."""
     import matplotlib
@@ -37,7 +48,9 @@ def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> P
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("success rate")
     if ev:
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(
+            loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
+        )  # outside the axes: never over the data
     ax.grid(alpha=0.3)
     ax = axes[1]
     if mt:
@@ -60,16 +73,22 @@ def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> P
             label="curriculum stage",
         )
         ax2.set_ylabel("curriculum stage", color="C2")
-        ax2.set_ylim(0.5, 5.5)
+        top = max((r["curriculum_stage"] for r in mt), default=0) + 1
+        ax2.set_ylim(0.5, max(top, _n_levels(run_dir)) + 0.5)  # the run's own curriculum
+        ax2.yaxis.get_major_locator().set_params(integer=True)
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("success rate")
     ax.set_xlabel("env steps")
-    ax.legend(loc="upper left", fontsize=8)
+    lines = ax.get_legend_handles_labels()
+    if mt:
+        more = ax2.get_legend_handles_labels()
+        lines = (lines[0] + more[0], lines[1] + more[1])
+    ax.legend(*lines, loc="upper left", bbox_to_anchor=(1.12, 1.0), fontsize=8, frameon=False)
     ax.grid(alpha=0.3)
     label = " [PRIVILEGED reward]" if privileged else ""
     fig.suptitle(f"{title}{label}", fontsize=10)
     fig.tight_layout()
     out = run_dir / "success_curve.png"
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
