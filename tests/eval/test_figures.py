@@ -197,4 +197,6 @@ def test_a_runs_own_success_curve_reads_its_curriculum_levels_from_its_config(tm
     d = _run(tmp_path, "r", 0, [(100, 0.2)], [])  # three levels in its config, never left the first
     assert _n_levels(d) == 3
     assert _n_levels(tmp_path / "nowhere") == 1
+    row = {"env_steps": 100, "success_rate": 0.2, "ci95": [0.1, 0.3], "episodes": 10}
+    (d / "eval.jsonl").write_text(json.dumps({**row, "difficulty": 1.0}) + "\n")
     assert plot_training(d, "r", privileged=True).stat().st_size > 10_000
