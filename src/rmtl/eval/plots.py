@@ -7,6 +7,10 @@ from pathlib import Path
 from rmtl.run.logs import read_jsonl
 
 
+def _or_nan(x) -> float:
+    return float("nan") if x is None else float(x)
+
+
 def _n_levels(run_dir: Path) -> int:
     """The curriculum levels of the run's config (1 where there is none to read)."""
     import yaml
@@ -57,10 +61,7 @@ def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> P
         x = [r["env_steps"] for r in mt]
         ax.plot(
             x,
-            [
-                r["rolling_success_100"] if r["rolling_success_100"] is not None else float("nan")
-                for r in mt
-            ],
+            [_or_nan(r.get("rolling_success_100")) for r in mt],
             color="C1",
             label="training success (last 100 episodes)",
         )
