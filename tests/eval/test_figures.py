@@ -191,12 +191,17 @@ def test_bad_paths_are_one_line(tmp_path, capsys):
     assert len(err) == 1 and "found no run directory" in err[0]
 
 
-def test_a_runs_own_success_curve_reads_its_curriculum_levels_from_its_config(tmp_path):
-    from rmtl.eval.plots import _n_levels, plot_training
+def test_a_runs_own_success_curve_draws_a_run_without_rolling_success_yet(tmp_path):
+    from rmtl.eval.plots import plot_training
 
-    d = _run(tmp_path, "r", 0, [(100, 0.2)], [])  # three levels in its config, never left the first
-    assert _n_levels(d) == 3
-    assert _n_levels(tmp_path / "nowhere") == 1
+    d = _run(tmp_path, "r", 0, [(100, 0.2)], [])  # metrics rows without rolling success
     row = {"env_steps": 100, "success_rate": 0.2, "ci95": [0.1, 0.3], "episodes": 10}
     (d / "eval.jsonl").write_text(json.dumps({**row, "difficulty": 1.0}) + "\n")
-    assert plot_training(d, "r", privileged=True).stat().st_size > 10_000
+    assert plot_training(d, "r", privileged=True, levels=3).stat().st_size > 10_000
+
+
+def test_step_of_a_checkpoint_folder():
+    from rmtl.run.checkpoint import step_of
+
+    assert step_of(Path("x/step_000280576")) == 280576
+    assert step_of(Path("x/step_abc")) is None and step_of(Path("x/latest")) is None

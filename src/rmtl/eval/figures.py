@@ -113,23 +113,20 @@ def run_record(run_dir: Path) -> dict:
     }
 
 
-_STEP_DIR = re.compile(r"^step_(?P<step>\d+)$")
-
-
 def worker_steps(cfg: dict) -> int:
     """A Stage-2 run's worker checkpoint's env steps (0 for a Stage-1 run): from the checkpoint's
     ``state.json`` where it is still there, else from its folder name (``step_000280000``)."""
+    from rmtl.run import checkpoint as ck
+
     worker = (cfg.get("stage2") or {}).get("worker")
     if not worker or (cfg.get("selector") or {}).get("kind") != "manager":
         return 0
-    state = Path(worker) / "state.json"
-    if state.is_file():
+    if (Path(worker) / "state.json").is_file():
         try:
-            return int(json.loads(state.read_text())["env_steps"])
+            return int(ck.read_state(Path(worker))["env_steps"])
         except (ValueError, KeyError, TypeError):
             pass
-    m = _STEP_DIR.match(Path(worker).name)
-    return int(m["step"]) if m else 0
+    return ck.step_of(Path(worker)) or 0
 
 
 # -- success vs env steps --------------------------------------------------------------------------

@@ -11,19 +11,11 @@ def _or_nan(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def _n_levels(run_dir: Path) -> int:
-    """The curriculum levels of the run's config (1 where there is none to read)."""
-    import yaml
-
-    try:
-        cfg = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        return 1
-    return max(len((cfg.get("curriculum") or {}).get("stages") or []), 1)
-
-
-def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> Path:
-    """Write ``success_curve.png``: eval success (with 95% CI) and training success/stage."""
+def plot_training(
+    run_dir: Path, title: str = "", privileged: bool = False, levels: int = 1
+) -> Path:
+    """Write ``success_curve.png``: eval success (with 95% CI) and training success/stage
+    (``levels``: the run's curriculum levels, the stage axis's range)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,7 +67,7 @@ def plot_training(run_dir: Path, title: str = "", privileged: bool = False) -> P
         )
         ax2.set_ylabel("curriculum stage", color="C2")
         top = max((r["curriculum_stage"] for r in mt), default=0) + 1
-        ax2.set_ylim(0.5, max(top, _n_levels(run_dir)) + 0.5)  # the run's own curriculum
+        ax2.set_ylim(0.5, max(top, levels) + 0.5)
         ax2.yaxis.get_major_locator().set_params(integer=True)
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("success rate")

@@ -515,6 +515,13 @@ def at_step(target: str | Path) -> Path:
     return checkpoint_at(run, step, slack=cfg.ppo.n_steps * cfg.env.n_envs)
 
 
+def step_of(ckpt: Path) -> int | None:
+    """The env step in a checkpoint folder's name (``step_000280576`` -> 280576), or None."""
+    name = Path(ckpt).name
+    digits = name.removeprefix("step_")
+    return int(digits) if name.startswith("step_") and digits.isdigit() else None
+
+
 def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
     """The run's checkpoint at env step ``step``: exactly, or the first one after it within
     ``slack`` steps (periodic checkpoints land at the first rollout boundary past their step).
@@ -523,7 +530,7 @@ def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
         RmtlError: no such checkpoint; the message lists the steps there are.
     """
     cks = list_checkpoints(run_dir)
-    steps = [int(c.name.removeprefix("step_")) for c in cks]
+    steps = [step_of(c) for c in cks]
     for c, s in zip(cks, steps):
         if step <= s <= step + slack:
             why = verify_checkpoint(c)

@@ -412,7 +412,10 @@ class Stage1Trainer:
 
         try:
             return plot_training(
-                self.run_dir, title=self.cfg.preset, privileged=self.cfg.privileged
+                self.run_dir,
+                title=self.cfg.preset,
+                privileged=self.cfg.privileged,
+                levels=len(self.cfg.curriculum.stages) if self.cfg.curriculum.enabled else 1,
             )
         except Exception as exc:  # noqa: BLE001 - a plot must never lose a finished run
             print(f"rmtl train: could not plot ({exc})", file=sys.stderr)
