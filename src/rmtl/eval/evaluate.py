@@ -135,7 +135,6 @@ def eval_stack(
     """``PairedSeedVecEnv -> VecPhaseWrapper -> VecNormalize(frozen)``: the training stack's
     micro-task owner and normaliser, with paired-seed resets and no reward (``difficulty`` None:
     start states drawn from ``d_range``)."""
-
     from rmtl.envs.make import make_env
     from rmtl.phases.vec_phase import VecPhaseWrapper
 
