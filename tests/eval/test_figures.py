@@ -205,3 +205,20 @@ def test_step_of_a_checkpoint_folder():
 
     assert step_of(Path("x/step_000280576")) == 280576
     assert step_of(Path("x/step_abc")) is None and step_of(Path("x/latest")) is None
+
+
+def test_legend_outside_sits_right_of_the_axes():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rmtl.eval.plots import legend_outside
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1], label="a")
+    leg = legend_outside(ax)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    assert leg.get_window_extent(renderer).x0 > ax.get_window_extent(renderer).x1
+    plt.close(fig)

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from rmtl.errors import RmtlError
+from rmtl.eval.plots import legend_outside
 from rmtl.run.logs import read_jsonl
 
 _SEEDED = re.compile(r"^(?P<group>.+)-seed(?P<seed>\d+)$")
@@ -151,7 +152,7 @@ def plot_success_curves(records: list[dict], out: Path, title: str) -> Path:
     ax.grid(alpha=0.3)
     ax.set_title(title + "\n(line: mean over seeds; band: min to max over seeds)", fontsize=9)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        legend_outside(ax, fontsize=8)
     else:
         ax.text(0.5, 0.5, "no evaluations logged", ha="center", transform=ax.transAxes)
     fig.savefig(out, dpi=120, bbox_inches="tight")
@@ -240,7 +241,7 @@ def rc_figure(records: list[dict], out: Path, title: str) -> list[str]:
     ax.set_xticks(range(1, n_levels + 1))
     ax.set_xlabel("curriculum level (1: starts nearest the goal)")
     ax.set_ylabel("env steps at the level")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(ax, fontsize=7)
     ax = axes[1]
     for i, r in enumerate(records):  # the run's colour as above; a mark where it enters a level
         xs = np.array([m["env_steps"] for m in r["metrics"]], dtype=float)
@@ -265,7 +266,7 @@ def rc_figure(records: list[dict], out: Path, title: str) -> list[str]:
                 ha="center",
                 va="bottom",
             )
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(ax, fontsize=7)
     ax.set_xlabel("env steps")
     ax.set_ylabel("rolling success at the current level")
     ax.set_ylim(-0.02, 1.02)
@@ -497,7 +498,7 @@ def story_figure(roll: dict, out: Path) -> list[str]:
         ax.set_ylabel("raw score per view")
         ax.set_xlabel("env step (background: active micro-task)")
     for i in range(3):
-        axes[i, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        legend_outside(axes[i, -1], fontsize=7)
     handles = [
         plt.matplotlib.patches.Patch(color=colours[k], label=n)
         for k, n in enumerate(roll["phase_names"])

@@ -7,6 +7,13 @@ from pathlib import Path
 from rmtl.run.logs import read_jsonl
 
 
+def legend_outside(ax, *args, x: float = 1.01, **kw):
+    """The legend to the right of the axes (never over the data); save with
+    ``bbox_inches="tight"`` so it stays in the image."""
+    kw.setdefault("fontsize", 8)
+    return ax.legend(*args, loc="upper left", bbox_to_anchor=(x, 1.0), frameon=False, **kw)
+
+
 def _or_nan(x) -> float:
     return float("nan") if x is None else float(x)
 
@@ -44,9 +51,7 @@ def plot_training(
     ax.set_ylim(-0.02, 1.02)
     ax.set_ylabel("success rate")
     if ev:
-        ax.legend(
-            loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
-        )  # outside the axes: never over the data
+        legend_outside(ax)
     ax.grid(alpha=0.3)
     ax = axes[1]
     if mt:
@@ -76,7 +81,7 @@ def plot_training(
     if mt:
         more = ax2.get_legend_handles_labels()
         lines = (lines[0] + more[0], lines[1] + more[1])
-    ax.legend(*lines, loc="upper left", bbox_to_anchor=(1.12, 1.0), fontsize=8, frameon=False)
+    legend_outside(ax, *lines, x=1.12)  # right of the stage axis
     ax.grid(alpha=0.3)
     label = " [PRIVILEGED reward]" if privileged else ""
     fig.suptitle(f"{title}{label}", fontsize=10)

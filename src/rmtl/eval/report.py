@@ -21,6 +21,7 @@ import numpy as np
 
 from rmtl.errors import RmtlError
 from rmtl.eval import quality as q
+from rmtl.eval.plots import legend_outside
 
 ALPHAS = tuple(round(0.1 * i, 1) for i in range(11))
 
@@ -513,9 +514,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     axes[0].set_ylabel("raw score (mean of views)")
     axes[1].set_ylabel("min-max rescaled")
     axes[1].set_xlabel("env step (background: active micro-task)")
-    axes[0].legend(
-        fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False
-    )  # outside: never over the data
+    legend_outside(axes[0], fontsize=7)
     fig.suptitle(f"{title}\nα sweep on one expert episode", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "alpha_timeseries.png", dpi=110, bbox_inches="tight")
@@ -550,7 +549,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
         ax.set_xlabel(label)
     for ax in axes:
         ax.set_ylabel("mean score per bin (rescaled)")
-    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(axes[-1], fontsize=7)
     fig.suptitle(f"{title}\nstate-conditioned α sweep (expert + failed steps)", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "alpha_state_sweep.png", dpi=110, bbox_inches="tight")
@@ -567,7 +566,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     ax.plot(t, _rescale(-ep.dense), "C2--", lw=1.3, label=f"{task.dense_text} (dense reference)")
     ax.set_ylabel("rescaled to [0, 1]")
     ax.set_xlabel("env step (background: active micro-task)")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(ax, fontsize=8)
     ax.set_title(f"{title}\nmulti-view vs single view, α={cfg.scorer.alpha}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "multiview_trace.png", dpi=110, bbox_inches="tight")

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from rmtl.errors import RmtlError
+from rmtl.eval.plots import legend_outside
 
 
 def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict:
@@ -112,13 +113,13 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
         ax.plot(t, per_view[:, v], lw=1, alpha=0.8, label=name)
     ax.plot(t, series["raw"], "k", lw=2.2, label="mean (raw reward)")
     ax.set_ylabel("per-view VLM score")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(ax, fontsize=7)
     ax = axes[1]
     bands(ax)
     ax.plot(t, series["shaped"], "C3", lw=2, label="shaped")
     ax.plot(t, series["reward"], "C3--", lw=1, label="shaped + success bonus")
     ax.set_ylabel("reward")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    legend_outside(ax, fontsize=8)
     ax = axes[2]
     bands(ax)
     ax.plot(t, series["dense"], "C2", lw=2, label=f"dense reference {series['dense_text']}")
@@ -128,13 +129,7 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
         matplotlib.patches.Patch(color=PHASE_COLOURS[i], label=f"active: {n}")
         for i, n in enumerate(series["phase_names"])
     ]
-    ax.legend(
-        handles=[*ax.get_legend_handles_labels()[0], *handles],
-        fontsize=8,
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-        frameon=False,
-    )
+    legend_outside(ax, handles=[*ax.get_legend_handles_labels()[0], *handles], fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=110, bbox_inches="tight")
