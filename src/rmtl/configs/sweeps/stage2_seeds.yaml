@@ -9,6 +9,11 @@
 # choice-invariant return with the value baseline (segment_return: rule_reward, baseline: value),
 # the measured fix for a reward that pays a later micro-task more (docs/results.md, "Stage 2").
 # The banded worker is where that hazard is largest. 200k env steps each (50k frozen).
+# Why fine-tuning costs the worker points (one seed lost 2-8 of them): `frozen` keeps the actor
+# frozen for the whole run (the manager's choices alone, over the very Stage-1 worker), `decay`
+# lets the fine-tuning rate fall linearly to 0 (stage2.finetune_schedule: linear) instead of the
+# paper's constant 1e-4 after a Stage-1 run that ended near 0; Stage 2 logs the drift
+# (worker_kl_to_stage1_on_rule / _off_rule).
 name: stage2_seeds
 seeds: [0, 1, 2]
 set:
@@ -24,6 +29,14 @@ trials:
     preset: stage2
     worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
     set: {selector.segment_return: rule_reward, selector.baseline: value}
+  - name: oracle-invariant-frozen
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value, stage2.freeze_steps: 1000000000}
+  - name: oracle-invariant-decay
+    preset: stage2
+    worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
+    set: {selector.segment_return: rule_reward, selector.baseline: value, stage2.finetune_schedule: linear}
   - name: default-invariant
     preset: stage2
     worker: runs/sweeps/frontier_seeds/trials/default-calibrated-seed{seed}
