@@ -287,6 +287,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
     p.add_argument("--report", action="store_true", help="write the report of a sweep directory")
+    p.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        metavar="N",
+        help="at most N trials at once in this session (default: the sweep file's "
+        "max_concurrent, else as the resources allow); not stored, so a resume may change it",
+    )
 
     p = sub.add_parser(
         "config",

@@ -88,3 +88,32 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["sweep", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "trials[0]" in err and "ppo.learning_rate" in err
+
+
+def test_max_concurrent_caps_this_session_only(tmp_path, monkeypatch, capsys):
+    import yaml
+
+    from rmtl.sweep import run as sweep_run
+
+    seen = []
+
+    def fake_tune(spec, sweep_dir, todo, totals, address):
+        seen.append((spec.max_concurrent, len(todo)))
+        return True  # as if interrupted: nothing ran
+
+    monkeypatch.setattr(sweep_run, "_run_with_tune", fake_tune)
+    f = tmp_path / "mini.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0, 1]\nset: {SMALL}\n"
+        "trials:\n  - {name: a, preset: oracle, set: {run.total_steps: 320}}\n"
+    )
+    assert main(["sweep", str(f), "--max-concurrent", "1"]) == 130
+    assert seen == [(1, 2)]
+    stored = yaml.safe_load((tmp_path / "mini" / "sweep.yaml").read_text())
+    assert stored["max_concurrent"] is None  # the file's own, not this session's cap
+    assert main(["sweep", str(tmp_path / "mini"), "--resume"]) == 130
+    assert seen[-1] == (None, 2)
+    capsys.readouterr()
+    assert main(["sweep", str(tmp_path / "mini"), "--resume", "--max-concurrent", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--max-concurrent 0" in err

@@ -369,11 +369,19 @@ def run_sweep(
     address: str | None = None,
     resume: bool = False,
     out: str | Path | None = None,
+    max_concurrent: int | None = None,
 ) -> int:
-    """Run (or resume) a sweep; write its report when every trial is done. Returns an exit code."""
+    """Run (or resume) a sweep; write its report when every trial is done. Returns an exit code.
+
+    ``max_concurrent`` caps the trials running at once in this session only (the stored sweep
+    keeps its own), e.g. to leave cores for other work while a long sweep runs."""
     from rmtl.run.lock import RunLock
 
+    if max_concurrent is not None and max_concurrent < 1:
+        raise ConfigError(f"--max-concurrent {max_concurrent}: must be at least 1")
     spec, sweep_dir, trials = prepare(target, resume, out)
+    if max_concurrent is not None:
+        spec = spec.model_copy(update={"max_concurrent": max_concurrent})
     # One driver per sweep directory: a second one stops here, naming the holder.
     with RunLock(sweep_dir):
         return _run_locked(spec, sweep_dir, trials, address)
@@ -533,4 +541,10 @@ def sweep_command(args) -> int:
         return 0
     if args.out is not None and Path(args.target).is_dir():
         raise ConfigError("--out names where a new sweep goes; a sweep directory stays where it is")
-    return run_sweep(args.target, address=args.address, resume=args.resume, out=args.out)
+    return run_sweep(
+        args.target,
+        address=args.address,
+        resume=args.resume,
+        out=args.out,
+        max_concurrent=args.max_concurrent,
+    )
