@@ -190,7 +190,15 @@ def build_parser() -> argparse.ArgumentParser:
         "compare.md and compare.png (success with 95%% CI, reached/grasped/lifted, steps, "
         "micro-task shares, agreement with the rule).",
     )
-    p.add_argument("runs", nargs="+", metavar="RUN", help="run directories or checkpoints")
+    p.add_argument("runs", nargs="*", metavar="RUN", help="run directories or checkpoints")
+    p.add_argument(
+        "--sweep",
+        default=None,
+        metavar="SWEEP_DIR",
+        help="instead of RUNs: every finished Stage-2 trial of a sweep, as its manager, the same "
+        "worker under the rule and its Stage-1 worker under the rule, and a table per group over "
+        "training seeds (the choice's and fine-tuning's points); files are reused on a rerun",
+    )
     p.add_argument("--episodes", type=int, default=1000, help="paired-seed episodes per run")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed+i)")
     p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")

@@ -435,3 +435,49 @@ def test_worker_at_step_picks_that_checkpoint(worker, tmp_path, capsys):
         rc = cli_main(["train", "stage2", "--worker", f"{worker}@{at}"])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and msg in err[0], err
+
+
+def test_compare_sweep_evaluates_the_three_policies_of_each_stage2_trial(worker, tmp_path, capsys):
+    """A sweep directory around one real Stage-2 trial: `rmtl compare --sweep` evaluates the
+    manager, the same worker under the rule and the Stage-1 worker under the rule on the same
+    paired seeds, keeps the per-episode outcomes, and reuses its files on a rerun."""
+    from rmtl.sweep.run import write_state
+    from rmtl.sweep.spec import Resources, Trial
+
+    sweep = tmp_path / "sw"
+    sets = [*S2, f"run.out_dir={sweep / 'trials'}", "run.name=m-seed0", "run.total_steps=160"]
+    sets += ["stage2.freeze_steps=80"]
+    args = ["train", "stage2", "--worker", str(worker), *sum((["--set", s] for s in sets), [])]
+    assert cli_main(args) == 0
+    (sweep / "sweep.yaml").write_text("name: sw\n")
+    trial = Trial(
+        name="m-seed0", group="m", seed=0, preset="stage2", overrides=[],
+        resources=Resources(), worker=str(worker),
+    )  # fmt: skip
+    (sweep / "trials.json").write_text(json.dumps([trial.model_dump(mode="json")]))
+    write_state(sweep, "m-seed0", {"status": "done", "attempts": []})
+    out = tmp_path / "cmp"
+    cmd = ["compare", "--sweep", str(sweep), "--episodes", "4", "--n-envs", "2", "--out", str(out)]
+    capsys.readouterr()
+    assert cli_main(cmd) == 0
+    text = capsys.readouterr().out
+    assert "| m (PRIVILEGED) | 1 |" in text
+    rows_ = json.loads((out / "trials" / "m-seed0.json").read_text())
+    assert [r["label"].split(" (")[0] for r in rows_] == ["learned manager", "rule selector"]
+    (wfile,) = (out / "workers").iterdir()
+    (w,) = json.loads(wfile.read_text())
+    assert w["checkpoint"] == str(ck.latest_checkpoint(worker))
+    for r in [*rows_, w]:
+        assert len(r["episode_success"]) == 4
+        assert r["episode_success"].count("1") / 4 == r["success_rate"]
+    (rec,) = json.loads((out / "stage2_seeds.json").read_text())["trials"]
+    assert rec["worker"] == w["checkpoint"] and rec["manager_later_when_far"] is not None
+    mtime = wfile.stat().st_mtime_ns
+    assert cli_main(cmd) == 0  # the files are reused
+    assert wfile.stat().st_mtime_ns == mtime
+    capsys.readouterr()
+    assert cli_main([*cmd, str(worker)]) == 2
+    assert "give no RUNs" in capsys.readouterr().err
+    assert cli_main(["compare", "--sweep", str(tmp_path), "--out", str(out)]) == 2
+    assert "not a sweep directory" in capsys.readouterr().err
+    assert cli_main(["compare", "--out", str(out)]) == 2

@@ -57,7 +57,17 @@ def row_label(cfg, run_dir: Path, selector: str) -> str:
     return f"{what} ({cfg.preset}, {run_dir.name}){tag}"
 
 
-def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_envs: int, warn):
+def compare(
+    targets: list[str],
+    episodes: int,
+    seed: int,
+    difficulty: float,
+    n_envs: int,
+    warn,
+    keep_episodes: bool = False,
+):
+    """Evaluate each target on the same paired seeds; one row per target. ``keep_episodes``
+    adds ``episode_success``, the per-episode outcomes in seed order as a string of 0/1."""
     from rmtl.eval.evaluate import evaluate, pick_selector
     from rmtl.run.checkpoint import load_checkpoint_for_eval
 
@@ -102,6 +112,8 @@ def compare(targets: list[str], episodes: int, seed: int, difficulty: float, n_e
                 **result.to_dict(),
             }
         )
+        if keep_episodes:
+            rows[-1]["episode_success"] = "".join("1" if x else "0" for x in result.episode_success)
         print(f"  {rows[-1]['label']}: success {result.success_rate:.3f}", file=sys.stderr)
     return rows
 
@@ -190,6 +202,19 @@ def compare_command(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise RmtlError(f"--out {out}: exists and is not a folder")
+    if args.sweep is not None:
+        if args.runs:
+            raise RmtlError("--sweep compares a sweep's trials: give no RUNs with it")
+        from rmtl.sweep.stage2_compare import compare_sweep
+
+        md = compare_sweep(
+            Path(args.sweep), out, args.episodes, args.seed, args.difficulty, args.n_envs
+        )
+        print(md, end="")
+        print(f"wrote {out / 'stage2_seeds.md'}, {out / 'stage2_seeds.json'}")
+        return 0
+    if not args.runs:
+        raise RmtlError("give the RUNs to compare (or --sweep SWEEP_DIR)")
     rows = compare(
         args.runs,
         args.episodes,

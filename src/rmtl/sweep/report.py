@@ -49,8 +49,11 @@ def t975(df: int) -> float:
     return t
 
 
-def seed_interval(values: list[float]) -> tuple[float, float, float]:
-    """Mean and 95% t interval (clipped to [0, 1]) of per-seed rates; NaN bounds for one seed."""
+def seed_interval(
+    values: list[float], bounds: tuple[float, float] = (0.0, 1.0)
+) -> tuple[float, float, float]:
+    """Mean and 95% t interval of per-seed values, clipped to ``bounds`` (rates: [0, 1]; a
+    difference of rates: [-1, 1]); NaN bounds for one seed."""
     x = np.asarray(values, dtype=np.float64)
     if len(x) == 0:
         return (math.nan, math.nan, math.nan)
@@ -58,7 +61,7 @@ def seed_interval(values: list[float]) -> tuple[float, float, float]:
     if len(x) < 2:
         return (m, math.nan, math.nan)
     half = t975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
-    return (m, max(0.0, m - half), min(1.0, m + half))
+    return (m, max(bounds[0], m - half), min(bounds[1], m + half))
 
 
 def pooled_interval(successes: list[int], episodes: list[int]) -> tuple[float, float, float]:

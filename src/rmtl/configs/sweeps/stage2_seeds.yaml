@@ -1,10 +1,9 @@
 # Stage 2 over training seeds (PRIVILEGED rewards), over the workers of the frontier_seeds sweep
 # (run it first: `rmtl sweep frontier_seeds`): does the learned manager's *choice* add anything
-# beyond Stage 2's extra training of the worker? Per seed, compare the manager, its own fine-tuned
-# worker under the rule (`TRIAL@rule`) and the Stage-1 worker under the rule:
-#   rmtl compare runs/sweeps/stage2_seeds/trials/oracle-invariant-seed0 \
-#     runs/sweeps/stage2_seeds/trials/oracle-invariant-seed0@rule \
-#     runs/sweeps/frontier_seeds/trials/oracle-seed0 --episodes 1000 --seed 0 --out DIR
+# beyond Stage 2's extra training of the worker? Every trial's manager, its own fine-tuned worker
+# under the rule (`TRIAL@rule`) and the Stage-1 worker under the rule, on 1000 paired seeds, with
+# the table over seeds:
+#   rmtl compare --sweep runs/sweeps/stage2_seeds --episodes 1000 --out DIR
 # `paper`: the paper's recipe (segment_return: reward, baseline: none); `invariant`: the
 # choice-invariant return with the value baseline (segment_return: rule_reward, baseline: value),
 # the measured fix for a reward that pays a later micro-task more (docs/results.md, "Stage 2").
