@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import pytest
 import yaml
@@ -105,6 +106,19 @@ def test_one_stage_curriculum_starts_in_the_last_stage(tmp_path):
     sweep = _fake_sweep(tmp_path, [(1, 2)], stages=1, reached=(None,))
     (row,) = report.summarise(report.collect(sweep))
     assert row["steps_to_last_stage"] == 0 and row["reached_last_stage"] == "1/1"
+
+
+def test_a_trial_not_started_has_no_steps_to_the_last_stage(tmp_path):
+    """Mid-sweep: a trial without a run directory yet is not counted as having reached the last
+    stage (it has no config to read the stages from), and its preset still says PRIVILEGED."""
+    sweep = _fake_sweep(tmp_path, [(180, 200), (160, 200)], reached=(30000, 50000))
+    shutil.rmtree(sweep / "trials" / "oracle-seed1")
+    (sweep / "state" / "oracle-seed1.json").unlink()
+    (row,) = report.summarise(report.collect(sweep))
+    assert row["steps_to_last_stage"] == 30000 and row["reached_last_stage"] == "1/2"
+    assert row["seeds_done"] == 1 and row["privileged"]
+    rec = report.collect(sweep)[1]
+    assert rec["status"] == "new" and rec["privileged"] and rec["steps_to_last_stage"] is None
 
 
 def test_status_done_partial_new(tmp_path):

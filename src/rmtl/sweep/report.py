@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rmtl.errors import RmtlError
 from rmtl.eval.evaluate import wilson_interval
 from rmtl.run.logs import read_jsonl
 from rmtl.sweep.run import read_state, trial_status
@@ -73,6 +74,15 @@ def pooled_interval(successes: list[int], episodes: list[int]) -> tuple[float, f
     return (k / n, lo, hi)
 
 
+def _preset_privileged(t: Trial) -> bool:
+    from rmtl.config.load import load_config
+
+    try:
+        return bool(load_config(t.preset, t.overrides).privileged)
+    except RmtlError:  # a preset changed or gone since the sweep began: unknown, not fatal
+        return False
+
+
 def collect(sweep_dir: Path) -> list[dict]:
     """One record per trial: status, final eval, curve, steps to the last stage, wall time."""
     sweep_dir = Path(sweep_dir)
@@ -82,14 +92,18 @@ def collect(sweep_dir: Path) -> list[dict]:
         run = t.run_dir(sweep_dir)
         rec: dict = {"name": t.name, "group": t.group, "seed": t.seed, "preset": t.preset}
         rec["status"] = trial_status(sweep_dir, t)
-        cfg = {}
-        if (run / "config.yaml").is_file():
+        started = (run / "config.yaml").is_file()
+        if started:
             cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
+        else:  # not started yet: what its preset says (a Stage-2 trial's reward is its worker's)
+            cfg = {"privileged": _preset_privileged(t)}
         rec["privileged"] = bool(cfg.get("privileged", False))
         n_stages = len((cfg.get("curriculum") or {}).get("stages") or [None])
         cur = read_jsonl(run / "curriculum.jsonl")
         reached = [c["env_steps"] for c in cur if c.get("stage") == n_stages - 1]
-        rec["steps_to_last_stage"] = 0 if n_stages == 1 else (reached[0] if reached else None)
+        rec["steps_to_last_stage"] = (
+            None if not started else 0 if n_stages == 1 else (reached[0] if reached else None)
+        )
         rec["curve"] = [(r["env_steps"], r["success_rate"]) for r in read_jsonl(run / "eval.jsonl")]
         final = run / "final_eval.json"
         if final.is_file():
