@@ -163,6 +163,32 @@ def test_default_freeze_and_rates_are_the_papers():
     assert sel.hidden == (128, 128) and sel.bc_episodes == 250 and sel.bc_updates == 3500
 
 
+def test_linear_finetune_schedule_falls_from_finetune_lr_at_the_freeze_to_zero_at_the_end():
+    from types import SimpleNamespace
+
+    from rmtl.config.schema import Stage2Config
+    from rmtl.train.stage2 import Stage2Trainer
+
+    def lr(n, frozen=False, schedule="linear"):
+        cfg = SimpleNamespace(
+            ppo=SimpleNamespace(learning_rate=3e-4),
+            run=SimpleNamespace(total_steps=200_000),
+            stage2=Stage2Config(freeze_steps=50_000, finetune_schedule=schedule),
+        )
+        fake = SimpleNamespace(cfg=cfg, frozen=frozen, model=SimpleNamespace(num_timesteps=n))
+        return Stage2Trainer._learning_rate(fake, 1.0)
+
+    # 1e-4 * (200k - n) / 150k
+    assert lr(50_000) == pytest.approx(1e-4)
+    assert lr(125_000) == pytest.approx(5e-5)
+    assert lr(170_000) == pytest.approx(2e-5)
+    assert lr(200_000) == 0.0 and lr(210_000) == 0.0  # never negative
+    assert lr(40_000) == pytest.approx(1e-4)  # before the freeze's end: capped at finetune_lr
+    assert lr(125_000, frozen=True) == 3e-4  # frozen: the critic at ppo.learning_rate
+    assert lr(125_000, schedule="constant") == 1e-4  # the paper's
+    assert Stage2Config().finetune_schedule == "constant"
+
+
 def test_value_baseline_on_the_choice_dependent_return_warns(worker, tmp_path, capsys):
     for ret, warned in (("reward", True), ("rule_reward", False)):
         cfg = s2(

@@ -446,6 +446,10 @@ class Stage2Config(_Section):
     """Env steps (from Stage 2's start) the worker's actor stays frozen; the critic trains."""
     finetune_lr: float = Field(1e-4, gt=0)
     """Worker learning rate (actor and critic) once the actor is unfrozen."""
+    finetune_schedule: Literal["constant", "linear"] = "constant"
+    """``constant`` (the paper): ``finetune_lr`` until the end. ``linear``: from ``finetune_lr``
+    at ``freeze_steps`` down to 0 at ``run.total_steps``, as Stage 1's ``ppo.lr_schedule:
+    linear`` ends its run (a worker trained that way finished at a learning rate near 0)."""
 
 
 class PPOConfig(_Section):

@@ -262,7 +262,16 @@ class Stage2Trainer(Stage1Trainer):
         self.reference.set_training_mode(False)
 
     def _learning_rate(self, _progress: float) -> float:
-        return self.cfg.ppo.learning_rate if self.frozen else self.cfg.stage2.finetune_lr
+        """The worker's learning rate for the PPO update about to run (read by SB3 before each
+        update, after the rollout: ``num_timesteps`` counts it)."""
+        s2 = self.cfg.stage2
+        if self.frozen:
+            return self.cfg.ppo.learning_rate
+        if s2.finetune_schedule == "constant":
+            return s2.finetune_lr
+        total, start = self.cfg.run.total_steps, s2.freeze_steps
+        left = (total - self.model.num_timesteps) / max(total - start, 1)
+        return s2.finetune_lr * min(1.0, max(0.0, left))
 
     def setup_extra(self, ckpt: Path | None, state: dict) -> None:
         cfg = self.cfg
