@@ -120,13 +120,18 @@ def collect(sweep_dir: Path) -> list[dict]:
     return out
 
 
-def summarise(records: list[dict]) -> list[dict]:
-    """Per group: final success over seeds (two intervals), steps to the last stage, wall."""
+def by_group(records: list[dict]) -> dict[str, list[dict]]:
+    """Records by their ``group`` (a sweep entry over its seeds), in first-seen order."""
     groups: dict[str, list[dict]] = {}
     for r in records:
         groups.setdefault(r["group"], []).append(r)
+    return groups
+
+
+def summarise(records: list[dict]) -> list[dict]:
+    """Per group: final success over seeds (two intervals), steps to the last stage, wall."""
     table = []
-    for g, rs in groups.items():
+    for g, rs in by_group(records).items():
         done = [r for r in rs if "success_rate" in r]
         m, lo, hi = seed_interval([r["success_rate"] for r in done])
         pm, plo, phi = pooled_interval(

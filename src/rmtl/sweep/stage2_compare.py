@@ -31,7 +31,7 @@ import yaml
 
 from rmtl.errors import RmtlError
 from rmtl.run.logs import read_jsonl
-from rmtl.sweep.report import _fmt, seed_interval
+from rmtl.sweep.report import _fmt, by_group, seed_interval
 from rmtl.sweep.run import trial_status
 from rmtl.sweep.spec import SPEC_NAME, Trial
 
@@ -172,11 +172,8 @@ def _mean_of(rs: list[dict], key: str) -> float | None:
 
 def summarise(records: list[dict]) -> list[dict]:
     """Per group over seeds: each role's success, the choice and fine-tuning differences."""
-    groups: dict[str, list[dict]] = {}
-    for r in records:
-        groups.setdefault(r["group"], []).append(r)
     table = []
-    for g, rs in groups.items():
+    for g, rs in by_group(records).items():
         rs = sorted(rs, key=lambda r: r["seed"])
         rate = {role: [r["rows"][role]["success_rate"] for r in rs] for role in ROLES}
         choice = [m - w for m, w in zip(rate["manager"], rate["same worker @rule"])]
