@@ -8,12 +8,13 @@
 # choice-invariant return with the value baseline (segment_return: rule_reward, baseline: value),
 # the measured fix for a reward that pays a later micro-task more (docs/results.md, "Stage 2").
 # The banded worker is where that hazard is largest. 200k env steps each (50k frozen).
-# Why fine-tuning costs the worker points (one seed lost 2-8 of them): `frozen` keeps the actor
-# frozen for the whole run (the manager's choices alone, over the very Stage-1 worker); `lr2e-5`
-# fine-tunes at 2e-5 instead of the paper's 1e-4 -- the rehearsal's worker (ppo.lr_schedule:
-# linear) was at 1.9e-5 when Stage 2 took it, and at 1e-4 its updates' approx KL rose from 0.010
-# to 0.03 and the clipped fraction from 0.08 to 0.3. Stage 2 logs the drift
-# (worker_kl_to_stage1_on_rule / _off_rule).
+# Why fine-tuning costs the worker points (one seed lost 2-8 of them on the lift): `frozen` keeps
+# the actor frozen for the whole run (the manager's choices alone, over the very Stage-1 worker);
+# `decay` lets the fine-tuning rate fall linearly from 1e-4 to 0 at the run's end
+# (stage2.finetune_schedule: linear), annealed again as the Stage-1 worker was (ppo.lr_schedule:
+# linear). On pick-and-place (one seed, docs/results.md) the paper's constant 1e-4 cost the worker
+# 9.6 points under the rule, PPO early stopping at target_kl 0.01 13.6, and the decay none (+2.0).
+# Stage 2 logs the drift (worker_kl_to_stage1_on_rule / _off_rule).
 name: stage2_seeds
 seeds: [0, 1, 2]
 set:
@@ -33,10 +34,10 @@ trials:
     preset: stage2
     worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
     set: {selector.segment_return: rule_reward, selector.baseline: value, stage2.freeze_steps: 1000000000}
-  - name: oracle-invariant-lr2e-5
+  - name: oracle-invariant-decay
     preset: stage2
     worker: runs/sweeps/frontier_seeds/trials/oracle-seed{seed}
-    set: {selector.segment_return: rule_reward, selector.baseline: value, stage2.finetune_lr: 2.0e-5}
+    set: {selector.segment_return: rule_reward, selector.baseline: value, stage2.finetune_schedule: linear}
   - name: default-invariant
     preset: stage2
     worker: runs/sweeps/frontier_seeds/trials/default-calibrated-seed{seed}
