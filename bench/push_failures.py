@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rmtl.eval.evaluate import eval_stack
-from rmtl.run.build import make_selector
+from rmtl.eval.evaluate import evaluate
 from rmtl.run.checkpoint import load_checkpoint_for_eval
 
 
@@ -26,43 +25,31 @@ def main() -> None:
     cfg, model, obs_rms, _ = load_checkpoint_for_eval(Path(a.run), warn=print)
     if cfg.task != "fetch_push":
         raise SystemExit(f"{a.run}: a {cfg.task} run; this reads fetch_push's outcomes")
-    venv, _ = eval_stack(
-        cfg, make_selector(cfg), obs_rms, 10.0, a.seed, a.episodes, a.difficulty, 8, 0
-    )
-    eps: dict[int, dict] = {}
-    finished = 0
-    obs = venv.reset()
-    try:
-        while finished < a.episodes:
-            act, _ = model.predict(obs, deterministic=True)
-            obs, _, dones, infos = venv.step(act)
-            for j, info in enumerate(infos):
-                e = info["rmtl/episode"]
-                if e < 0:
-                    continue
-                s = eps.setdefault(e, {"success": False, "goal": [], "phase": []})
-                s["success"] |= bool(info["rmtl/success"])
-                s["goal"].append(info["rmtl/goal_distance"])
-                s["phase"].append(info["rmtl/phase"])
-                finished += bool(dones[j])
-    finally:
-        venv.close()
-    ep = [eps[i] for i in sorted(eps)]
-    fail = [s for s in ep if not s["success"]]
-    start = np.array([s["goal"][0] for s in ep])
-    succ = np.array([s["success"] for s in ep])
-    print(f"{len(ep)} episodes, {int(succ.sum())} successes, {len(fail)} failures")
+    goal: dict[int, list[float]] = {}  # per episode: the cube's distance to the goal, per step
+    phase: dict[int, list[int]] = {}
+
+    def on_step(ep, info):
+        goal.setdefault(ep, []).append(info["rmtl/goal_distance"])
+        phase.setdefault(ep, []).append(info["rmtl/phase"])
+
+    res, _ = evaluate(model, cfg, obs_rms, a.episodes, a.seed, a.difficulty, on_step=on_step)
+    succ = np.array(res.episode_success)
+    g = [goal[i] for i in sorted(goal)]
+    ph = [np.mean(phase[i]) for i in sorted(phase)]
+    start = np.array([x[0] for x in g])
+    print(f"{len(g)} episodes, {int(succ.sum())} successes, {int((~succ).sum())} failures")
     for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.3), (0.3, 1.0)):
         m = (start >= lo) & (start < hi)
         rate = f"{succ[m].mean():.2f}" if m.any() else "—"
         print(
             f"  cube starting {lo:.1f}-{hi:.1f} m from the goal: {m.sum()} episodes, success {rate}"
         )
+    fail = [x for x, ok in zip(g, succ) if not ok]
     if not fail:
         return
-    end = np.array([s["goal"][-1] for s in fail])
-    nearest = np.array([min(s["goal"]) for s in fail])
-    first = np.array([s["goal"][0] for s in fail])
+    end = np.array([x[-1] for x in fail])
+    nearest = np.array([min(x) for x in fail])
+    first = np.array([x[0] for x in fail])
     q = np.round(np.quantile(end, [0.25, 0.5, 0.75]), 3)
     print(f"failures: cube-goal distance at the end, quartiles (m): {q.tolist()}")
     print(f"  within 5 cm at some step, not held for the streak: {np.mean(nearest < 0.05):.2f}")
@@ -71,11 +58,10 @@ def main() -> None:
         f"never within 10 cm: {np.mean(nearest >= 0.10):.2f}"
     )
     print(f"  nearer the goal at the end than at the start: {np.mean(end < first):.2f}")
-    share = [np.mean(s["phase"]) for s in fail], [np.mean(s["phase"]) for s in ep if s["success"]]
-    print(
-        f"  share of steps in push: failures {np.mean(share[0]):.2f}, successes {np.mean(share[1]):.2f}"
-    )
-    print(f"  episode length of failures: {np.mean([len(s['goal']) for s in fail]):.1f}")
+    ph_f = np.mean([p for p, ok in zip(ph, succ) if not ok])
+    ph_s = np.mean([p for p, ok in zip(ph, succ) if ok])
+    print(f"  share of steps in push: failures {ph_f:.2f}, successes {ph_s:.2f}")
+    print(f"  episode length of failures: {np.mean([len(x) for x in fail]):.1f}")
 
 
 if __name__ == "__main__":

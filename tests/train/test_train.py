@@ -278,6 +278,20 @@ def test_eval_pairs_initial_states_across_policies():
     assert not np.allclose(starts[0][0], starts[0][1])
 
 
+def test_eval_on_step_sees_every_step_of_each_episode_in_order():
+    from rmtl.eval.evaluate import evaluate
+
+    cfg = load_config("oracle")
+    seen = []
+    res, _ = evaluate(
+        RecordingPolicy("zeros"), cfg, None, episodes=3, seed=7, difficulty=1.0, n_envs=2,
+        on_step=lambda ep, info: seen.append((ep, info["rmtl/phase"])),
+    )  # fmt: skip
+    eps = [e for e, _ in seen]
+    assert sorted(set(eps)) == [0, 1, 2] and all(eps.count(e) == 40 for e in range(3))
+    assert len(seen) == round(res.mean_episode_length * 3)  # 40-step episodes, no extra steps
+
+
 def test_wilson_interval():
     from rmtl.eval.evaluate import wilson_interval
 

@@ -190,6 +190,7 @@ def evaluate(
     selector=None,
     record_frames: int = 0,
     progress: bool = False,
+    on_step=None,
 ) -> tuple[EvalResult, list]:
     """Run ``episodes`` paired-seed episodes; return the result and (optionally) frames.
 
@@ -208,6 +209,8 @@ def evaluate(
         record_frames: Record ``front`` camera frames (or the first configured view's, where the
             task has no ``front``) of the first N episodes.
         progress: Show a progress bar.
+        on_step: Called as ``on_step(episode, info)`` on every step of an evaluation episode
+            (in step order), for breakdowns that read the task's outcome values.
     """
     from rmtl.run.build import make_selector
 
@@ -244,6 +247,8 @@ def evaluate(
                     continue
                 s = stats.setdefault(ep, dict.fromkeys(flags, False))
                 s["steps"] = s.get("steps", 0) + 1
+                if on_step is not None:
+                    on_step(ep, info)
                 for k in flags:
                     s[k] = s[k] or bool(info[f"rmtl/{k}"])
                 phase_counts[info["rmtl/phase"]] += 1

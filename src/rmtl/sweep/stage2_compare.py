@@ -54,13 +54,12 @@ def stage2_trials(sweep_dir: Path) -> list[Trial]:
     return stage2
 
 
-def worker_of(run: Path) -> Path:
-    """The Stage-1 checkpoint a Stage-2 run started from (its config's ``stage2.worker``)."""
+def _config(run: Path) -> dict:
+    """A Stage-2 run's config as written, checked to name its Stage-1 worker."""
     cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
-    w = (cfg.get("stage2") or {}).get("worker")
-    if not w:
+    if not (cfg.get("stage2") or {}).get("worker"):
         raise RmtlError(f"{run}: not a Stage-2 run (its config names no stage2.worker)")
-    return Path(w)
+    return cfg
 
 
 def training_stats(run: Path, window: int = WINDOW) -> dict:
@@ -126,7 +125,8 @@ def evaluate_sweep(
         if status != "done":
             _say(f"{t.name}: {status}, left out")
             continue
-        worker = worker_of(run)
+        cfg = _config(run)
+        worker = Path(cfg["stage2"]["worker"])  # the checkpoint it started from
         if not worker.exists():
             raise RmtlError(f"{t.name}: its Stage-1 worker {worker} no longer exists")
         key = f"{worker.parent.parent.name}@{worker.name}"
@@ -145,9 +145,8 @@ def evaluate_sweep(
                 )
                 _write(files[part], rows)
             got[part] = rows
-        cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
         sel = cfg.get("selector") or {}
-        n_phases = len(got["trial"][0].get("phase_names") or [0, 0, 0])
+        n_phases = len(got["trial"][0]["phase_names"])
         records.append(
             {
                 "name": t.name,
