@@ -191,6 +191,24 @@ def test_push_rule_and_expert():
         env.close()
 
 
+def test_push_approach_progress_charges_for_knocking_the_cube_away():
+    """By hand: goal 0.15 m ahead of the cube, grip 0.2 m above it -> pushing pose 0.05 m behind,
+    pose distance sqrt(0.05^2 + 0.2^2); approach = 0.5 (1 - p / 0.5) + 0.5 (1 - 0.15 / 0.3).
+    The same grip with the cube knocked 5 cm back (0.2 m from the goal) scores less."""
+    from types import SimpleNamespace
+
+    push = get_task("fetch_push")
+    h = fc.REST_HEIGHT
+    goal, grip = np.array([1.45, 0.75, h]), np.array([1.3, 0.75, h + 0.2])
+    s = np.stack([_state(grip, [1.3, 0.75, h], goal), _state(grip, [1.25, 0.75, h], goal)])
+    got = push.progress(SimpleNamespace(states=s))
+    p0, p1 = np.hypot(0.05, 0.2), np.hypot(0.1, 0.2)
+    want_approach = [0.5 * (1 - p0 / 0.5) + 0.5 * 0.5, 0.5 * (1 - p1 / 0.5) + 0.5 * (1 - 0.2 / 0.3)]
+    np.testing.assert_allclose(got[:, 0], want_approach, atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], [0.7 * 0.5, 0.7 / 3], atol=1e-12)  # not at the pose
+    assert got[1, 0] < got[0, 0] - 0.1
+
+
 # -- a task added from outside the package --------------------------------------------------------
 def _toy_task() -> TaskSpec:
     """Two micro-tasks on the Fetch table: reach above the cube, then touch it (success: grip

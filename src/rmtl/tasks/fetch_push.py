@@ -32,6 +32,7 @@ GOAL_MIN_DISTANCE = 0.08
 KEEPOUT_XY = 0.06  # starts this close to the cube are raised above it
 PUSH_SCALE = 0.3
 APPROACH_SCALE = 0.5
+APPROACH_CUBE = 0.5  # approach progress's weight on the cube's closeness to the goal
 ORACLE_BANDS = ((-1.0, -0.5), (-0.5, 0.0))
 
 _S = fc.GOAL_SLICES
@@ -95,13 +96,16 @@ def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> Star
 
 
 def progress(batch) -> np.ndarray:
-    """approach: closeness to the pushing pose; push: the cube's closeness to the goal (70%)
-    and the grip staying at the pushing pose (30%)."""
+    """approach: closeness to the pushing pose (``1 - APPROACH_CUBE``) and the cube's closeness
+    to the goal (``APPROACH_CUBE``), so knocking the cube away on the way to the pose costs
+    reward; push: the cube's closeness to the goal (70%) and the grip staying at the pose (30%)."""
     s = np.asarray(batch.states)
     p = pose_distance(s)
-    p_approach = 1.0 - np.clip(p / APPROACH_SCALE, 0, 1)
+    cube = 1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1)
+    p_approach = (1.0 - APPROACH_CUBE) * (1.0 - np.clip(p / APPROACH_SCALE, 0, 1))
+    p_approach = p_approach + APPROACH_CUBE * cube
     at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
-    p_push = 0.3 * at_pose + 0.7 * (1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1))
+    p_push = 0.3 * at_pose + 0.7 * cube
     return np.stack([p_approach, p_push], axis=1)
 
 
@@ -126,15 +130,18 @@ class ScriptedPusher:
     Args:
         lateral: Aim this far (metres) to the side of the pushing pose (misses the cube's centre).
         stall: Stop once at the pushing pose (never pushes).
+        direct: Go straight to the pushing pose, not over the cube (knocks it when the gripper
+            starts on the goal side).
     """
 
-    def __init__(self, lateral: float = 0.0, stall: bool = False):
+    def __init__(self, lateral: float = 0.0, stall: bool = False, direct: bool = False):
         self.lateral = float(lateral)
         self.stall = stall
+        self.direct = direct
         self.reset()
 
     def reset(self):
-        self.phase = 0
+        self.phase = 1 if self.direct else 0
 
     def __call__(self, obs: dict) -> np.ndarray:
         s = np.concatenate([obs["observation"], obs["desired_goal"]])
@@ -160,7 +167,7 @@ class ScriptedPusher:
         return np.clip(a, -1.0, 1.0)
 
 
-FAILURES = {"miss": {"lateral": 0.05}, "stall": {"stall": True}}
+FAILURES = {"miss": {"lateral": 0.05}, "stall": {"stall": True}, "direct": {"direct": True}}
 
 
 def make_expert(kind: str = "expert") -> ScriptedPusher:
