@@ -191,6 +191,20 @@ def test_push_rule_and_expert():
         env.close()
 
 
+def test_pick_place_transport_progress_is_steeper_over_the_last_10_cm():
+    """By hand, grip centred on a held cube: transport = 1 - 0.5 g / 0.4 - 0.5 min(g / 0.1, 1)."""
+    from types import SimpleNamespace
+
+    pp = get_task("fetch_pick_place")
+    h = fc.REST_HEIGHT
+    obj = np.array([1.3, 0.75, h + 0.1])
+    gs = [0.0, 0.05, 0.1, 0.2, 0.5]
+    s = np.stack([_state(obj, obj, obj + [g, 0, 0]) for g in gs])
+    batch = SimpleNamespace(states=s, grasped=np.ones(len(gs), bool), rest_height=h)
+    want = [1.0, 1 - 0.0625 - 0.25, 1 - 0.125 - 0.5, 1 - 0.25 - 0.5, 0.0]
+    np.testing.assert_allclose(pp.progress(batch)[:, 3], want, atol=1e-12)
+
+
 def test_push_approach_progress_charges_for_knocking_the_cube_away():
     """By hand: goal 0.15 m ahead of the cube, grip 0.2 m above it -> pushing pose 0.05 m behind,
     pose distance sqrt(0.05^2 + 0.2^2); approach = 0.5 (1 - p / 0.5) + 0.5 (1 - 0.15 / 0.3).
