@@ -27,10 +27,12 @@ def main() -> None:
         raise SystemExit(f"{a.run}: a {cfg.task} run; this reads fetch_push's outcomes")
     goal: dict[int, list[float]] = {}  # per episode: the cube's distance to the goal, per step
     phase: dict[int, list[int]] = {}
+    pose: dict[int, list[float]] = {}  # the grip's distance to the pushing pose, per step
 
     def on_step(ep, info):
         goal.setdefault(ep, []).append(info["rmtl/goal_distance"])
         phase.setdefault(ep, []).append(info["rmtl/phase"])
+        pose.setdefault(ep, []).append(info["rmtl/pose_distance"])
 
     res, _ = evaluate(model, cfg, obs_rms, a.episodes, a.seed, a.difficulty, on_step=on_step)
     succ = np.array(res.episode_success)
@@ -62,6 +64,21 @@ def main() -> None:
     ph_s = np.mean([p for p, ok in zip(ph, succ) if ok])
     print(f"  share of steps in push: failures {ph_f:.2f}, successes {ph_s:.2f}")
     print(f"  episode length of failures: {np.mean([len(x) for x in fail]):.1f}")
+    # Steps that knock the cube away: where was the grip (pushing, or still approaching)?
+    for name, keep in (("failures", False), ("successes", True)):
+        away = [
+            np.asarray(pose[i][1:])[np.diff(goal[i]) > 0.005]
+            for i, ok in zip(sorted(goal), succ)
+            if ok == keep
+        ]
+        p = np.concatenate(away) if away else np.zeros(0)
+        if len(p):
+            q = np.round(np.quantile(p, [0.25, 0.5, 0.75]), 3).tolist()
+            print(
+                f"  {name}: {len(p)} steps moved the cube > 5 mm away from the goal; grip-to-pose "
+                f"distance at them, quartiles (m): {q}; in approach (> rule edge): "
+                f"{np.mean(p > cfg.selector.bins[0]):.2f}"
+            )
 
 
 if __name__ == "__main__":
