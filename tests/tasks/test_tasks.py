@@ -50,7 +50,7 @@ def test_shipped_tasks_and_the_default():
     assert {"fetch_lift", "fetch_pick_place", "fetch_push"} <= set(task_names())
     assert get_task().name == "fetch_lift" == load_config("oracle").task
     lift, pp, push = get_task("fetch_lift"), get_task("fetch_pick_place"), get_task("fetch_push")
-    assert (lift.n_phases, pp.n_phases, push.n_phases) == (3, 4, 2)
+    assert (lift.n_phases, pp.n_phases, push.n_phases) == (3, 4, 3)
     assert pp.phase_names[-1] == "transport" and pp.state_dim == 28 == push.state_dim
     assert lift.state_dim == 25
 
@@ -173,8 +173,14 @@ def test_push_rule_and_expert():
     push = get_task("fetch_push")
     obj, goal = np.array([1.3, 0.75, fc.REST_HEIGHT]), np.array([1.45, 0.75, fc.REST_HEIGHT])
     behind = obj - [0.05, 0, 0]
-    s = np.stack([_state(behind, obj, goal, (0, 0)), _state(obj + [0, 0, 0.2], obj, goal, (0, 0))])
-    assert push.rule(s, push.rule_bins).tolist() == [1, 0]
+    s = np.stack(
+        [
+            _state(behind, obj, goal, (0, 0)),  # at the pushing pose: push
+            _state(behind + [0.01, 0.01, 0.1], obj, goal, (0, 0)),  # over it: align
+            _state(obj + [0, 0, 0.2], obj, goal, (0, 0)),  # over the cube: approach
+        ]
+    )
+    assert push.rule(s, push.rule_bins).tolist() == [2, 1, 0]
     env = make_env(push)
     try:
         wins = 0
@@ -205,22 +211,29 @@ def test_pick_place_transport_progress_is_steeper_over_the_last_10_cm():
     np.testing.assert_allclose(pp.progress(batch)[:, 3], want, atol=1e-12)
 
 
-def test_push_approach_progress_charges_for_knocking_the_cube_away():
-    """By hand: goal 0.15 m ahead of the cube, grip 0.2 m above it -> pushing pose 0.05 m behind,
-    pose distance sqrt(0.05^2 + 0.2^2); approach = 0.5 (1 - p / 0.5) + 0.5 (1 - 0.15 / 0.3).
-    The same grip with the cube knocked 5 cm back (0.2 m from the goal) scores less."""
+def test_push_progress_by_hand():
+    """Goal 0.15 m ahead of the cube, so the pushing pose is 0.05 m behind it and the hover point
+    0.06 m above that. Grip 0.2 m above the cube: approach = 1 - ||grip - hover|| / 0.5, align =
+    1 - ||grip - pose|| / 0.1 (clipped), push = 0.3 at_pose + 0.7 (1 - 0.15 / 0.3) with
+    at_pose = (0.08 - ||grip - pose||) / 0.04 clipped to [0, 1]."""
     from types import SimpleNamespace
 
     push = get_task("fetch_push")
     h = fc.REST_HEIGHT
-    goal, grip = np.array([1.45, 0.75, h]), np.array([1.3, 0.75, h + 0.2])
-    s = np.stack([_state(grip, [1.3, 0.75, h], goal), _state(grip, [1.25, 0.75, h], goal)])
+    obj, goal = np.array([1.3, 0.75, h]), np.array([1.45, 0.75, h])
+    pose = obj - [0.05, 0, 0]
+    s = np.stack(
+        [
+            _state(obj + [0, 0, 0.2], obj, goal),
+            _state(pose + [0, 0, 0.06], obj, goal),
+            _state(pose + [0, 0, 0.03], obj, goal),
+        ]
+    )
     got = push.progress(SimpleNamespace(states=s))
-    p0, p1 = np.hypot(0.05, 0.2), np.hypot(0.1, 0.2)
-    want_approach = [0.5 * (1 - p0 / 0.5) + 0.5 * 0.5, 0.5 * (1 - p1 / 0.5) + 0.5 * (1 - 0.2 / 0.3)]
-    np.testing.assert_allclose(got[:, 0], want_approach, atol=1e-12)
-    np.testing.assert_allclose(got[:, 1], [0.7 * 0.5, 0.7 / 3], atol=1e-12)  # not at the pose
-    assert got[1, 0] < got[0, 0] - 0.1
+    hover = np.hypot(0.05, 0.14)
+    np.testing.assert_allclose(got[:, 0], [1 - hover / 0.5, 1.0, 1 - 0.03 / 0.5], atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], [0.0, 0.4, 0.7], atol=1e-12)
+    np.testing.assert_allclose(got[:, 2], [0.35, 0.3 * 0.5 + 0.35, 0.3 + 0.35], atol=1e-12)
 
 
 # -- a task added from outside the package --------------------------------------------------------

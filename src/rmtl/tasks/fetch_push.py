@@ -1,12 +1,14 @@
 """``fetch_push``: push the cube across the table to the goal (``FetchPush-v4``, fingers locked).
 
-Two micro-tasks (docs/method.md, "Tasks"): *approach* -- bring the gripper to the pushing pose,
+Three micro-tasks (docs/method.md, "Tasks"), the scripted pusher's own stages: *approach* -- bring
+the gripper over the pushing pose, ``HOVER`` above it; *align* -- lower it to the pushing pose,
 just behind the cube on the side away from the goal, at the cube's height; *push* -- drive the
-cube onto the goal while staying behind it. A third (an align step between a hover and the
-pushing pose, as in the pick tasks) was left out: with locked fingers the pushing pose is the
-only contact the task needs, and the rule can tell it from the state alone (the gripper's
-distance to that pose). Success is the environment's own: the cube within 5 cm of the goal,
-held for two consecutive steps; 50-step episodes.
+cube onto the goal while staying behind it. The hover is there for collision avoidance: with
+approach going straight to the pushing pose (the first design, two micro-tasks), the oracle
+workers reached the pose through the cube and knocked it away (98% of the steps that moved a
+failed episode's cube away from the goal were in approach). The rule reads the state alone.
+Success is the environment's own: the cube within 5 cm of the goal, held for two consecutive
+steps; 50-step episodes.
 
 Reverse curriculum: d moves the goal from 8 cm ahead of the cube (d = 0: a 3 cm push from the
 pushing pose) to the full random draw on the table, and the gripper from the pushing pose to a
@@ -21,10 +23,13 @@ from rmtl.tasks import fetch_common as fc
 from rmtl.tasks import register
 from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
 
-APPROACH, PUSH = 0, 1
+APPROACH, ALIGN, PUSH = 0, 1, 2
 GOAL_DISTANCE = 0.05
 BEHIND = 0.05  # the pushing pose: this far behind the cube centre, away from the goal
 REACHED = 0.04
+HOVER = 0.06  # approach aims this far above the pushing pose (the scripted pusher's hover)
+OVER_POSE = 0.03  # the grip horizontally this close to the pushing pose: align (lower to it)
+ALIGN_SCALE = 0.1  # metres over which align progress goes from 0 to 1
 MOVED = 0.02
 HOME_XY = np.array([1.3419, 0.7491])
 RANGE = 0.15  # object and goal within this of the arm's home (gymnasium-robotics' ranges)
@@ -32,8 +37,7 @@ GOAL_MIN_DISTANCE = 0.08
 KEEPOUT_XY = 0.06  # starts this close to the cube are raised above it
 PUSH_SCALE = 0.3
 APPROACH_SCALE = 0.5
-APPROACH_CUBE = 0.5  # approach progress's weight on the cube's closeness to the goal
-ORACLE_BANDS = ((-1.0, -0.5), (-0.5, 0.0))
+ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.5), (-0.5, 0.0))
 
 _S = fc.GOAL_SLICES
 
@@ -58,10 +62,33 @@ def pose_distance(states: np.ndarray) -> np.ndarray:
     return np.linalg.norm(s[..., _S["grip_pos"]] - pushing_pose(s), axis=-1)
 
 
+def hover_point(states: np.ndarray) -> np.ndarray:
+    """Where approach aims: ``HOVER`` above the pushing pose."""
+    return pushing_pose(states) + np.array([0.0, 0.0, HOVER])
+
+
+def over_pose_distance(states: np.ndarray) -> np.ndarray:
+    """Horizontal distance of the grip to the pushing pose."""
+    s = np.asarray(states)
+    return np.linalg.norm((s[..., _S["grip_pos"]] - pushing_pose(s))[..., :2], axis=-1)
+
+
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
-    """Distance p of the grip to the pushing pose: p <= a -> push, else approach."""
-    (a,) = bins
-    return np.where(pose_distance(states) <= a, PUSH, APPROACH).astype(np.int64)
+    """p = distance of the grip to the pushing pose, h = its horizontal distance to it:
+    p <= a -> push; h <= b -> align; else approach."""
+    a, b = bins
+    s = np.asarray(states)
+    align = np.where(over_pose_distance(s) <= b, ALIGN, APPROACH)
+    return np.where(pose_distance(s) <= a, PUSH, align).astype(np.int64)
+
+
+def check_bins(bins: tuple[float, ...]) -> str | None:
+    b = tuple(bins)
+    if len(b) != 2:
+        return f"need 2 edges (push edge, over-the-pose edge), got {len(b)}"
+    if not all(x > 0 for x in b):
+        return "need a push edge > 0 and an over-the-pose edge > 0"
+    return None
 
 
 def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
@@ -96,17 +123,18 @@ def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> Star
 
 
 def progress(batch) -> np.ndarray:
-    """approach: closeness to the pushing pose (``1 - APPROACH_CUBE``) and the cube's closeness
-    to the goal (``APPROACH_CUBE``), so knocking the cube away on the way to the pose costs
-    reward; push: the cube's closeness to the goal (70%) and the grip staying at the pose (30%)."""
+    """approach: closeness to the hover point over the pushing pose; align: closeness to the
+    pushing pose; push: the cube's closeness to the goal (70%) and the grip staying at the pushing
+    pose (30%)."""
     s = np.asarray(batch.states)
     p = pose_distance(s)
-    cube = 1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1)
-    p_approach = (1.0 - APPROACH_CUBE) * (1.0 - np.clip(p / APPROACH_SCALE, 0, 1))
-    p_approach = p_approach + APPROACH_CUBE * cube
+    hover = np.linalg.norm(s[:, _S["grip_pos"]] - hover_point(s), axis=-1)
+    p_approach = 1.0 - np.clip(hover / APPROACH_SCALE, 0, 1)
+    p_align = 1.0 - np.clip(p / ALIGN_SCALE, 0, 1)
     at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
+    cube = 1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1)
     p_push = 0.3 * at_pose + 0.7 * cube
-    return np.stack([p_approach, p_push], axis=1)
+    return np.stack([p_approach, p_align, p_push], axis=1)
 
 
 def dense(batch) -> np.ndarray:
@@ -117,6 +145,7 @@ def dense(batch) -> np.ndarray:
 def report_features(states: np.ndarray, rest_height: float):
     return [
         ("gripper–pushing-pose distance (m)", pose_distance(states)),
+        ("gripper–pushing-pose horizontal distance (m)", over_pose_distance(states)),
         ("cube–goal distance (m)", fc.object_goal_distance(states)),
     ]
 
@@ -125,7 +154,8 @@ GAIN = fc.GAIN
 
 
 class ScriptedPusher:
-    """Above the pushing pose, down to it, then push towards the goal (phases 0, 1, 2).
+    """Above the pushing pose, down to it, then push towards the goal (phases 0, 1, 2: the
+    micro-tasks approach, align, push).
 
     Args:
         lateral: Aim this far (metres) to the side of the pushing pose (misses the cube's centre).
@@ -151,7 +181,7 @@ class ScriptedPusher:
         pose = pushing_pose(s) + side
         a = np.zeros(4)
         if self.phase == 0:
-            err = pose + [0.0, 0.0, 0.06] - grip
+            err = pose + [0.0, 0.0, HOVER] - grip
             a[:3] = GAIN * err
             if np.linalg.norm(err) < 0.015:
                 self.phase = 1
@@ -189,8 +219,15 @@ TASK = register(
         micro_tasks=(
             MicroTask(
                 "approach",
-                "a robot gripper just behind a red cube, on the side away from the green target",
-                "bring the gripper to the pushing pose behind the cube",
+                "a robot gripper raised above the table behind a red cube, away from the green "
+                "target",
+                "bring the gripper over the pushing pose, above the table",
+            ),
+            MicroTask(
+                "align",
+                "a robot gripper low on the table just behind a red cube, on the side away from "
+                "the green target",
+                "lower it to the pushing pose behind the cube",
             ),
             MicroTask(
                 "push",
@@ -201,12 +238,13 @@ TASK = register(
         baseline_prompt="a robot gripper, a red cube and a green target on a table",
         single_prompt="a robot gripper pushing a red cube to the green target",
         rule=rule,
-        rule_bins=(REACHED,),
+        rule_bins=(REACHED, OVER_POSE),
         rule_text=(
-            f"distance p of the grip to the pushing pose ({BEHIND} m behind the cube, away from "
-            "the goal): p <= {0} -> push, else approach"
+            f"p = distance of the grip to the pushing pose ({BEHIND} m behind the cube, away from "
+            "the goal), h = its horizontal distance to it: p <= {0} -> push; h <= {1} -> align; "
+            "else approach"
         ),
-        check_bins=fc.check_increasing(1, "push edge"),
+        check_bins=check_bins,
         outcomes=outcomes,
         outcome_keys=("reached", "moved"),
         success_text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
