@@ -34,6 +34,32 @@ def test_observation_layout(env):
     env.set_phase(0)
 
 
+@pytest.mark.parametrize("task", ["fetch_lift", "fetch_push"])
+def test_observation_is_the_stock_observation_bit_for_bit(task):
+    """The cached observation (no per-call name lookups) equals gymnasium-robotics' own method on
+    every array, over scripted and random steps, and the step returns it."""
+    from rmtl.envs.make import make_env
+    from rmtl.tasks import get_task
+
+    spec = get_task(task)
+    e = make_env(spec)
+    base = e._base
+    stock = super(type(base), base).generate_mujoco_observations
+    rng = np.random.default_rng(0)
+    try:
+        for seed in range(2):
+            obs, _ = e.reset(seed=seed)
+            expert = spec.make_expert("expert")
+            for t in range(30):
+                a = expert(obs) if t < 20 else rng.uniform(-1, 1, 4)
+                obs, *_ = e.step(a)
+                for fast, ref in zip(base.generate_mujoco_observations(), stock()):
+                    assert np.array_equal(fast, ref) and fast.dtype == ref.dtype
+                np.testing.assert_array_equal(obs["observation"], base._get_obs()["observation"])
+    finally:
+        e.close()
+
+
 def test_phase_free_mode():
     e = FetchLiftEnv(cameras=[], phases=False)
     obs, _ = e.reset(seed=0)

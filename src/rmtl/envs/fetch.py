@@ -86,6 +86,60 @@ def _make_base_env(task, visual_domain: bool, width: int, height: int, render_mo
             mujoco.mj_forward(model, data)
             self.model, self.data = model, data
 
+        def generate_mujoco_observations(self):
+            """gymnasium-robotics' Fetch observation, the same floats, without its per-call name
+            lookups: it resolves every site and all 15 robot joints by name on each call (2/3
+            of the observation's cost) and keeps only the two finger joints. Checked against
+            the stock method in tests/envs/test_fetch_lift.py."""
+            if getattr(self, "_obs_ids_of", None) is not self.model:
+                self._cache_obs_ids()
+            model, data, utils = self.model, self.data, self._utils
+            grip, obj = self._obs_sites
+            dt = self.n_substeps * model.opt.timestep
+            grip_pos = data.site_xpos[grip]
+            grip_velp = utils.get_site_jacp(model, data, grip) @ data.qvel * dt
+            gripper_state = data.qpos[self._finger_qpos].copy()
+            gripper_vel = data.qvel[self._finger_dof] * dt
+            object_pos = data.site_xpos[obj]
+            object_rot = self._rotations.mat2euler(data.site_xmat[obj].reshape(3, 3))
+            object_velp = utils.get_site_jacp(model, data, obj) @ data.qvel * dt
+            object_velr = utils.get_site_jacr(model, data, obj) @ data.qvel * dt
+            object_rel_pos = object_pos - grip_pos
+            object_velp -= grip_velp
+            return (
+                grip_pos,
+                object_pos,
+                object_rel_pos,
+                gripper_state,
+                object_rot,
+                object_velp,
+                object_velr,
+                grip_velp,
+                gripper_vel,
+            )
+
+        def _cache_obs_ids(self):
+            import mujoco
+            from gymnasium_robotics.utils import rotations
+
+            if not self.has_object:
+                raise NotImplementedError("rmtl's Fetch tasks all have an object")
+            m, site = self.model, mujoco.mjtObj.mjOBJ_SITE
+            self._obs_sites = tuple(
+                mujoco.mj_name2id(m, site, n) for n in ("robot0:grip", "object0")
+            )
+            # the stock observation's gripper state: the last two robot joints, one dof each
+            robot = [n for n in self._model_names.joint_names if n.startswith("robot")][-2:]
+            ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot]
+            assert all(
+                m.jnt_type[i] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+                for i in ids
+            )
+            self._finger_qpos = np.array([m.jnt_qposadr[i] for i in ids])
+            self._finger_dof = np.array([m.jnt_dofadr[i] for i in ids])
+            self._rotations = rotations
+            self._obs_ids_of = m
+
     return _Base(render_mode=render_mode, width=width, height=height)
 
 
@@ -253,8 +307,8 @@ class FetchTaskEnv(gym.Env):
         self._start_gripper_target = target
         self._object_start = np.array(obj_pos, dtype=np.float64, copy=True)
 
-    def _obs(self) -> dict[str, np.ndarray]:
-        obs = self._base._get_obs()
+    def _obs(self, obs: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        obs = self._base._get_obs() if obs is None else obs
         if self.phases:
             onehot = np.zeros(self.n_phases)
             onehot[self._phase] = 1.0
@@ -282,7 +336,7 @@ class FetchTaskEnv(gym.Env):
         reward = SUCCESS_BONUS if success else 0.0
         terminated = success
         truncated = self._steps >= self.max_episode_steps
-        obs = self._obs()
+        obs = self._obs(obs)  # the base step's observation: nothing has moved since
         # the fingers' contact with the object is the env's to report, for every task (the
         # reward wrapper passes it to state-based rewards); a task's outcomes may add to it
         info = {"is_success": success, "rmtl/success": success, "rmtl/grasped": ctx.grasped}
