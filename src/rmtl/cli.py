@@ -303,6 +303,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="at most N trials at once in this session (default: the sweep file's "
         "max_concurrent, else as the resources allow); not stored, so a resume may change it",
     )
+    p.add_argument(
+        "--only",
+        default=None,
+        metavar="GLOBS",
+        help="run only the trials whose names match (comma-separated globs, e.g. "
+        "'oracle-*,hard-banded-*'), in the file's order, this session; the rest wait for a "
+        "later --resume",
+    )
 
     p = sub.add_parser(
         "config",

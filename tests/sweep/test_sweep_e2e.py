@@ -117,3 +117,29 @@ def test_max_concurrent_caps_this_session_only(tmp_path, monkeypatch, capsys):
     assert main(["sweep", str(tmp_path / "mini"), "--resume", "--max-concurrent", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--max-concurrent 0" in err
+
+
+def test_only_runs_the_matching_trials_and_the_rest_wait(tmp_path, monkeypatch, capsys):
+    from rmtl.sweep import run as sweep_run
+
+    seen = []
+
+    def fake_tune(spec, sweep_dir, todo, totals, address):
+        seen.append([t.name for t in todo])
+        for t in todo:  # as if each ran to the end
+            sweep_run.write_state(sweep_dir, t.name, {"status": "done"})
+        return False
+
+    monkeypatch.setattr(sweep_run, "_run_with_tune", fake_tune)
+    f = tmp_path / "mini.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0, 1]\nset: {SMALL}\n"
+        "trials:\n  - {name: a, preset: oracle}\n  - {name: b, preset: oracle}\n"
+    )
+    assert main(["sweep", str(f), "--only", "b-*,a-seed1"]) == 0  # all it chose are done
+    assert seen == [["a-seed1", "b-seed0", "b-seed1"]]
+    assert "3 of 4 trials done" in capsys.readouterr().out
+    sweep = tmp_path / "mini"
+    assert main(["sweep", str(sweep), "--resume", "--only", "zzz*"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "matches no trial" in err and "groups: a, b" in err

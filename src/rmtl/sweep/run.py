@@ -28,6 +28,7 @@ Resume is ours, not Tune's: the sweep's state is its run directories. A trial wh
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import json
 import os
 import shutil
@@ -370,11 +371,14 @@ def run_sweep(
     resume: bool = False,
     out: str | Path | None = None,
     max_concurrent: int | None = None,
+    only: str | None = None,
 ) -> int:
     """Run (or resume) a sweep; write its report when every trial is done. Returns an exit code.
 
     ``max_concurrent`` caps the trials running at once in this session only (the stored sweep
-    keeps its own), e.g. to leave cores for other work while a long sweep runs."""
+    keeps its own), e.g. to leave cores for other work while a long sweep runs. ``only``
+    (comma-separated globs on trial names, e.g. ``"oracle-*,hard-banded-*"``) runs just those
+    trials this session, in the file's order; the others wait for a later ``--resume``."""
     from rmtl.run.lock import RunLock
 
     if max_concurrent is not None and max_concurrent < 1:
@@ -382,16 +386,32 @@ def run_sweep(
     spec, sweep_dir, trials = prepare(target, resume, out)
     if max_concurrent is not None:
         spec = spec.model_copy(update={"max_concurrent": max_concurrent})
+    selected = select_trials(trials, only)
     # One driver per sweep directory: a second one stops here, naming the holder.
     with RunLock(sweep_dir):
-        return _run_locked(spec, sweep_dir, trials, address)
+        return _run_locked(spec, sweep_dir, trials, address, selected)
 
 
-def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address) -> int:
+def select_trials(trials: list[Trial], only: str | None) -> set[str]:
+    """Names of the trials ``only``'s globs match (all of them for None); none: a one-line error."""
+    if only is None:
+        return {t.name for t in trials}
+    globs = [g.strip() for g in only.split(",") if g.strip()]
+    names = {t.name for t in trials if any(fnmatch.fnmatchcase(t.name, g) for g in globs)}
+    if not names:
+        groups = sorted({t.group for t in trials})
+        raise ConfigError(
+            f"--only {only!r} matches no trial; trials are GROUP-seedN, groups: {', '.join(groups)}"
+        )
+    return names
+
+
+def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address, selected=None) -> int:
     from rmtl.config.load import load_config
 
+    selected = {t.name for t in trials} if selected is None else selected
     status = {t.name: trial_status(sweep_dir, t) for t in trials}
-    todo = [t for t in trials if status[t.name] != "done"]
+    todo = [t for t in trials if status[t.name] != "done" and t.name in selected]
     counts = {s: sum(v == s for v in status.values()) for s in ("done", "partial", "new")}
     print(
         f"sweep {spec.name}: {len(trials)} trials ({counts['done']} done, {counts['partial']} to "
@@ -420,6 +440,8 @@ def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address) -> int:
             f"continue with: rmtl sweep {sweep_dir} --resume",
             flush=True,
         )
+        if not interrupted and not any(n in selected for n in left):
+            return 0  # every trial --only chose is done; the rest wait for a resume
         return 130 if interrupted else 1
     from rmtl.sweep.report import write_report
 
@@ -547,4 +569,5 @@ def sweep_command(args) -> int:
         resume=args.resume,
         out=args.out,
         max_concurrent=args.max_concurrent,
+        only=args.only,
     )
