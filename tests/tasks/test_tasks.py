@@ -197,8 +197,8 @@ def test_push_rule_and_expert():
         env.close()
 
 
-def test_pick_place_transport_progress_is_steeper_over_the_last_10_cm():
-    """By hand, grip centred on a held cube: transport = 1 - 0.5 g / 0.4 - 0.5 min(g / 0.1, 1)."""
+def test_pick_place_transport_progress_by_hand():
+    """Grip centred on a held cube: transport = 1 - min(g / 0.4, 1), g the cube-goal distance."""
     from types import SimpleNamespace
 
     pp = get_task("fetch_pick_place")
@@ -207,7 +207,7 @@ def test_pick_place_transport_progress_is_steeper_over_the_last_10_cm():
     gs = [0.0, 0.05, 0.1, 0.2, 0.5]
     s = np.stack([_state(obj, obj, obj + [g, 0, 0]) for g in gs])
     batch = SimpleNamespace(states=s, grasped=np.ones(len(gs), bool), rest_height=h)
-    want = [1.0, 1 - 0.0625 - 0.25, 1 - 0.125 - 0.5, 1 - 0.25 - 0.5, 0.0]
+    want = [1.0, 0.875, 0.75, 0.5, 0.0]
     np.testing.assert_allclose(pp.progress(batch)[:, 3], want, atol=1e-12)
 
 

@@ -41,10 +41,6 @@ GOAL_MIN_DISTANCE = 0.08  # no start within this of the goal (it would start sol
 # stage skipped grasp and its lift shaping and learned nothing in 95k steps (docs/tasks).
 NEAR_GOAL = 0.06
 TRANSPORT_SCALE = 0.4  # metres over which transport progress goes from 0 to 1
-# Half of transport progress comes from the last TRANSPORT_NEAR metres, so the last 5 cm to the
-# goal pay 2.5 times what a linear ramp over TRANSPORT_SCALE pays (carried cubes that stopped
-# 5-10 cm short were a third of the 1M oracle worker's failures).
-TRANSPORT_NEAR = 0.1
 ORACLE_BANDS = ((-1.0, -0.7), (-0.7, -0.45), (-0.45, -0.2), (-0.2, 0.0))
 
 _S = fc.GOAL_SLICES
@@ -120,15 +116,13 @@ def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> Star
 
 
 def progress(batch) -> np.ndarray:
-    """approach / align / grasp as the lift task; transport: the cube's closeness to the goal
-    (half over ``TRANSPORT_SCALE``, half over the last ``TRANSPORT_NEAR``), counted only while
-    the grip is centred on the cube (carried, not pushed or thrown)."""
+    """approach / align / grasp as the lift task; transport: the cube's closeness to the goal,
+    counted only while the grip is centred on the cube (carried, not pushed or thrown)."""
     s = np.asarray(batch.states)
     pick = fc.pick_progress(s, batch.grasped, batch.rest_height)
     rel = np.linalg.norm(s[:, _S["object_rel_pos"]], axis=-1)
     centred = np.clip((2 * fc.CENTRE_TOL - rel) / fc.CENTRE_TOL, 0, 1)
-    g = fc.object_goal_distance(s)
-    near = 1.0 - 0.5 * np.clip(g / TRANSPORT_SCALE, 0, 1) - 0.5 * np.clip(g / TRANSPORT_NEAR, 0, 1)
+    near = 1.0 - np.clip(fc.object_goal_distance(s) / TRANSPORT_SCALE, 0, 1)
     return np.concatenate([pick, (centred * near)[:, None]], axis=1)
 
 
