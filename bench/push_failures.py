@@ -13,6 +13,7 @@ import numpy as np
 
 from rmtl.eval.evaluate import evaluate
 from rmtl.run.checkpoint import load_checkpoint_for_eval
+from rmtl.tasks import get_task
 
 
 def main() -> None:
@@ -37,7 +38,8 @@ def main() -> None:
     res, _ = evaluate(model, cfg, obs_rms, a.episodes, a.seed, a.difficulty, on_step=on_step)
     succ = np.array(res.episode_success)
     g = [goal[i] for i in sorted(goal)]
-    ph = [np.mean(phase[i]) for i in sorted(phase)]
+    push = get_task(cfg.task).n_phases - 1  # the last micro-task (two or three micro-tasks)
+    ph = [np.mean(np.asarray(phase[i]) == push) for i in sorted(phase)]
     start = np.array([x[0] for x in g])
     print(f"{len(g)} episodes, {int(succ.sum())} successes, {int((~succ).sum())} failures")
     for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.3), (0.3, 1.0)):
@@ -76,7 +78,7 @@ def main() -> None:
             q = np.round(np.quantile(p, [0.25, 0.5, 0.75]), 3).tolist()
             print(
                 f"  {name}: {len(p)} steps moved the cube > 5 mm away from the goal; grip-to-pose "
-                f"distance at them, quartiles (m): {q}; in approach (> rule edge): "
+                f"distance at them, quartiles (m): {q}; not in push (> push edge): "
                 f"{np.mean(p > cfg.selector.bins[0]):.2f}"
             )
 
