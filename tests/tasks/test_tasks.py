@@ -213,9 +213,8 @@ def test_pick_place_transport_progress_by_hand():
 
 def test_push_progress_by_hand():
     """Goal 0.15 m ahead of the cube, so the pushing pose is 0.05 m behind it and the hover point
-    0.06 m above that. Grip 0.2 m above the cube: approach = 0.75 (1 - ||grip - hover|| / 0.5) +
-    0.25 c, align = 0.75 (1 - ||grip - pose|| / 0.1, clipped) + 0.25 c, c = 1 - 0.15 / 0.3 the
-    cube's closeness to the goal, push = 0.3 at_pose + 0.7 c with
+    0.06 m above that. Grip 0.2 m above the cube: approach = 1 - ||grip - hover|| / 0.5, align =
+    1 - ||grip - pose|| / 0.1 (clipped), push = 0.3 at_pose + 0.7 (1 - 0.15 / 0.3) with
     at_pose = (0.08 - ||grip - pose||) / 0.04 clipped to [0, 1]."""
     from types import SimpleNamespace
 
@@ -232,11 +231,8 @@ def test_push_progress_by_hand():
     )
     got = push.progress(SimpleNamespace(states=s))
     hover = np.hypot(0.05, 0.14)
-    cube = 0.25 * 0.5  # a quarter of approach and align: the cube's closeness to the goal
-    np.testing.assert_allclose(
-        got[:, 0], [0.75 * (1 - hover / 0.5) + cube, 0.75 + cube, 0.75 * (1 - 0.03 / 0.5) + cube]
-    )
-    np.testing.assert_allclose(got[:, 1], [cube, 0.75 * 0.4 + cube, 0.75 * 0.7 + cube])
+    np.testing.assert_allclose(got[:, 0], [1 - hover / 0.5, 1.0, 1 - 0.03 / 0.5], atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], [0.0, 0.4, 0.7], atol=1e-12)
     np.testing.assert_allclose(got[:, 2], [0.35, 0.3 * 0.5 + 0.35, 0.3 + 0.35], atol=1e-12)
 
 

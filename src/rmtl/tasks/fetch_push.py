@@ -30,9 +30,6 @@ REACHED = 0.04
 HOVER = 0.06  # approach aims this far above the pushing pose (the scripted pusher's hover)
 OVER_POSE = 0.03  # the grip horizontally this close to the pushing pose: align (lower to it)
 ALIGN_SCALE = 0.1  # metres over which align progress goes from 0 to 1
-# approach's and align's weight on the cube's closeness to the goal: without it a knock on the way
-# to the pose cost nothing until the push (98% of knock-away steps were outside push, twice)
-KNOCK_WEIGHT = 0.25
 MOVED = 0.02
 HOME_XY = np.array([1.3419, 0.7491])
 RANGE = 0.15  # object and goal within this of the arm's home (gymnasium-robotics' ranges)
@@ -127,17 +124,15 @@ def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> Star
 
 def progress(batch) -> np.ndarray:
     """approach: closeness to the hover point over the pushing pose; align: closeness to the
-    pushing pose (each ``1 - KNOCK_WEIGHT``, the rest the cube's closeness to the goal, so a knock
-    on the way costs reward at once); push: the cube's closeness to the goal (70%) and the grip
-    staying at the pushing pose (30%)."""
+    pushing pose; push: the cube's closeness to the goal (70%) and the grip staying at the pushing
+    pose (30%)."""
     s = np.asarray(batch.states)
     p = pose_distance(s)
     hover = np.linalg.norm(s[:, _S["grip_pos"]] - hover_point(s), axis=-1)
-    cube = 1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1)
-    w = KNOCK_WEIGHT
-    p_approach = (1 - w) * (1.0 - np.clip(hover / APPROACH_SCALE, 0, 1)) + w * cube
-    p_align = (1 - w) * (1.0 - np.clip(p / ALIGN_SCALE, 0, 1)) + w * cube
+    p_approach = 1.0 - np.clip(hover / APPROACH_SCALE, 0, 1)
+    p_align = 1.0 - np.clip(p / ALIGN_SCALE, 0, 1)
     at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
+    cube = 1.0 - np.clip(fc.object_goal_distance(s) / PUSH_SCALE, 0, 1)
     p_push = 0.3 * at_pose + 0.7 * cube
     return np.stack([p_approach, p_align, p_push], axis=1)
 
