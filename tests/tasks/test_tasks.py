@@ -115,6 +115,14 @@ def test_pick_place_rule_adds_transport_once_the_cube_is_held_off_the_table():
     assert pp.rule(s, pp.rule_bins).tolist() == [0, 1, 2, 3, 3]
     # three thresholds (runs made before the near-goal clause): the set-down cube is grasp again
     assert pp.rule(s, pp.rule_bins[:3]).tolist() == [0, 1, 2, 3, 2]
+    # a fifth, over-the-cube edge: a grip 10 cm beside the cube at its height approaches (to above
+    # it) instead of aligning sideways into it; over the cube it still aligns
+    side = np.stack(
+        [_state(obj + [0.10, 0, 0], obj, goal), _state(obj + [0.01, 0, 0.1], obj, goal)]
+    )
+    assert pp.rule(side, pp.rule_bins).tolist() == [1, 1]
+    assert pp.rule(side, (*pp.rule_bins, 0.03)).tolist() == [0, 1]
+    assert pp.check_bins((*pp.rule_bins, 0.0)) and pp.check_bins((*pp.rule_bins, 0.03)) is None
     # the oracle bands rise in chain order and transport progress grows towards the goal
     lo = [b[0] for b in pp.oracle_bands]
     assert lo == sorted(lo)

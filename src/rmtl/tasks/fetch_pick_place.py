@@ -49,7 +49,8 @@ _S = fc.GOAL_SLICES
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     """d = gripper-object distance, h = cube height above the table, g = cube-goal distance:
     d <= a and (h >= c or g <= r) -> transport; d <= a -> grasp; a < d <= b -> align;
-    d > b -> approach."""
+    d > b -> approach. A fifth value o (opt-in) narrows align to a grip horizontally within o of
+    the cube (over it); beside it, approach (to above the cube) instead."""
     a, b, c, *rest = bins
     r = rest[0] if rest else 0.0  # three thresholds: no near-goal clause (runs made before it)
     s = np.asarray(states)
@@ -57,18 +58,24 @@ def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     lifted = s[..., _S["object_pos"]][..., 2] - fc.REST_HEIGHT >= c
     held = lifted | (fc.object_goal_distance(s) <= r)
     grasp = np.where(held, TRANSPORT, GRASP)
-    return np.where(d <= a, grasp, np.where(d <= b, ALIGN, APPROACH)).astype(np.int64)
+    align = d <= b
+    if len(rest) > 1:
+        over = np.linalg.norm(s[..., _S["object_rel_pos"]][..., :2], axis=-1) <= rest[1]
+        align = align & over
+    return np.where(d <= a, grasp, np.where(align, ALIGN, APPROACH)).astype(np.int64)
 
 
 def check_bins(bins: tuple[float, ...]) -> str | None:
     b = tuple(bins)
-    if len(b) not in (3, 4):
+    if len(b) not in (3, 4, 5):
         return (
             f"need 4 values (grasp edge, align edge, lift edge, near-goal edge; 3: no near-goal "
-            f"clause), got {len(b)}"
+            f"clause; 5: and an over-the-cube edge for align), got {len(b)}"
         )
-    if not 0 < b[0] < b[1] or b[2] <= 0 or (len(b) == 4 and b[3] < 0):
+    if not 0 < b[0] < b[1] or b[2] <= 0 or (len(b) >= 4 and b[3] < 0):
         return "need 0 < grasp edge < align edge, a lift edge > 0 and a near-goal edge >= 0"
+    if len(b) == 5 and b[4] <= 0:
+        return "need an over-the-cube edge > 0"
     return None
 
 
@@ -175,7 +182,8 @@ TASK = register(
         rule_text=(
             "gripper-object distance d, cube height h above the table, cube-goal distance g: "
             "d <= {0} and (h >= {2} or g <= {3}) -> transport, d <= {0} -> grasp, "
-            "{0} < d <= {1} -> align, d > {1} -> approach"
+            "{0} < d <= {1} -> align, d > {1} -> approach (a fifth value o: align only with the "
+            "grip horizontally within o of the cube)"
         ),
         check_bins=check_bins,
         outcomes=outcomes,
