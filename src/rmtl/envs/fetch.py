@@ -88,7 +88,7 @@ def _make_base_env(task, visual_domain: bool, width: int, height: int, render_mo
 
         def generate_mujoco_observations(self):
             """gymnasium-robotics' Fetch observation, the same floats, without its per-call name
-            lookups: it resolves every site and all 15 robot joints by name on each call (2/3
+            lookups: it resolves every site and all 15 robot joints by name on each call (3/4
             of the observation's cost) and keeps only the two finger joints. Checked against
             the stock method in tests/envs/test_fetch_lift.py."""
             if getattr(self, "_obs_ids_of", None) is not self.model:
