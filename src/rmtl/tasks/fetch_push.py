@@ -57,29 +57,28 @@ def pushing_pose(states: np.ndarray) -> np.ndarray:
     return s[..., _S["object_pos"]] - BEHIND * push_direction(s)
 
 
-def pose_distance(states: np.ndarray) -> np.ndarray:
+def grip_to_pose(states: np.ndarray) -> np.ndarray:
+    """``grip - pushing pose``, ``(..., 3)``: the rule, progress and outcomes read it."""
     s = np.asarray(states)
-    return np.linalg.norm(s[..., _S["grip_pos"]] - pushing_pose(s), axis=-1)
+    return s[..., _S["grip_pos"]] - pushing_pose(s)
 
 
-def hover_point(states: np.ndarray) -> np.ndarray:
-    """Where approach aims: ``HOVER`` above the pushing pose."""
-    return pushing_pose(states) + np.array([0.0, 0.0, HOVER])
+def pose_distance(states: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(grip_to_pose(states), axis=-1)
 
 
 def over_pose_distance(states: np.ndarray) -> np.ndarray:
     """Horizontal distance of the grip to the pushing pose."""
-    s = np.asarray(states)
-    return np.linalg.norm((s[..., _S["grip_pos"]] - pushing_pose(s))[..., :2], axis=-1)
+    return np.linalg.norm(grip_to_pose(states)[..., :2], axis=-1)
 
 
 def rule(states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
     """p = distance of the grip to the pushing pose, h = its horizontal distance to it:
     p <= a -> push; h <= b -> align; else approach."""
     a, b = bins
-    s = np.asarray(states)
-    align = np.where(over_pose_distance(s) <= b, ALIGN, APPROACH)
-    return np.where(pose_distance(s) <= a, PUSH, align).astype(np.int64)
+    v = grip_to_pose(states)
+    align = np.where(np.linalg.norm(v[..., :2], axis=-1) <= b, ALIGN, APPROACH)
+    return np.where(np.linalg.norm(v, axis=-1) <= a, PUSH, align).astype(np.int64)
 
 
 def check_bins(bins: tuple[float, ...]) -> str | None:
@@ -127,8 +126,9 @@ def progress(batch) -> np.ndarray:
     pushing pose; push: the cube's closeness to the goal (70%) and the grip staying at the pushing
     pose (30%)."""
     s = np.asarray(batch.states)
-    p = pose_distance(s)
-    hover = np.linalg.norm(s[:, _S["grip_pos"]] - hover_point(s), axis=-1)
+    grip, pose = s[:, _S["grip_pos"]], pushing_pose(s)
+    p = np.linalg.norm(grip - pose, axis=-1)
+    hover = np.linalg.norm(grip - (pose + [0.0, 0.0, HOVER]), axis=-1)  # to over the pose
     p_approach = 1.0 - np.clip(hover / APPROACH_SCALE, 0, 1)
     p_align = 1.0 - np.clip(p / ALIGN_SCALE, 0, 1)
     at_pose = np.clip((2 * REACHED - p) / REACHED, 0, 1)
