@@ -220,3 +220,59 @@ def test_calibration_follows_the_scores_both_ways_and_round_trips():
 
 def test_old_mode_name_means_literal():
     assert ShapingConfig(mode="adaptive").mode == "literal"
+
+
+# -- temporal denoising (shaping.smooth) --------------------------------------------------------
+def test_smooth_is_an_ema_within_a_stretch_restarted_at_switches_and_episodes():
+    cfg = ShapingConfig(mode="calibrated", calib_z=1.0, smooth=0.5)
+    calib, st = Calibration(cfg, 3), initial_state(cfg)
+    outs = [calibrated_step(st, calib, r, k, cfg) for r, k in [(0.5, 0), (0.7, 0), (0.7, 0)]]
+    # r' = 0.5, then 0.5 * 0.5 + 0.5 * 0.7 = 0.6, then 0.5 * 0.6 + 0.5 * 0.7 = 0.65
+    assert [o["smoothed"] for o in outs] == pytest.approx([0.5, 0.6, 0.65])
+    assert [o["raw"] for o in outs] == [0.5, 0.7, 0.7]  # the raw score is reported as it came
+    # the calibration reads r', by hand:
+    # n=2: mean 0.55, var 0.5 * (0 + 0.5 * 0.1^2) = 0.0025; n=3: delta 0.1, mean 0.55 + 0.1/3,
+    # var (2/3)(0.0025 + (1/3) 0.01)
+    mean3 = 0.55 + 0.1 / 3
+    var3 = 2 / 3 * (0.0025 + 0.01 / 3)
+    assert calib.mean[0] == pytest.approx(mean3) and calib.var[0] == pytest.approx(var3)
+    sd = np.sqrt(var3)
+    p3 = (0.65 - (mean3 - sd)) / (2 * sd)  # 1.0345: above the calibrated top, clipped to 1
+    assert p3 > 1 and outs[2]["progress"] == 1.0
+    assert outs[1]["progress"] == pytest.approx((0.6 - 0.5) / 0.1)  # bounds 0.55 -/+ 0.05
+    # a switch restarts the average: align's first r' is its raw score
+    o = calibrated_step(st, calib, 0.9, 1, cfg)
+    assert o["smoothed"] == 0.9
+    o = calibrated_step(st, calib, 0.8, 1, cfg)
+    assert o["smoothed"] == pytest.approx(0.85)
+    # so does a new episode (fresh state), even in the same micro-task
+    o = calibrated_step(initial_state(cfg), calib, 0.7, 1, cfg)
+    assert o["smoothed"] == 0.7
+
+
+def test_smooth_zero_changes_nothing_and_state_round_trips():
+    import json
+
+    rng = np.random.default_rng(3)
+    seq, ph = rng.normal(0.95, 0.01, 60), np.repeat([0, 1, 2], 20)
+    off, _ = _run(seq, ph, ShapingConfig(mode="calibrated"))
+    zero, _ = _run(seq, ph, ShapingConfig(mode="calibrated", smooth=0.0))
+    assert off == zero and "smoothed" not in off[0]
+    cfg = ShapingConfig(mode="banded", smooth=0.7)
+    sh = RewardShaper(cfg, 2, 3)
+    for r, k in zip(seq[:7], ph[:7]):
+        sh.step(1, float(r), int(k))
+    restored = RewardShaper(cfg, 2, 3)
+    restored.load_state_dict(json.loads(json.dumps(sh.state_dict())))
+    restored.calibration.load_state_dict(sh.calibration.state_dict())
+    assert restored.states[1].smoothed == sh.states[1].smoothed != 0.0
+    assert sh.step(1, 0.96, 0) == restored.step(1, 0.96, 0)
+
+
+def test_smooth_needs_a_calibrated_mode():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="shaping.smooth applies to the calibrated"):
+        ShapingConfig(mode="literal", smooth=0.5)
+    with pytest.raises(ValidationError):
+        ShapingConfig(mode="calibrated", smooth=1.0)

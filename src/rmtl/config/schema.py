@@ -321,6 +321,11 @@ class ShapingConfig(_Section):
     calib_z: float = Field(3.0, gt=0.0, le=10.0)
     """``calibrated``/``banded``: bounds at running mean -/+ calib_z running std of the micro-task's
     scores (3: few steps clipped, measured 2-5% on the surrogate's expert/failed/reversed picks)."""
+    smooth: float = Field(0.0, ge=0.0, lt=1.0)
+    """``calibrated``/``banded``: temporal denoising of the raw score within a micro-task's stretch
+    of an episode, ``r'_t = smooth * r'_{t-1} + (1 - smooth) * r_t`` (restarted at the episode
+    start and at every switch, where the prompt changes); the calibration and progress read
+    ``r'``. 0 (default): off. Opt-in, not yet measured in training (docs/method.md)."""
 
     @field_validator("mode", mode="before")
     @classmethod
@@ -332,6 +337,10 @@ class ShapingConfig(_Section):
     def _bounds(self):
         if self.init_hi - self.init_lo < self.min_range:
             raise ValueError("shaping.init_hi must exceed shaping.init_lo by at least min_range")
+        if self.smooth > 0.0 and self.mode not in ("calibrated", "banded"):
+            raise ValueError(
+                f"shaping.smooth applies to the calibrated and banded modes, not {self.mode!r}"
+            )
         return self
 
 

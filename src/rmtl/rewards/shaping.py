@@ -66,6 +66,7 @@ class ShapingState:
     level: float = 0.0
     carry: float = 0.0
     trend: float = 0.0  # the last step's trend (held on a switch step)
+    smoothed: float = 0.0  # the smoothed score of the previous step (``smooth`` > 0)
     offsets: list | None = None  # the calibration's offsets, frozen for this episode
 
     def to_dict(self) -> dict:
@@ -82,6 +83,7 @@ class ShapingState:
             "level": self.level,
             "carry": self.carry,
             "trend": self.trend,
+            "smoothed": self.smoothed,
             "offsets": None if self.offsets is None else list(self.offsets),
         }
 
@@ -100,6 +102,7 @@ class ShapingState:
             level=float(d.get("level", 0.0)),
             carry=float(d.get("carry", 0.0)),
             trend=float(d.get("trend", 0.0)),
+            smoothed=float(d.get("smoothed", 0.0)),
             offsets=None if d.get("offsets") is None else [float(x) for x in d["offsets"]],
         )
 
@@ -289,10 +292,14 @@ def calibrated_step(
         cfg: Knobs.
         banded: Fixed bands in micro-task order instead of the VLM-calibrated level.
     """
-    calib.update(phase, r)
-    p = calib.progress(phase, r)
     prev = state.prev_phase
     switch = prev >= 0 and phase != prev
+    raw = r
+    if cfg.smooth > 0.0 and prev == phase:  # within one micro-task's stretch of the episode
+        r = cfg.smooth * state.smoothed + (1.0 - cfg.smooth) * r
+    state.smoothed = r
+    calib.update(phase, r)
+    p = calib.progress(phase, r)
     if banded:
         level = phase + p
         lo_level, hi_level = 0.0, float(calib.n_phases)
@@ -316,7 +323,9 @@ def calibrated_step(
     state_prev_progress = state.prev_progress
     state.level, state.prev_phase, state.prev_progress = level, phase, p
     lo, hi = calib.bounds(phase)
-    out = {"raw": r, "lo": lo, "hi": hi, "progress": p, "level": level, "carry": state.carry}
+    out = {"raw": raw, "lo": lo, "hi": hi, "progress": p, "level": level, "carry": state.carry}
+    if cfg.smooth > 0.0:
+        out["smoothed"] = r
     # banded: the band jump is the staircase's reward, not a drop; calibrated: held (no cliff)
     out.update(_slope_terms(state, n, cfg, hold=switch and not banded))
     if prev >= 0 and phase == prev + 1:
