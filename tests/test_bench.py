@@ -69,3 +69,36 @@ def test_pipeline_bench_transport_probe(tmp_path):
     assert tr["mb_per_step"] == 2 * 2 * 32 * 32 * 3 / 1e6
     assert tr["pickle_step_ms"] > 0 and tr["shared_step_ms"] > 0 and tr["ratio"] > 0
     assert "ratio pickled/shared" in proc.stdout
+
+
+def test_pp_failures_classifies_synthetic_episodes(monkeypatch):
+    """bench/pp_failures.py's breakdown on hand-made episodes (no policy: evaluate is stubbed)."""
+    import importlib.util
+    from types import SimpleNamespace
+
+    spec = importlib.util.spec_from_file_location("pp_failures", ROOT / "bench" / "pp_failures.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    # per step: (goal distance, micro-task, lift height, grasped, grip-cube distance)
+    episodes = [
+        [(0.2, 0, 0.0, False, 0.2), (0.04, 3, 0.1, True, 0.01)],  # success
+        [(0.2, 0, 0.0, False, 0.1), (0.25, 1, 0.0, False, 0.1), (0.3, 1, -0.4, False, 0.3)],
+        [(0.2, 0, 0.0, False, 0.1), (0.2, 2, 0.0, True, 0.01), (0.07, 3, 0.05, True, 0.01)],
+        [(0.2, 0, 0.0, False, 0.3), (0.2, 0, 0.0, False, 0.2)],  # never touched the cube
+    ]
+    keys = ("goal_distance", "phase", "lift_height", "grasped", "distance")
+
+    def fake_evaluate(model, cfg, obs_rms, n, seed, d, on_step):
+        for ep, steps in enumerate(episodes):
+            for s in steps:
+                on_step(ep, {f"rmtl/{k}": v for k, v in zip(keys, s)})
+        return SimpleNamespace(episode_success=[True, False, False, False]), None
+
+    cfg = SimpleNamespace(task="fetch_pick_place")
+    monkeypatch.setattr(mod, "load_checkpoint_for_eval", lambda run, warn: (cfg, 0, 0, 0))
+    monkeypatch.setattr(mod, "evaluate", fake_evaluate)
+    b = mod.breakdown(Path("run"), 4, 0, 1.0)
+    assert (b["successes"], b["floor"], b["moved_ungrasped"], b["carried"]) == (1, 1, 1, 1)
+    assert b["first_move_in"] == {"approach": 0, "align": 1, "grasp": 0, "transport": 0}
+    assert b["first_move_grip_cm"] == [pytest.approx(10.0)]
+    assert b["carried_nearest"] == {"<5 cm": 0, "5-10 cm": 1, ">=10 cm": 0}
