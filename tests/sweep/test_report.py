@@ -102,6 +102,19 @@ def test_table_from_run_directories(tmp_path):
     assert json.loads(paths["json"].read_text())["groups"][0]["episodes"] == 400
 
 
+def test_wall_per_trial_counts_finished_trials_only(tmp_path):
+    sweep = _fake_sweep(tmp_path, [(180, 200), (160, 200)])
+    run = sweep / "trials" / "oracle-seed1"
+    (run / "final_eval.json").unlink()  # seed 1 stopped part-way: 40 s of training so far
+    write_state(sweep, "oracle-seed1", {"status": "interrupted", "attempts": [{"train_s": 40}]})
+    (row,) = report.summarise(report.collect(sweep))
+    assert row["seeds_done"] == 1 and row["wall_s_mean"] == 105 and row["wall_s_total"] == 145
+    assert "| 105 s |" in report.markdown([row], None)
+    (sweep / "trials" / "oracle-seed0" / "final_eval.json").unlink()  # none finished
+    (row,) = report.summarise(report.collect(sweep))
+    assert row["wall_s_mean"] is None and "| — |" in report.markdown([row], None)
+
+
 def test_one_stage_curriculum_starts_in_the_last_stage(tmp_path):
     sweep = _fake_sweep(tmp_path, [(1, 2)], stages=1, reached=(None,))
     (row,) = report.summarise(report.collect(sweep))

@@ -152,7 +152,8 @@ def summarise(records: list[dict]) -> list[dict]:
                 "episodes": sum(r["episodes"] for r in done),
                 "steps_to_last_stage": float(np.mean(steps)) if steps else None,
                 "reached_last_stage": f"{len(steps)}/{len(rs)}",
-                "wall_s_mean": float(np.mean([r["wall_s"] for r in rs])),
+                # per *finished* trial: an unfinished one's partial wall would pull it down
+                "wall_s_mean": float(np.mean([r["wall_s"] for r in done])) if done else None,
                 "wall_s_total": float(sum(r["wall_s"] for r in rs)),
             }
         )
@@ -166,7 +167,7 @@ def _fmt(x, spec=".3f") -> str:
 def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
     lines = [
         "| group | seeds | success (mean over seeds) | 95% CI across seeds | 95% CI across "
-        "episodes (pooled) | per seed | steps to last stage (mean; reached) | wall per trial |",
+        "episodes (pooled) | per seed | steps to last stage (mean; reached) | wall per finished trial |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
@@ -174,11 +175,12 @@ def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
         lo, hi = r["success_ci_seeds"]
         plo, phi = r["success_ci_episodes"]
         steps = r["steps_to_last_stage"]
+        wall = "—" if r["wall_s_mean"] is None else f"{r['wall_s_mean']:.0f} s"
         lines.append(
             f"| {name} | {r['seeds_done']}/{r['seeds']} | {_fmt(r['success_mean'])} | "
             f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(r['success_pooled'])} [{_fmt(plo)}, {_fmt(phi)}] "
             f"({r['episodes']} ep.) | {', '.join(f'{v:.3f}' for v in r['per_seed']) or '—'} | "
-            f"{_fmt(steps, ',.0f')} ({r['reached_last_stage']}) | {r['wall_s_mean']:.0f} s |"
+            f"{_fmt(steps, ',.0f')} ({r['reached_last_stage']}) | {wall} |"
         )
     text = "\n".join(lines) + "\n"
     if any(r["privileged"] for r in table):
