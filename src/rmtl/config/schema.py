@@ -325,7 +325,8 @@ class ShapingConfig(_Section):
     """``calibrated``/``banded``: temporal denoising of the raw score within a micro-task's stretch
     of an episode, ``r'_t = smooth * r'_{t-1} + (1 - smooth) * r_t`` (restarted at the episode
     start and at every switch, where the prompt changes); the calibration and progress read
-    ``r'``. 0 (default): off. Opt-in, not yet measured in training (docs/method.md)."""
+    ``r'``. 0 (default): off. Opt-in; at the surrogate's hard setting 0.5 raised the report's
+    shaped VOC but trained worse (one seed, docs/results.md "Temporal denoising")."""
 
     @field_validator("mode", mode="before")
     @classmethod
