@@ -256,8 +256,14 @@ def test_smooth_zero_changes_nothing_and_state_round_trips():
     rng = np.random.default_rng(3)
     seq, ph = rng.normal(0.95, 0.01, 60), np.repeat([0, 1, 2], 20)
     off, _ = _run(seq, ph, ShapingConfig(mode="calibrated"))
-    zero, _ = _run(seq, ph, ShapingConfig(mode="calibrated", smooth=0.0))
-    assert off == zero and "smoothed" not in off[0]
+    assert "smoothed" not in off[0]
+    # off: the calibration and progress read the raw score itself, step by step
+    calib = Calibration(ShapingConfig(mode="calibrated"), 3)
+    for o, r, k in zip(off, seq, ph):
+        calib.update(int(k), float(r))
+        assert o["progress"] == calib.progress(int(k), float(r))
+    on, _ = _run(seq, ph, ShapingConfig(mode="calibrated", smooth=0.5))
+    assert [o["progress"] for o in on] != [o["progress"] for o in off]
     cfg = ShapingConfig(mode="banded", smooth=0.7)
     sh = RewardShaper(cfg, 2, 3)
     for r, k in zip(seq[:7], ph[:7]):

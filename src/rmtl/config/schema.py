@@ -285,6 +285,9 @@ class ScorerConfig(_Section):
 SHAPING_MODES = ("calibrated", "banded", "literal", "none")
 
 
+CALIBRATED_MODES = ("calibrated", "banded")  # the shaping modes with a run-level calibration
+
+
 class ShapingConfig(_Section):
     """Reward shaping of the raw aggregated VLM score (``docs/method.md``, "Reward shaping")."""
 
@@ -338,7 +341,7 @@ class ShapingConfig(_Section):
     def _bounds(self):
         if self.init_hi - self.init_lo < self.min_range:
             raise ValueError("shaping.init_hi must exceed shaping.init_lo by at least min_range")
-        if self.smooth > 0.0 and self.mode not in ("calibrated", "banded"):
+        if self.smooth > 0.0 and self.mode not in CALIBRATED_MODES:
             raise ValueError(
                 f"shaping.smooth applies to the calibrated and banded modes, not {self.mode!r}"
             )

@@ -45,9 +45,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from rmtl.config.schema import ShapingConfig
-
-CALIBRATED_MODES = ("calibrated", "banded")
+from rmtl.config.schema import CALIBRATED_MODES, ShapingConfig
 
 
 @dataclass

@@ -58,7 +58,7 @@ def pushing_pose(states: np.ndarray) -> np.ndarray:
 
 
 def grip_to_pose(states: np.ndarray) -> np.ndarray:
-    """``grip - pushing pose``, ``(..., 3)``: the rule, progress and outcomes read it."""
+    """``grip - pushing pose``, ``(..., 3)``: the rule and the two distances below read it."""
     s = np.asarray(states)
     return s[..., _S["grip_pos"]] - pushing_pose(s)
 
