@@ -143,3 +143,34 @@ def test_only_runs_the_matching_trials_and_the_rest_wait(tmp_path, monkeypatch, 
     assert main(["sweep", str(sweep), "--resume", "--only", "zzz*"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "matches no trial" in err and "groups: a, b" in err
+
+
+@pytest.mark.slow
+def test_a_relative_worker_path_means_where_the_sweep_was_started(tmp_path):
+    """Tune runs each trial in a directory of its own; a Stage-2 trial's `worker: w` (relative,
+    as the shipped stage2_seeds sweep writes its workers) must still find ./w."""
+    from tests.train.test_stage2 import S2
+    from tests.train.test_train import tiny
+
+    from rmtl.train.stage1 import run_training
+
+    run_training(tiny("oracle", tmp_path, "run.name=w", "eval.every_steps=0"), argv=["test"])
+    sets = ", ".join(f"{o.split('=')[0]}: {o.split('=')[1]}" for o in S2)
+    (tmp_path / "s2.yaml").write_text(
+        f"out_dir: sweeps\nseeds: [0]\nset: {{{sets}, run.threads: 1, env.n_envs: 2, "
+        "env.vec_env: dummy, ppo.n_steps: 40, ppo.batch_size: 40, run.total_steps: 160, "
+        "stage2.freeze_steps: 80}\nresources: {cpu: 1}\neval: {episodes: 2, n_envs: 2}\n"
+        "trials:\n  - {name: m, preset: stage2, worker: w}\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "sweep", "s2.yaml"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        timeout=600,
+    )
+    log = tmp_path / "sweeps" / "s2" / "logs" / "m-seed0.log"
+    assert res.returncode == 0, (res.stdout + res.stderr)[-2000:] + log.read_text()[-2000:]
+    assert _state(tmp_path / "sweeps" / "s2", "m-seed0")["status"] == "done"
+    assert (tmp_path / "sweeps" / "s2" / "trials" / "m-seed0" / "final_eval.json").is_file()

@@ -185,7 +185,7 @@ def _rows_since(path: Path, offset: int) -> tuple[list[dict], int]:
     return rows, offset + end
 
 
-def _run_child(cmd: list[str], log: Path, env: dict, on_poll=None) -> int:
+def _run_child(cmd: list[str], log: Path, env: dict, on_poll=None, cwd=None) -> int:
     with open(log, "ab") as out:
         out.write(f"\n$ {' '.join(cmd)}\n".encode())
         out.flush()
@@ -194,6 +194,7 @@ def _run_child(cmd: list[str], log: Path, env: dict, on_poll=None) -> int:
             stdout=out,
             stderr=subprocess.STDOUT,
             env=env,
+            cwd=cwd,
             start_new_session=True,  # the terminal's Ctrl-C reaches the driver, not the run
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
@@ -219,6 +220,9 @@ def run_trial(config: dict) -> dict:
     ev = config.get("eval")
     run_dir = trial.run_dir(sweep_dir)
     log = sweep_dir / "logs" / f"{trial.name}.log"
+    # Tune runs this in a directory of its own: the run starts where `rmtl sweep` was started, so
+    # a relative path in the sweep file (a Stage-2 `worker:`, a weights file) means what it says
+    cwd = config.get("cwd")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with contextlib.suppress(Exception):
         import ray
@@ -271,7 +275,7 @@ def run_trial(config: dict) -> dict:
     info.setdefault("attempts", []).append(attempt)
     info["status"] = "running"
     write_state(sweep_dir, trial.name, info)
-    rc = _run_child(cmd, log, env, on_poll=poll)
+    rc = _run_child(cmd, log, env, on_poll=poll, cwd=cwd)
     train_s = time.time() - t0
     if rc != 0:
         raise RuntimeError(f"{trial.name}: rmtl train exited with code {rc}; see {log}")
@@ -293,7 +297,7 @@ def run_trial(config: dict) -> dict:
             "--json",
             str(run_dir / "final_eval.json"),
         ]
-        rc = _run_child(ecmd, log, env)
+        rc = _run_child(ecmd, log, env, cwd=cwd)
         if rc != 0:
             raise RuntimeError(f"{trial.name}: rmtl eval exited with code {rc}; see {log}")
         eval_s = time.time() - t1
@@ -507,6 +511,7 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
     param_space = {
         "trial": tune.grid_search([t.model_dump(mode="json") for t in todo]),
         "sweep_dir": str(sweep_dir.resolve()),
+        "cwd": os.getcwd(),
         "eval": spec.eval.model_dump() if spec.eval else None,
     }
     tuner = tune.Tuner(
