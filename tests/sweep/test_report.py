@@ -115,6 +115,25 @@ def test_wall_per_trial_counts_finished_trials_only(tmp_path):
     assert row["wall_s_mean"] is None and "| — |" in report.markdown([row], None)
 
 
+def test_trials_that_end_parked_are_counted_and_named(tmp_path):
+    sweep = _fake_sweep(tmp_path, [(180, 200), (0, 200)])
+    rows = [
+        {"env_steps": 2048 * i, "share_approach": 0.01, "share_align": 0.03}
+        | {"share_grasp": 0.96, "rolling_success_100": 0.0}
+        for i in range(1, 60)
+    ]
+    run = sweep / "trials" / "oracle-seed1"
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    recs = report.collect(sweep)
+    assert recs[0]["parked"] is None and recs[1]["parked"]["micro_task"] == "grasp"
+    (row,) = report.summarise(recs)
+    assert row["parked"] == ["grasp"]
+    text = report.markdown([row], None)
+    assert "| 1/2 (grasp) |" in text and "Ends parked: the trials whose last 100,000" in text
+    row["parked"] = []
+    assert "| 0/2 |" in report.markdown([row], None)
+
+
 def test_one_stage_curriculum_starts_in_the_last_stage(tmp_path):
     sweep = _fake_sweep(tmp_path, [(1, 2)], stages=1, reached=(None,))
     (row,) = report.summarise(report.collect(sweep))

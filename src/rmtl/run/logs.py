@@ -1,10 +1,11 @@
-"""Reading a run's JSON-lines logs (``metrics.jsonl``, ``eval.jsonl``, ``curriculum.jsonl``), and
-how often progress bars write."""
+"""Reading a run's JSON-lines logs (``metrics.jsonl``, ``eval.jsonl``, ``curriculum.jsonl``), how
+often progress bars write, and whether a run's worker is parked (:class:`ParkedWatch`)."""
 
 from __future__ import annotations
 
 import json
 import sys
+from collections import deque
 from pathlib import Path
 
 
@@ -37,3 +38,87 @@ def read_jsonl(path: Path) -> list[dict]:
         if isinstance(row, dict):
             rows.append(row)
     return rows
+
+
+# A parked worker: over the last PARKED_STEPS env steps one micro-task held at least PARKED_SHARE of
+# the steps (mean over the rollouts) while the rolling success of the last 100 episodes never rose
+# above PARKED_SUCCESS. That is how a run looks when its reward pays a micro-task without progress
+# in it: ``banded`` shaping's failed seeds and the zero-signal controls sit in grasp for 95-96% of
+# their last 100k steps, a lucky success in a hundred episodes now and then (docs/reward_report.md).
+PARKED_SHARE = 0.9
+PARKED_SUCCESS = 0.02
+PARKED_STEPS = 100_000
+
+
+class ParkedWatch:
+    """Follows metrics rows (``share_<micro-task>``, ``rolling_success_100``) one at a time and
+    judges the trailing ``min_steps`` env steps: parked when one micro-task's mean share over
+    them is at least ``share`` and the rolling success stayed at or below ``success``.
+
+    Args:
+        share: The mean share of the steps one micro-task must hold.
+        success: The highest rolling success (last 100 episodes) a parked worker shows.
+        min_steps: The trailing window, in env steps (a run shorter than it is never parked).
+    """
+
+    def __init__(
+        self,
+        share: float = PARKED_SHARE,
+        success: float = PARKED_SUCCESS,
+        min_steps: int = PARKED_STEPS,
+    ):
+        self.share, self.success, self.min_steps = float(share), float(success), int(min_steps)
+        self._rows: deque = deque()  # (env_steps, {micro-task: share}, rolling success)
+        self._parked = False
+
+    def observe(self, row: dict) -> bool:
+        """Take one row; True when the worker becomes parked (again after a stretch out of it)."""
+        shares = {k[6:]: v for k, v in row.items() if k.startswith("share_") and v is not None}
+        step = int(row["env_steps"])
+        self._rows.append((step, shares, row.get("rolling_success_100")))
+        while len(self._rows) > 1 and self._rows[1][0] <= step - self.min_steps:
+            self._rows.popleft()  # keep one row at or before the window's start
+        was, self._parked = self._parked, self.stretch is not None
+        return self._parked and not was
+
+    @property
+    def stretch(self) -> dict | None:
+        """The trailing window when it is parked: ``{"micro_task", "from_step", "to_step",
+        "share"}`` (``share``: the micro-task's mean share over the window), else None."""
+        rows = self._rows
+        if not rows or rows[-1][0] - rows[0][0] < self.min_steps:
+            return None
+        if any(r is None or not r <= self.success for _, _, r in rows):  # None/NaN: no episodes
+            return None
+        names = {k for _, sh, _ in rows for k in sh}
+        if not names:
+            return None
+        mean = {k: sum(sh.get(k, 0.0) for _, sh, _ in rows) / len(rows) for k in names}
+        task = max(mean, key=mean.get)
+        if mean[task] < self.share:
+            return None
+        return {
+            "micro_task": task,
+            "from_step": rows[0][0],
+            "to_step": rows[-1][0],
+            "share": mean[task],
+        }
+
+    def message(self) -> str:
+        """The one-line warning for the current parked stretch."""
+        s = self.stretch
+        assert s is not None
+        return (
+            f"warning: the worker is parked in {s['micro_task']}: {s['share']:.0%} of the steps "
+            f"from env step {s['from_step']:,} to {s['to_step']:,}, rolling success at most "
+            f"{self.success:.2f}; the reward pays it there without progress (banded shaping and "
+            'the zero-signal controls do) -- see docs/reward_report.md, "A parked worker"'
+        )
+
+
+def parked_stretch(rows: list[dict], **kw) -> dict | None:
+    """Whether a run's metrics rows end parked (:class:`ParkedWatch`): its stretch, or None."""
+    watch = ParkedWatch(**kw)
+    for row in rows:
+        watch.observe(row)
+    return watch.stretch

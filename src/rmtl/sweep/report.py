@@ -23,7 +23,13 @@ import yaml
 
 from rmtl.errors import RmtlError
 from rmtl.eval.evaluate import wilson_interval
-from rmtl.run.logs import read_jsonl
+from rmtl.run.logs import (
+    PARKED_SHARE,
+    PARKED_STEPS,
+    PARKED_SUCCESS,
+    parked_stretch,
+    read_jsonl,
+)
 from rmtl.sweep.run import read_state, trial_status
 from rmtl.sweep.spec import Trial
 
@@ -84,7 +90,8 @@ def _preset_privileged(t: Trial) -> bool:
 
 
 def collect(sweep_dir: Path) -> list[dict]:
-    """One record per trial: status, final eval, curve, steps to the last stage, wall time."""
+    """One record per trial: status, final eval, curve, steps to the last stage, wall time, and
+    the parked stretch its metrics end in (:func:`~rmtl.run.logs.parked_stretch`, or None)."""
     sweep_dir = Path(sweep_dir)
     trials = [Trial.model_validate(t) for t in json.loads((sweep_dir / "trials.json").read_text())]
     out = []
@@ -113,6 +120,7 @@ def collect(sweep_dir: Path) -> list[dict]:
             rec["successes"] = int(round(e["success_rate"] * e["episodes"]))
         metrics = read_jsonl(run / "metrics.jsonl")
         rec["env_steps"] = int(metrics[-1]["env_steps"]) if metrics else 0
+        rec["parked"] = parked_stretch(metrics)
         attempts = read_state(sweep_dir, t.name).get("attempts", [])
         rec["wall_s"] = round(sum(a.get("train_s", 0) + a.get("eval_s", 0) for a in attempts), 1)
         rec["attempts"] = len(attempts)
@@ -152,6 +160,8 @@ def summarise(records: list[dict]) -> list[dict]:
                 "episodes": sum(r["episodes"] for r in done),
                 "steps_to_last_stage": float(np.mean(steps)) if steps else None,
                 "reached_last_stage": f"{len(steps)}/{len(rs)}",
+                # trials whose run ends parked in one micro-task, and where
+                "parked": [r["parked"]["micro_task"] for r in rs if r.get("parked")],
                 # per *finished* trial: an unfinished one's partial wall would pull it down
                 "wall_s_mean": float(np.mean([r["wall_s"] for r in done])) if done else None,
                 "wall_s_total": float(sum(r["wall_s"] for r in rs)),
@@ -167,8 +177,9 @@ def _fmt(x, spec=".3f") -> str:
 def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
     lines = [
         "| group | seeds | success (mean over seeds) | 95% CI across seeds | 95% CI across "
-        "episodes (pooled) | per seed | steps to last stage (mean; reached) | wall per finished trial |",
-        "|---|---|---|---|---|---|---|---|",
+        "episodes (pooled) | per seed | steps to last stage (mean; reached) | ends parked | "
+        "wall per finished trial |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         name = r["group"] + (" (PRIVILEGED)" if r["privileged"] else "")
@@ -176,13 +187,20 @@ def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
         plo, phi = r["success_ci_episodes"]
         steps = r["steps_to_last_stage"]
         wall = "—" if r["wall_s_mean"] is None else f"{r['wall_s_mean']:.0f} s"
+        parked = r.get("parked") or []
+        parked = f"{len(parked)}/{r['seeds']}" + (f" ({', '.join(parked)})" if parked else "")
         lines.append(
             f"| {name} | {r['seeds_done']}/{r['seeds']} | {_fmt(r['success_mean'])} | "
             f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(r['success_pooled'])} [{_fmt(plo)}, {_fmt(phi)}] "
             f"({r['episodes']} ep.) | {', '.join(f'{v:.3f}' for v in r['per_seed']) or '—'} | "
-            f"{_fmt(steps, ',.0f')} ({r['reached_last_stage']}) | {wall} |"
+            f"{_fmt(steps, ',.0f')} ({r['reached_last_stage']}) | {parked} | {wall} |"
         )
     text = "\n".join(lines) + "\n"
+    text += (
+        f"\nEnds parked: the trials whose last {PARKED_STEPS:,} env steps spent at least "
+        f"{PARKED_SHARE:.0%} of the steps in one micro-task (named) with a rolling success of "
+        f"at most {PARKED_SUCCESS:.2f} -- a reward that pays that micro-task without progress.\n"
+    )
     if any(r["privileged"] for r in table):
         text += (
             "\nPRIVILEGED groups read simulator state (oracle reward or surrogate VLM): they "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -19,6 +20,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from rmtl.envs.curriculum import Curriculum, sync_envs
+from rmtl.run.logs import ParkedWatch, read_jsonl
 
 
 def _plain(v):
@@ -96,6 +98,8 @@ class MetricsCallback(BaseCallback):
     ``reward_s`` is the learner-side reward (VLM) time (with ``vlm.overlap``, on the scorer
     thread, of which the learner waited ``reward_wait_s``); ``update_s`` is the PPO update;
     ``render_cpu_s`` is the rendering time summed over env workers (they run in parallel).
+    A worker that parks in one micro-task (:class:`~rmtl.run.logs.ParkedWatch`, over the rows of
+    every session of the run) gets a one-line warning on stderr, once per parked stretch.
     """
 
     def __init__(
@@ -115,6 +119,9 @@ class MetricsCallback(BaseCallback):
         self._csv_fields: list[str] | None = None
         self._t_start = time.perf_counter() - run_state.elapsed_s  # time_s spans resumes
         self._names = reward_wrapper.phaser.task.phase_names
+        self.parked = ParkedWatch()
+        for row in read_jsonl(self.run_dir / "metrics.jsonl"):  # a resumed run's earlier rows
+            self.parked.observe(row)
         self._reset_window()
 
     def _render_seconds(self) -> float:
@@ -212,6 +219,10 @@ class MetricsCallback(BaseCallback):
         row = {k: _plain(v) for k, v in row.items()}
         self.run_state.elapsed_s = now - self._t_start
         self.write_row(row)
+        if self.parked.observe(row):
+            from tqdm import tqdm
+
+            tqdm.write(f"rmtl: {self.parked.message()}", file=sys.stderr)
         for k, v in row.items():
             if isinstance(v, (int, float)) and k != "env_steps":
                 self.logger.record(f"rmtl/{k}", v)
