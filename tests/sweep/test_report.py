@@ -130,6 +130,8 @@ def test_trials_that_end_parked_are_counted_and_named(tmp_path):
     assert row["parked"] == ["grasp"]
     text = report.markdown([row], None)
     assert "| 1/2 (grasp) |" in text and "Ends parked: the trials whose last 100,000" in text
+    row["parked"] = ["grasp", "grasp"]
+    assert "| 2/2 (grasp) |" in report.markdown([row], None)
     row["parked"] = []
     assert "| 0/2 |" in report.markdown([row], None)
 
