@@ -162,3 +162,60 @@ def test_the_single_prompt_variant_is_shaped_as_one_task(surrogate_episodes):
     np.testing.assert_array_equal(shaped(single, eps), shaped(single, flat))
     base = by_name["base"]  # micro-task prompts: the phases matter (the test can fail)
     assert not np.allclose(shaped(base, eps), shaped(base, flat))
+
+
+def test_the_score_control_shuffles_within_each_micro_task_only(surrogate_episodes):
+    from rmtl.eval.report import shuffled_within_micro_task
+
+    _, _, eps = surrogate_episodes
+    rng = np.random.default_rng(0)
+    raw = {id(e): rng.normal(size=len(e.phases)) + 10 * e.phases for e in eps}
+
+    def phases(e):
+        return e.phases
+
+    ctl = shuffled_within_micro_task(eps, raw, phases, np.random.default_rng(3))
+    assert ctl is not raw and all(ctl[id(e)] is not raw[id(e)] for e in eps)
+    for k in range(3):  # each micro-task keeps its own scores (a permutation of them), no other's
+        mine = np.concatenate([raw[id(e)][e.phases == k] for e in eps])
+        got = np.concatenate([ctl[id(e)][e.phases == k] for e in eps])
+        np.testing.assert_array_equal(np.sort(got), np.sort(mine))
+        assert not np.array_equal(got, mine)  # and in another order
+    again = shuffled_within_micro_task(eps, raw, phases, np.random.default_rng(3))
+    assert all(np.array_equal(again[id(e)], ctl[id(e)]) for e in eps)  # seeded
+    # a single prompt is one pool: scores move across micro-tasks too
+    one = shuffled_within_micro_task(
+        eps, raw, lambda e: np.zeros_like(e.phases), np.random.default_rng(3)
+    )
+    moved = np.concatenate([one[id(e)][e.phases == 0] for e in eps])
+    assert moved.max() > 5  # a score of micro-task 1 or 2 (offset 10, 20) now sits in micro-task 0
+
+
+def test_the_report_ranks_the_control_like_the_variant(surrogate_episodes):
+    """The control goes through the same ranking code: with the control's scores given as the
+    variant's own, its rankings are the variant's."""
+    from rmtl.eval import report as rp
+
+    cfg, emb, eps = surrogate_episodes
+    rs = rp.Rescorer(cfg, emb)
+    base = rp.variants_for(cfg)[0]
+    res = rp.evaluate_variant(cfg, rs, eps, base, 0, 0)
+    assert set(res["control"]) == {
+        "voc_shaped",
+        "pairwise_success_vs_failure",
+        "pairwise_forward_vs_reversed",
+    }
+    raw, _ = res["_series"]
+    ctl = rp.shuffled_within_micro_task(eps, raw, lambda e: e.phases, np.random.default_rng(0))
+
+    class Fixed(rp.Rescorer):  # per_view returns the control's scores for the base variant
+        def per_view(self, ep, single, alpha, prompt=None):
+            if prompt is not None:
+                return super().per_view(ep, single, alpha, prompt)
+            return np.repeat(ctl[id(ep)][:, None], len(self.views), 1)
+
+    fixed = Fixed(cfg, emb)
+    as_variant = rp.evaluate_variant(cfg, fixed, eps, base, 0, 0)
+    for key in ("pairwise_success_vs_failure", "pairwise_forward_vs_reversed"):
+        assert as_variant[key]["mean"] == res["control"][key]["mean"]
+    assert as_variant["voc_shaped"]["overall"]["mean"] == res["control"]["voc_shaped"]["mean"]

@@ -235,28 +235,55 @@ def _mean_or_nan(vals) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
-def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
-    """Every metric of one variant (``docs/reward_report.md``)."""
+def shuffled_within_micro_task(episodes: list[Episode], raw: dict, phases_of, rng) -> dict:
+    """The score control: every step's raw score replaced by a random other step's under the same
+    micro-task's prompt, drawn without replacement from all episodes' steps (one permutation per
+    micro-task). What is left is the micro-task sequence and each prompt's own score distribution
+    -- none of the frames' order within a micro-task -- so any metric the shaped control still
+    scores well on comes from the episodes' structure, not from the VLM (as with the surrogate's
+    zero-signal preset, for any model)."""
+    steps = [(id(e), t, int(k)) for e in episodes for t, k in enumerate(phases_of(e))]
+    out = {id(e): np.array(raw[id(e)], dtype=np.float64) for e in episodes}
+    for k in sorted({k for _, _, k in steps}):
+        mine = [(i, t) for i, t, kk in steps if kk == k]
+        vals = np.array([raw[i][t] for i, t in mine])[rng.permutation(len(mine))]
+        for (i, t), v in zip(mine, vals):
+            out[i][t] = v
+    return out
+
+
+def _shape_all(shaping_cfg, K: int, episodes: list[Episode], raw: dict, phases_of) -> dict:
+    """Shaped reward per episode. Bounds live across episodes: one pass over everything
+    calibrates them, as a run would have by the time it meets such episodes; the measured pass
+    follows with the calibration carried."""
     from rmtl.rewards.shaping import RewardShaper
 
+    shaper = RewardShaper(shaping_cfg, 1, K)
+    for e in episodes:
+        shaper.shape_episode(raw[id(e)], phases_of(e))
+    return {
+        id(e): np.array([t["shaped"] for t in shaper.shape_episode(raw[id(e)], phases_of(e))])
+        for e in episodes
+    }
+
+
+def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
+    """Every metric of one variant (``docs/reward_report.md``), and the same ranking metrics
+    under the score control (:func:`shuffled_within_micro_task`)."""
     K = rs.K
     names = cfg.task_spec.phase_names
     vix = rs.view_index(var.views)
     shaping_cfg = cfg.shaping.model_copy(update={"mode": var.shaping})
-    shaper = RewardShaper(shaping_cfg, 1, K)
     raw = {id(e): rs.per_view(e, var.single_prompt, var.alpha)[:, vix].mean(1) for e in episodes}
 
     def shaping_phases(e):  # a single prompt is shaped as one task, as in training
         return np.zeros_like(e.phases) if var.single_prompt else e.phases
 
-    # Bounds live across episodes: one pass over everything calibrates them, as a run would have
-    # by the time it meets such episodes; the measured pass follows with the calibration carried.
-    for e in episodes:
-        shaper.shape_episode(raw[id(e)], shaping_phases(e))
-    shaped = {
-        id(e): np.array([t["shaped"] for t in shaper.shape_episode(raw[id(e)], shaping_phases(e))])
-        for e in episodes
-    }
+    shaped = _shape_all(shaping_cfg, K, episodes, raw, shaping_phases)
+    control_raw = shuffled_within_micro_task(
+        episodes, raw, shaping_phases, np.random.default_rng(seed)
+    )
+    control = _shape_all(shaping_cfg, K, episodes, control_raw, shaping_phases)
     expert = [e for e in episodes if e.kind == "expert"]
     failed = {e.seed: e for e in episodes if e.kind == "failed"}
     rev = {e.seed: e for e in episodes if e.kind == "reversed"}
@@ -336,6 +363,15 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
     res["pairwise_forward_vs_reversed"] = q.bootstrap_ratio(
         wins(fr, shaped), ones(len(fr)), n_boot, seed
     )
+    res["control"] = {  # the same rankings with the scores shuffled within each micro-task
+        "voc_shaped": voc_block(control)["overall"],
+        "pairwise_success_vs_failure": q.bootstrap_ratio(
+            wins(pairs, control), ones(len(pairs)), n_boot, seed
+        ),
+        "pairwise_forward_vs_reversed": q.bootstrap_ratio(
+            wins(fr, control), ones(len(fr)), n_boot, seed
+        ),
+    }
     deltas = [q.switch_deltas(shaped[id(e)], e.phases) for e in expert]
     raw_deltas = [q.switch_deltas(raw[id(e)], e.phases) for e in expert]
     flat = np.concatenate(deltas) if deltas else np.zeros(0)
@@ -445,14 +481,15 @@ def write_markdown(report: dict, path: Path) -> None:
         "VOC: Spearman of the active prompt's score with privileged progress while that micro-task"
         " is active (per stretch, averaged). AUROC: prompt k scores its own micro-task's frames"
         " above the others'. Pairwise: share of paired episodes whose shaped return ranks right."
-        " Switch Δ: change of the shaped reward when the micro-task moves on. Clipped: share of"
-        " shaped steps at 0 or −1.",
+        " Control: success>failure with every score shuffled among the steps of its micro-task"
+        " (no VLM signal left; what the episodes' structure alone earns). Switch Δ: change of the"
+        " shaped reward when the micro-task moves on. Clipped: share of shaped steps at 0 or −1.",
         "",
         "| variant | "
         + " | ".join(f"VOC {n}" for n in names)
-        + " | VOC shaped | AUROC | success>failure | forward>reversed | switch Δ shaped "
-        "| clipped | raw p5–p95 |",
-        "|---|" + "---|" * (len(names) + 7),
+        + " | VOC shaped | AUROC | success>failure | control success>failure | forward>reversed "
+        "| switch Δ shaped | clipped | raw p5–p95 |",
+        "|---|" + "---|" * (len(names) + 8),
     ]
     for name, r in report["variants"].items():
         au = r.get("auroc", {}).get("mean")
@@ -461,7 +498,9 @@ def write_markdown(report: dict, path: Path) -> None:
             f"| {name} | "
             + " | ".join(_ci(r["voc"][n]) for n in names)
             + f" | {_ci(r['voc_shaped']['overall'])} | {'—' if au is None else f'{au:.2f}'} | "
-            f"{_ci(r['pairwise_success_vs_failure'])} | {_ci(r['pairwise_forward_vs_reversed'])} | "
+            f"{_ci(r['pairwise_success_vs_failure'])} | "
+            f"{_ci(r.get('control', {}).get('pairwise_success_vs_failure'))} | "
+            f"{_ci(r['pairwise_forward_vs_reversed'])} | "
             f"{_ci(r['switch_change_shaped'])} | {r['clipped_fraction']:.3f} | "
             f"{rs['p5']:.4f}–{rs['p95']:.4f} |"
         )
@@ -679,6 +718,7 @@ def report_command(args) -> int:
     print(
         f"clipped fraction {b['clipped_fraction']:.3f}; switch Δ shaped "
         f"{_ci(b['switch_change_shaped'])}; success>failure {_ci(b['pairwise_success_vs_failure'])}"
+        f" (scores shuffled within micro-tasks: {_ci(b['control']['pairwise_success_vs_failure'])})"
     )
     print(
         f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(rep['figures'])} figures "
