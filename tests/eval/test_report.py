@@ -219,3 +219,16 @@ def test_the_report_ranks_the_control_like_the_variant(surrogate_episodes):
     for key in ("pairwise_success_vs_failure", "pairwise_forward_vs_reversed"):
         assert as_variant[key]["mean"] == res["control"][key]["mean"]
     assert as_variant["voc_shaped"]["overall"]["mean"] == res["control"]["voc_shaped"]["mean"]
+
+
+def test_potential_shaping_has_no_clipped_steps_in_the_report(surrogate_episodes):
+    from rmtl.eval import report as rp
+
+    cfg, emb, eps = surrogate_episodes
+    pot = cfg.model_copy(
+        update={"shaping": cfg.shaping.model_copy(update={"potential_gamma": cfg.ppo.gamma})}
+    )
+    res = rp.evaluate_variant(pot, rp.Rescorer(pot, emb), eps, rp.variants_for(pot)[0], 0, 0)
+    _, shaped = res.pop("_series")
+    flat = np.concatenate(list(shaped.values()))
+    assert (flat > 0).any() and res["clipped_fraction"] == 0.0  # positive steps are not clipped

@@ -282,3 +282,50 @@ def test_smooth_needs_a_calibrated_mode():
         ShapingConfig(mode="literal", smooth=0.5)
     with pytest.raises(ValidationError):
         ShapingConfig(mode="calibrated", smooth=1.0)
+
+
+def test_potential_shaping_pays_the_change_of_the_banded_level_by_hand():
+    cfg = ShapingConfig(mode="banded", calib_z=1.0, potential_gamma=0.9)
+    calib, st = Calibration(cfg, 3), initial_state(cfg)
+    steps = [(0.5, 0), (0.7, 0), (0.6, 1), (0.6, 1)]
+    outs = [calibrated_step(st, calib, r, k, cfg, banded=True) for r, k in steps]
+    # progress by hand (bounds mean -/+ 1 sd of the scores seen so far under that prompt):
+    # step 1: one score, no spread -> 0.5; step 2: mean 0.6, sd 0.1 -> (0.7 - 0.5) / 0.2 = 1;
+    # step 3: align's first score -> 0.5; step 4: no spread yet -> 0.5
+    assert [o["progress"] for o in outs] == pytest.approx([0.5, 1.0, 0.5, 0.5])
+    n = [(0 + 0.5) / 3, (0 + 1.0) / 3, (1 + 0.5) / 3, (1 + 0.5) / 3]
+    assert [o["normalised"] for o in outs] == pytest.approx(n)
+    # reward gamma * n_t - n_{t-1}; 0 on the episode's first step; no trend or momentum
+    want = [0.0, 0.9 * n[1] - n[0], 0.9 * n[2] - n[1], 0.9 * n[3] - n[2]]
+    assert [o["shaped"] for o in outs] == pytest.approx(want)
+    assert outs[3]["shaped"] < 0  # held still in a band: a small cost (1 - gamma) * n, no rent
+    assert all(o["trend"] == 0 and o["momentum"] == 0 for o in outs)
+    # a new episode starts again at 0
+    assert calibrated_step(initial_state(cfg), calib, 0.9, 2, cfg, banded=True)["shaped"] == 0.0
+
+
+def test_potential_shaping_state_round_trips_and_its_config_errors():
+    import json
+
+    from pydantic import ValidationError
+
+    from rmtl.config.load import load_config
+    from rmtl.errors import ConfigError
+
+    cfg = ShapingConfig(mode="calibrated", potential_gamma=0.95)
+    rng = np.random.default_rng(4)
+    seq, ph = rng.normal(0.95, 0.01, 9), np.repeat([0, 1, 2], 3)
+    sh = RewardShaper(cfg, 2, 3)
+    for r, k in zip(seq, ph):
+        sh.step(1, float(r), int(k))
+    restored = RewardShaper(cfg, 2, 3)
+    restored.load_state_dict(json.loads(json.dumps(sh.state_dict())))
+    restored.calibration.load_state_dict(sh.calibration.state_dict())
+    assert restored.states[1].prev_norm == sh.states[1].prev_norm is not None
+    assert restored.states[0].prev_norm is None
+    assert sh.step(1, 0.96, 2) == restored.step(1, 0.96, 2)
+    with pytest.raises(ValidationError, match="potential_gamma applies to the calibrated"):
+        ShapingConfig(mode="none", potential_gamma=0.95)
+    with pytest.raises(ConfigError, match="differs from ppo.gamma"):
+        load_config("surrogate", ["shaping.potential_gamma=0.99", "ppo.gamma=0.95"])
+    assert load_config("surrogate", ["shaping.potential_gamma=0.95"]).ppo.gamma == 0.95

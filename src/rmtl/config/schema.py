@@ -330,6 +330,12 @@ class ShapingConfig(_Section):
     start and at every switch, where the prompt changes); the calibration and progress read
     ``r'``. 0 (default): off. Opt-in; at the surrogate's hard setting 0.5 raised the report's
     shaped VOC but trained worse (one seed, docs/results.md "Temporal denoising")."""
+    potential_gamma: float | None = Field(None, gt=0.0, le=1.0)
+    """``calibrated``/``banded``: potential-based shaping (Ng, Harada and Russell 1999) on the
+    normalised level ``n``: the step's reward is ``potential_gamma * n_t - n_{t-1}`` (0 on an
+    episode's first step), with no trend or momentum terms, instead of the level itself -- a worker
+    is paid for raising the level, never for where it sits. Must equal ``ppo.gamma``. None
+    (default): off."""
 
     @field_validator("mode", mode="before")
     @classmethod
@@ -344,6 +350,11 @@ class ShapingConfig(_Section):
         if self.smooth > 0.0 and self.mode not in CALIBRATED_MODES:
             raise ValueError(
                 f"shaping.smooth applies to the calibrated and banded modes, not {self.mode!r}"
+            )
+        if self.potential_gamma is not None and self.mode not in CALIBRATED_MODES:
+            raise ValueError(
+                "shaping.potential_gamma applies to the calibrated and banded modes, "
+                f"not {self.mode!r}"
             )
         return self
 
@@ -649,6 +660,13 @@ class Config(_Section):
             raise ValueError(
                 f"render.views: unknown camera(s) {unknown}; there are {len(known)} cameras: "
                 f"{sorted(known)} (add more under render.extra_cameras)"
+            )
+        pg = self.shaping.potential_gamma
+        if pg is not None and pg != self.ppo.gamma:
+            raise ValueError(
+                f"shaping.potential_gamma: {pg} differs from ppo.gamma {self.ppo.gamma}; "
+                "potential-based shaping leaves the task's optimum unchanged only with the "
+                "discount PPO uses"
             )
         K = task.n_phases
         if len(self.scorer.prompts) != K:

@@ -386,7 +386,9 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
         [d.sum() for d in raw_deltas], counts, n_boot, seed
     )
     all_shaped = np.concatenate([shaped[id(e)] for e in episodes])
-    res["clipped_fraction"] = q.clipped_fraction(all_shaped)
+    # the potential difference is not clipped (shaping.potential_gamma): no step is at a bound
+    bounds = (-np.inf, np.inf) if shaping_cfg.potential_gamma is not None else (-1.0, 0.0)
+    res["clipped_fraction"] = q.clipped_fraction(all_shaped, *bounds)
     all_raw = np.concatenate([raw[id(e)] for e in episodes])
     res["raw_score"] = {
         "mean": float(all_raw.mean()),

@@ -37,6 +37,10 @@ window, ``(n_t - n_{t-w}) / w``, which passes on less per-frame noise, and ``cal
 trend and momentum on a switch step, so with the level continuous there the reward is exactly
 the previous step's: a prompt change is never read as a drop (nor as a gain). The success bonus
 is added after shaping (by the reward wrapper).
+
+With ``potential_gamma`` set (``calibrated``/``banded``), the output is instead the potential
+difference ``gamma * n_t - n_{t-1}`` of the normalised level (0 on an episode's first step; no
+trend or momentum): the level pays for being raised, not for being held.
 """
 
 from __future__ import annotations
@@ -65,6 +69,7 @@ class ShapingState:
     carry: float = 0.0
     trend: float = 0.0  # the last step's trend (held on a switch step)
     smoothed: float = 0.0  # the smoothed score of the previous step (``smooth`` > 0)
+    prev_norm: float | None = None  # the previous step's normalised level (``potential_gamma``)
     offsets: list | None = None  # the calibration's offsets, frozen for this episode
 
     def to_dict(self) -> dict:
@@ -82,6 +87,7 @@ class ShapingState:
             "carry": self.carry,
             "trend": self.trend,
             "smoothed": self.smoothed,
+            "prev_norm": self.prev_norm,
             "offsets": None if self.offsets is None else list(self.offsets),
         }
 
@@ -101,6 +107,7 @@ class ShapingState:
             carry=float(d.get("carry", 0.0)),
             trend=float(d.get("trend", 0.0)),
             smoothed=float(d.get("smoothed", 0.0)),
+            prev_norm=None if d.get("prev_norm") is None else float(d["prev_norm"]),
             offsets=None if d.get("offsets") is None else [float(x) for x in d["offsets"]],
         )
 
@@ -324,8 +331,14 @@ def calibrated_step(
     out = {"raw": raw, "lo": lo, "hi": hi, "progress": p, "level": level, "carry": state.carry}
     if cfg.smooth > 0.0:
         out["smoothed"] = r
-    # banded: the band jump is the staircase's reward, not a drop; calibrated: held (no cliff)
-    out.update(_slope_terms(state, n, cfg, hold=switch and not banded))
+    if cfg.potential_gamma is not None:
+        first = state.prev_norm is None
+        shaped = 0.0 if first else cfg.potential_gamma * n - state.prev_norm
+        state.prev_norm = n
+        out.update(normalised=n, trend=0.0, momentum=0.0, shaped=shaped)
+    else:
+        # banded: the band jump is the staircase's reward, not a drop; calibrated: held (no cliff)
+        out.update(_slope_terms(state, n, cfg, hold=switch and not banded))
     if prev >= 0 and phase == prev + 1:
         calib.record_switch(prev, state_prev_progress, p)
     return out
