@@ -335,7 +335,8 @@ class ShapingConfig(_Section):
     normalised level ``n``: the step's reward is ``potential_gamma * n_t - n_{t-1}`` (0 on an
     episode's first step), with no trend or momentum terms, instead of the level itself -- a worker
     is paid for raising the level, never for where it sits. Must equal ``ppo.gamma``. None
-    (default): off."""
+    (default): off. Opt-in; at the surrogate's hard setting (banded, one seed) it did not park but
+    learned nothing from the full distance (docs/results.md "Potential-based shaping")."""
 
     @field_validator("mode", mode="before")
     @classmethod
