@@ -142,6 +142,18 @@ def test_one_stage_curriculum_starts_in_the_last_stage(tmp_path):
     assert row["steps_to_last_stage"] == 0 and row["reached_last_stage"] == "1/1"
 
 
+def test_a_run_that_starts_in_the_last_stage_reached_it_at_0(tmp_path):
+    """Stage 2 over a finished worker starts in the last stage: no curriculum row says so."""
+    sweep = _fake_sweep(tmp_path, [(180, 200), (160, 200)], reached=(None, None))
+    for seed, stage in ((0, 4), (1, 3)):
+        run = sweep / "trials" / f"oracle-seed{seed}"
+        (run / "curriculum.jsonl").write_text("")
+        row = {"env_steps": 640, "curriculum_stage": stage}
+        (run / "metrics.jsonl").write_text(json.dumps(row) + "\n")
+    recs = report.collect(sweep)
+    assert [r["steps_to_last_stage"] for r in recs] == [0, None]
+
+
 def test_a_trial_not_started_has_no_steps_to_the_last_stage(tmp_path):
     """Mid-sweep: a trial without a run directory yet is not counted as having reached the last
     stage (it has no config to read the stages from), and its preset still says PRIVILEGED."""

@@ -108,8 +108,15 @@ def collect(sweep_dir: Path) -> list[dict]:
         n_stages = len((cfg.get("curriculum") or {}).get("stages") or [None])
         cur = read_jsonl(run / "curriculum.jsonl")
         reached = [c["env_steps"] for c in cur if c.get("stage") == n_stages - 1]
+        metrics = read_jsonl(run / "metrics.jsonl")
+        # a run that starts in the last stage (Stage 2 over a finished worker) never advances to it
+        starts_last = bool(metrics) and metrics[0].get("curriculum_stage") == n_stages - 1
         rec["steps_to_last_stage"] = (
-            None if not started else 0 if n_stages == 1 else (reached[0] if reached else None)
+            None
+            if not started
+            else 0
+            if n_stages == 1 or (starts_last and not reached)
+            else (reached[0] if reached else None)
         )
         rec["curve"] = [(r["env_steps"], r["success_rate"]) for r in read_jsonl(run / "eval.jsonl")]
         final = run / "final_eval.json"
@@ -118,7 +125,6 @@ def collect(sweep_dir: Path) -> list[dict]:
             rec["success_rate"] = float(e["success_rate"])
             rec["episodes"] = int(e["episodes"])
             rec["successes"] = int(round(e["success_rate"] * e["episodes"]))
-        metrics = read_jsonl(run / "metrics.jsonl")
         rec["env_steps"] = int(metrics[-1]["env_steps"]) if metrics else 0
         rec["parked"] = parked_stretch(metrics)
         attempts = read_state(sweep_dir, t.name).get("attempts", [])
