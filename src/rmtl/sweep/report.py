@@ -193,9 +193,9 @@ def markdown(table: list[dict], sweep_wall_s: float | None) -> str:
         plo, phi = r["success_ci_episodes"]
         steps = r["steps_to_last_stage"]
         wall = "—" if r["wall_s_mean"] is None else f"{r['wall_s_mean']:.0f} s"
-        parked = r.get("parked") or []
-        where = ", ".join(dict.fromkeys(parked))  # each micro-task once
-        parked = f"{len(parked)}/{r['seeds']}" + (f" ({where})" if parked else "")
+        tasks = r.get("parked") or []
+        where = f" ({', '.join(dict.fromkeys(tasks))})" if tasks else ""  # each micro-task once
+        parked = f"{len(tasks)}/{r['seeds']}{where}"
         lines.append(
             f"| {name} | {r['seeds_done']}/{r['seeds']} | {_fmt(r['success_mean'])} | "
             f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(r['success_pooled'])} [{_fmt(plo)}, {_fmt(phi)}] "
