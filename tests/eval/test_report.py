@@ -140,15 +140,17 @@ def test_report_with_random_pe_core_weights(tmp_path):
     assert set(rep["variants"]) == {"base", "shaping=literal"}
 
 
-def test_the_single_prompt_variant_is_shaped_as_one_task(surrogate_episodes):
+@pytest.mark.parametrize("mode", ["calibrated", "banded"])
+def test_the_single_prompt_variant_is_shaped_as_one_task(surrogate_episodes, mode):
     """The report shapes a single-prompt reward as training does: the rule's micro-tasks do
-    not reach its shaping (the same series whatever the episodes' phases say)."""
+    not reach its shaping (the same series whatever the episodes' phases say), and under
+    ``banded`` its one band is the calibrated level (not the first of K bands)."""
     import dataclasses
 
     from rmtl.eval.report import Rescorer, evaluate_variant, variants_for
 
     cfg, emb, eps = surrogate_episodes
-    cfg = cfg.model_copy(update={"shaping": cfg.shaping.model_copy(update={"mode": "calibrated"})})
+    cfg = cfg.model_copy(update={"shaping": cfg.shaping.model_copy(update={"mode": mode})})
     rs = Rescorer(cfg, emb)
     by_name = {v.name: v for v in variants_for(cfg)}
     flat = [dataclasses.replace(e, phases=np.zeros_like(e.phases)) for e in eps]
@@ -160,6 +162,9 @@ def test_the_single_prompt_variant_is_shaped_as_one_task(surrogate_episodes):
 
     single = by_name["single_prompt"]
     np.testing.assert_array_equal(shaped(single, eps), shaped(single, flat))
+    # one band is the calibrated level: the same series under either mode
+    calibrated = dataclasses.replace(single, shaping="calibrated")
+    np.testing.assert_allclose(shaped(single, eps), shaped(calibrated, eps), atol=1e-12)
     base = by_name["base"]  # micro-task prompts: the phases matter (the test can fail)
     assert not np.allclose(shaped(base, eps), shaped(base, flat))
 

@@ -218,6 +218,21 @@ def test_calibration_follows_the_scores_both_ways_and_round_trips():
     assert a == b
 
 
+def test_a_one_task_calibration_loads_from_a_checkpoint_with_unused_micro_task_slots():
+    """A single-prompt run checkpointed while its shaper still had K slots (only the first ever
+    scored) resumes into the one-task shaper; a K-task calibration that used its slots does not."""
+    cfg = ShapingConfig(mode="banded")
+    wide = Calibration(cfg, 3)
+    for r in (0.95, 0.96, 0.94):
+        wide.update(0, r)
+    one = Calibration(cfg, 1)
+    one.load_state_dict(wide.state_dict())
+    assert one.bounds(0) == wide.bounds(0) and one.count == [3]
+    wide.update(2, 0.97)
+    with pytest.raises(ValueError, match="3 micro-tasks, expected 1"):
+        Calibration(cfg, 1).load_state_dict(wide.state_dict())
+
+
 def test_old_mode_name_means_literal():
     assert ShapingConfig(mode="adaptive").mode == "literal"
 

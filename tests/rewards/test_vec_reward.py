@@ -223,12 +223,14 @@ class _AlwaysFirst(RuleSelector):
         return np.zeros(len(env_idx), dtype=np.int64)
 
 
-def test_a_single_prompt_reward_is_shaped_as_one_task_whatever_the_rule_says():
-    """One prompt, one task: one calibration, no switch offsets, no carry at the rule's switches
-    -- the shaped sequence is the same whether the rule says 0..1..2 or 0 throughout."""
+@pytest.mark.parametrize("mode", ["calibrated", "banded"])
+def test_a_single_prompt_reward_is_shaped_as_one_task_whatever_the_rule_says(mode):
+    """One prompt, one task: one calibration, one band, no switch offsets, no carry at the rule's
+    switches -- the shaped sequence is the same whether the rule says 0..1..2 or 0 throughout,
+    and it is a one-task shaper's (``banded`` does not squeeze it into the first of K bands)."""
     from rmtl.rewards.shaping import RewardShaper
 
-    cfg = ShapingConfig(mode="calibrated")
+    cfg = ShapingConfig(mode=mode)
 
     def run(selector):
         venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
@@ -254,3 +256,5 @@ def test_a_single_prompt_reward_is_shaped_as_one_task_whatever_the_rule_says():
     ref = RewardShaper(cfg, 1, 3)
     under_rule = [ref.step(0, r, k)["shaped"] for r, k in zip(raw, acted)]
     assert not np.allclose(under_rule, by_rule, atol=1e-6)
+    one_task = RewardShaper(cfg, 1, 1)
+    np.testing.assert_allclose(by_rule, [one_task.step(0, r, 0)["shaped"] for r in raw], atol=1e-6)

@@ -279,11 +279,12 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
     def shaping_phases(e):  # a single prompt is shaped as one task, as in training
         return np.zeros_like(e.phases) if var.single_prompt else e.phases
 
-    shaped = _shape_all(shaping_cfg, K, episodes, raw, shaping_phases)
+    shaped_k = 1 if var.single_prompt else K  # as in training: one prompt, one band
+    shaped = _shape_all(shaping_cfg, shaped_k, episodes, raw, shaping_phases)
     control_raw = shuffled_within_micro_task(
         episodes, raw, shaping_phases, np.random.default_rng(seed)
     )
-    control = _shape_all(shaping_cfg, K, episodes, control_raw, shaping_phases)
+    control = _shape_all(shaping_cfg, shaped_k, episodes, control_raw, shaping_phases)
     expert = [e for e in episodes if e.kind == "expert"]
     failed = {e.seed: e for e in episodes if e.kind == "failed"}
     rev = {e.seed: e for e in episodes if e.kind == "reversed"}

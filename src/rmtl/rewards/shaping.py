@@ -211,6 +211,14 @@ class Calibration:
         }
 
     def load_state_dict(self, d: dict) -> None:
+        k = self.n_phases
+        if len(d["count"]) > k and not any(d["count"][k:]) and not any(d["switch_count"]):
+            # a one-task calibration saved with unused micro-task slots (a single-prompt run
+            # checkpointed before its shaper was one task): the slots never saw a score
+            d = {
+                key: v[:k] if key in ("count", "mean", "var") else v[: max(k - 1, 0)]
+                for key, v in d.items()
+            }
         if len(d["count"]) != self.n_phases:
             raise ValueError(
                 f"shaping calibration has {len(d['count'])} micro-tasks, expected {self.n_phases}"

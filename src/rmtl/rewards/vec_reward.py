@@ -118,8 +118,11 @@ class VecRewardWrapper(VecEnvWrapper):
             term.score_all = True
         self.success_bonus = float(success_bonus)
         self.n_phases = self.phaser.n_phases
+        # one prompt is one task: one calibration, one band (``banded`` would otherwise squeeze
+        # the whole reward into the first of K bands)
+        shaped_k = 1 if self.single_prompt else self.n_phases
         self.shaper = (
-            RewardShaper(shaping or ShapingConfig(), self.num_envs, self.n_phases)
+            RewardShaper(shaping or ShapingConfig(), self.num_envs, shaped_k)
             if term.shaped
             else None
         )

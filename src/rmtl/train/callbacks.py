@@ -213,6 +213,7 @@ class MetricsCallback(BaseCallback):
         }
         calib = getattr(self.reward.shaper, "calibration", None)
         if calib is not None:  # per-micro-task bounds and offsets of the calibrated shaping
+            # a single prompt's one calibration is logged under the first micro-task's name
             row.update(calib.summary(self._names))
         if self.extra is not None:
             row.update(self.extra())
