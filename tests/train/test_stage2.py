@@ -189,6 +189,26 @@ def test_linear_finetune_schedule_falls_from_finetune_lr_at_the_freeze_to_zero_a
     assert Stage2Config().finetune_schedule == "constant"
 
 
+def test_a_staircase_reward_under_the_papers_return_warns_of_the_hazard(worker, tmp_path, capsys):
+    from rmtl.config.load import load_config
+    from rmtl.train.stage2 import choice_dependent_reward
+
+    # (a Stage-2 run's reward is its worker's: set here as a worker's run would)
+    assert "oracle" in choice_dependent_reward(load_config("stage2/oracle", ["reward.mode=oracle"]))
+    assert choice_dependent_reward(load_config("stage2/surrogate")) is None  # calibrated
+    assert choice_dependent_reward(load_config("stage2/oracle", ["reward.mode=dense"])) is None
+    banded = load_config("stage2/surrogate", ["shaping.mode=banded"])
+    assert choice_dependent_reward(banded) == "shaping.mode=banded"
+    single = load_config("stage2/surrogate", ["shaping.mode=banded", "scorer.mode=single_prompt"])
+    assert choice_dependent_reward(single) is None  # one prompt, one band
+    for ret, warned in (("reward", True), ("rule_reward", False)):  # the worker is an oracle run
+        run_training(
+            s2(worker, tmp_path / ret, "run.total_steps=80", f"selector.segment_return={ret}")
+        )
+        err = capsys.readouterr().err
+        assert ("pays a later micro-task more" in err) is warned, ret
+
+
 def test_value_baseline_on_the_choice_dependent_return_warns(worker, tmp_path, capsys):
     for ret, warned in (("reward", True), ("rule_reward", False)):
         cfg = s2(

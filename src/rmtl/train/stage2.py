@@ -198,6 +198,16 @@ class Stage2Callback(BaseCallback):
         self._reset()
 
 
+def choice_dependent_reward(cfg) -> str | None:
+    """Why the worker's reward pays a later micro-task more for the same state, if it does: the
+    oracle's fixed bands, or ``banded`` shaping of a micro-task VLM reward (a staircase in
+    micro-task order). None for rewards whose level does not step with the micro-task."""
+    if cfg.reward.mode == "oracle":
+        return "reward.mode=oracle, fixed bands in micro-task order"
+    vlm = cfg.reward.mode == "vlm" and cfg.scorer.mode == "micro_task"
+    return "shaping.mode=banded" if vlm and cfg.shaping.mode == "banded" else None
+
+
 class Stage2Trainer(Stage1Trainer):
     """One Stage-2 run (see the module docstring)."""
 
@@ -284,6 +294,17 @@ class Stage2Trainer(Stage1Trainer):
                 "baseline removes the state's credit and leaves the reward's dependence on the "
                 "manager's own choice as the signal (on the oracle it drove the manager to later "
                 "micro-tasks far from the cube); pair it with segment_return=rule_reward",
+                file=sys.stderr,
+            )
+        staircase = choice_dependent_reward(cfg)
+        if staircase and m.segment_return == "reward":
+            print(
+                f"warning: the worker's reward ({staircase}) pays a later micro-task more for the "
+                "same state, and selector.segment_return=reward (the paper's) pays the manager "
+                "that reward: measured, it then chooses later micro-tasks far from the object "
+                "(26-45% of the decisions where the rule says approach, against epsilon's "
+                "13-15%); selector.segment_return=rule_reward with selector.baseline=value "
+                "removes it (docs/method.md, Stage 2)",
                 file=sys.stderr,
             )
         if m.baseline == "value":
