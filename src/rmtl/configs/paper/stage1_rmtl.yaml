@@ -25,6 +25,9 @@ shaping:
   # calibrated: the first formula (`literal`, per-episode bounds from 0.45/0.70) outputs 0 on
   # every step at real score scales (unit embeddings at alpha 0.9 score ~0.94-0.98); calibrated
   # bounds carry the score's variation whatever its scale (docs/method.md, "Reward shaping").
+  # `banded` learned more on the surrogate at every signal strength (3 seeds per cell, pooled
+  # 0.915 vs 0.643 at VOC 0.54, 0.652 vs 0.292 at 0.19) but through the rule's staircase, not the
+  # VLM; the default keeps the reward the VLM's (docs/results.md, "Which shaping is the default").
   mode: calibrated
   init_lo: 0.45
   init_hi: 0.70
