@@ -288,25 +288,6 @@ class Stage2Trainer(Stage1Trainer):
         m = cfg.selector
         self.manager = self.stack.reward.selector
         baseline = None
-        if m.baseline == "value" and m.segment_return == "reward":
-            print(
-                "warning: selector.baseline=value with selector.segment_return=reward: the value "
-                "baseline removes the state's credit and leaves the reward's dependence on the "
-                "manager's own choice as the signal (on the oracle it drove the manager to later "
-                "micro-tasks far from the cube); pair it with segment_return=rule_reward",
-                file=sys.stderr,
-            )
-        staircase = choice_dependent_reward(cfg)
-        if staircase and m.segment_return == "reward":
-            print(
-                f"warning: the worker's reward ({staircase}) pays a later micro-task more for the "
-                "same state, and selector.segment_return=reward (the paper's) pays the manager "
-                "that reward: measured, it then chooses later micro-tasks far from the object "
-                "(26-45% of the decisions where the rule says approach, against epsilon's "
-                "13-15%); selector.segment_return=rule_reward with selector.baseline=value "
-                "removes it (docs/method.md, Stage 2)",
-                file=sys.stderr,
-            )
         if m.baseline == "value":
             baseline = ValueBaseline(
                 m.hidden,
@@ -332,11 +313,40 @@ class Stage2Trainer(Stage1Trainer):
             self.set_frozen(bool(saved["frozen"]))
             if saved.get("reference") is not None:  # checkpoints before the drift metric: none
                 self._keep_reference(saved["reference"])
+        else:
+            self.load_worker(Path(cfg.stage2.worker))
+            self._keep_reference()
+        # after the worker loaded: a refused worker is one line, not a warning and a line
+        self.warn_of_choice_dependent_returns()
+        if ckpt is None:
+            self.bc = self.warm_start()
+            self.set_frozen(cfg.stage2.freeze_steps > 0)
+
+    def warn_of_choice_dependent_returns(self) -> None:
+        """One line each where the manager's return depends on its own choice (docs/method.md,
+        Stage 2: the hazard)."""
+        m = self.cfg.selector
+        if m.segment_return != "reward":
             return
-        self.load_worker(Path(cfg.stage2.worker))
-        self._keep_reference()
-        self.bc = self.warm_start()
-        self.set_frozen(cfg.stage2.freeze_steps > 0)
+        if m.baseline == "value":
+            print(
+                "warning: selector.baseline=value with selector.segment_return=reward: the value "
+                "baseline removes the state's credit and leaves the reward's dependence on the "
+                "manager's own choice as the signal (on the oracle it drove the manager to later "
+                "micro-tasks far from the cube); pair it with segment_return=rule_reward",
+                file=sys.stderr,
+            )
+        staircase = choice_dependent_reward(self.cfg)
+        if staircase:
+            print(
+                f"warning: the worker's reward ({staircase}) pays a later micro-task more for the "
+                "same state, and selector.segment_return=reward (the paper's) pays the manager "
+                "that reward: measured, it then chooses later micro-tasks far from the object "
+                "(26-45% of the decisions where the rule says approach, against epsilon's "
+                "13-15%); selector.segment_return=rule_reward with selector.baseline=value "
+                "removes it (docs/method.md, Stage 2)",
+                file=sys.stderr,
+            )
 
     def load_worker(self, wckpt: Path) -> None:
         blob = ck.read_policy(wckpt)
