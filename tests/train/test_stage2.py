@@ -202,9 +202,8 @@ def test_a_staircase_reward_under_the_papers_return_warns_of_the_hazard(worker, 
     single = load_config("stage2/surrogate", ["shaping.mode=banded", "scorer.mode=single_prompt"])
     assert choice_dependent_reward(single) is None  # one prompt, one band
     for ret, warned in (("reward", True), ("rule_reward", False)):  # the worker is an oracle run
-        run_training(
-            s2(worker, tmp_path / ret, "run.total_steps=80", f"selector.segment_return={ret}")
-        )
+        cfg = s2(worker, tmp_path / ret, "run.total_steps=80", f"selector.segment_return={ret}")
+        run_training(cfg, argv=["test"])
         err = capsys.readouterr().err
         assert ("pays a later micro-task more" in err) is warned, ret
 

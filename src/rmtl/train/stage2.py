@@ -342,7 +342,7 @@ class Stage2Trainer(Stage1Trainer):
                 f"warning: the worker's reward ({staircase}) pays a later micro-task more for the "
                 "same state, and selector.segment_return=reward (the paper's) pays the manager "
                 "that reward: measured, it then chooses later micro-tasks far from the object "
-                "(26-45% of the decisions where the rule says approach, against epsilon's "
+                "(22-45% of the decisions where the rule says approach, against epsilon's "
                 "13-15%); selector.segment_return=rule_reward with selector.baseline=value "
                 "removes it (docs/method.md, Stage 2)",
                 file=sys.stderr,
