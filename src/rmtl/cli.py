@@ -129,6 +129,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (0: none)")
 
     p = sub.add_parser(
+        "distill",
+        help="train a small student image encoder from a teacher VLM (rewards that read pixels)",
+        description="Collect rendered frames of every view from the task's scripted expert, its "
+        "failures, noisy and random rollouts across start difficulties; label them with the "
+        "teacher's image embeddings; train a small open_clip image tower (random init) + linear "
+        "head to match the teacher's standardised prompt cosines. DIR becomes a student folder "
+        "(model.safetensors + config.json) that any preset loads with vlm.pretrained=DIR. The "
+        "student of the PRIVILEGED surrogate is labelled DISTILLED from a PRIVILEGED teacher.",
+    )
+    p.add_argument(
+        "teacher",
+        nargs="?",
+        default="surrogate",
+        help="preset whose VLM is the teacher (default: surrogate, PRIVILEGED; with weights: "
+        "paper/stage1_rmtl)",
+    )
+    _add_set(
+        p,
+        "--set",
+        "overrides",
+        "override a config value: distill.* for the student and data (rmtl config surrogate "
+        "--docs lists them), anything else for the teacher (repeatable)",
+    )
+    p.add_argument("--out", required=True, help="the student folder to write")
+    p.add_argument("--resume", action="store_true", help="continue a killed distillation in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+    p = sub.add_parser(
         "train",
         help="train a Stage-1 worker (rule selector), or with --worker a Stage-2 manager",
         description="Stage 1: PPO worker with the distance-rule selector, VLM (or baseline) "
@@ -380,6 +408,10 @@ def main(argv: list[str] | None = None) -> int:
             from rmtl.eval.report import report_command
 
             return report_command(args)
+        if args.command == "distill":
+            from rmtl.distill.command import distill_command
+
+            return distill_command(args)
         if args.command == "train":
             from rmtl.train.stage1 import train_command
 

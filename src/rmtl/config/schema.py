@@ -242,6 +242,13 @@ class VLMConfig(_Section):
         return self.model == SURROGATE
 
     @property
+    def is_student(self) -> bool:
+        """``pretrained`` is a distilled student folder (``rmtl distill``)."""
+        from rmtl.vlm.student_folder import is_student_dir
+
+        return self.model != SURROGATE and is_student_dir(self.pretrained)
+
+    @property
     def is_simulated(self) -> bool:
         return self.model == SIMULATED
 
@@ -512,6 +519,48 @@ class PPOConfig(_Section):
     """Torch device of the policy (the MLP is small: CPU is usually fastest)."""
 
 
+class DistillConfig(_Section):
+    """``rmtl distill``: a small student image encoder trained on a teacher VLM's embeddings of
+    rendered frames (docs/distill.md). The teacher is this config's VLM."""
+
+    student: str = "PE-Core-T-16-384"
+    """open_clip architecture of the student's image tower (random init; its text tower is not
+    built: the text side stays the teacher's)."""
+    resolution: int = Field(64, ge=16, le=1024)
+    """Student input size in pixels; frames are rendered at it (never above the teacher's)."""
+    episodes: int = Field(150, ge=1)
+    """Rollouts collected, spread evenly over ``kinds`` x ``difficulties``."""
+    kinds: list[Literal["expert", "failed", "noisy", "random"]] = Field(
+        default_factory=lambda: ["expert", "failed", "noisy", "random"]
+    )
+    """Rollout sources: the task's scripted expert, its scripted failures (in turn), the expert
+    with Gaussian action noise (``noise``), and uniform random actions."""
+    difficulties: list[float] = Field(default_factory=lambda: [0.0, 0.25, 0.5, 0.75, 1.0])
+    """Start difficulties d of the rollouts (the curriculum's levels; 1 = the full start draw)."""
+    noise: float = Field(0.5, ge=0.0, le=2.0)
+    """Action noise std of ``noisy`` rollouts (actions are in [-1, 1])."""
+    seed: int = 1_000_000
+    """Seed of rollout 0 (rollout i: seed + i); far from the seeds evaluation and the reward
+    report use (0, 1, ...), so distillation frames are never the held-out episodes'."""
+    epochs: int = Field(12, ge=1)
+    """Passes over the training frames."""
+    batch_size: int = Field(128, ge=1)
+    """Frames per gradient step."""
+    lr: float = Field(3e-4, gt=0.0)
+    """Peak AdamW learning rate (linear warm-up over the first epoch, cosine decay to 0)."""
+    weight_decay: float = Field(0.05, ge=0.0)
+    """AdamW weight decay."""
+    embed_weight: float = Field(0.0, ge=0.0)
+    """Weight of the second target, the cosine to the teacher's whole image embedding (what
+    prompts not distilled with would need; it stores the teacher embeddings too). 0: the
+    standardised prompt cosines alone (the surrogate's embedding is mostly per-frame noise
+    outside its prompts' span, which no student can predict)."""
+    val_every: int = Field(10, ge=2)
+    """Every n-th rollout is held out for validation (never trained on)."""
+    shard_episodes: int = Field(10, ge=1)
+    """Rollouts per data shard (the unit a killed collection resumes from)."""
+
+
 class EvalConfig(_Section):
     """Periodic evaluation during training."""
 
@@ -579,6 +628,28 @@ class RunConfig(_Section):
         return v
 
 
+def _student_defaults(data: dict) -> None:
+    """With ``vlm.pretrained`` a distilled student folder, the model is the folder's architecture
+    and a student of a PRIVILEGED teacher makes the config privileged (labelled everywhere)."""
+    from rmtl.vlm.student_folder import is_student_dir, student_facts
+
+    vlm = data.get("vlm")
+    if isinstance(vlm, BaseModel):
+        vlm = vlm.model_dump()
+    if not isinstance(vlm, dict) or vlm.get("model") == SURROGATE and "pretrained" not in vlm:
+        return
+    pre = vlm.get("pretrained")
+    if not isinstance(pre, str) or not is_student_dir(pre):
+        return
+    try:
+        facts = student_facts(pre)
+    except Exception as exc:  # noqa: BLE001 - a damaged folder: its own one-line message
+        raise ValueError(str(exc)) from None
+    data["vlm"] = {**vlm, "model": facts.architecture}
+    if facts.teacher_privileged:
+        data["privileged"] = True
+
+
 class Config(_Section):
     """A whole rmtl run."""
 
@@ -602,6 +673,7 @@ class Config(_Section):
     ppo: PPOConfig = Field(default_factory=PPOConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)
     run: RunConfig = Field(default_factory=RunConfig)
+    distill: DistillConfig = Field(default_factory=DistillConfig)
 
     @model_validator(mode="before")
     @classmethod
@@ -645,6 +717,7 @@ class Config(_Section):
         )
         fill("selector", {"kind": "rule", "bins": tuple(task.rule_bins)})
         fill("curriculum", {"stages": _stage_dicts(task)})
+        _student_defaults(data)
         return data
 
     @property
@@ -691,6 +764,8 @@ class Config(_Section):
             problem = self.vlm.surrogate.geometry_problem(task.n_phases)
             if problem:
                 raise ValueError(problem)
+        if self.vlm.is_student:
+            self._check_student(task)
         if self.vlm.is_surrogate and not self.privileged:
             raise ValueError(
                 "privileged: the surrogate VLM reads simulator state; set privileged: true "
@@ -729,9 +804,39 @@ class Config(_Section):
                 )
         return self
 
+    def _check_student(self, task) -> None:
+        from rmtl.vlm.student_folder import missing_prompts, student_facts
+
+        facts = student_facts(self.vlm.pretrained)
+        if facts.task != task.name:
+            raise ValueError(
+                f"vlm.pretrained: the student in {self.vlm.pretrained} was distilled for task "
+                f"{facts.task}, this config's task is {task.name}; distill one for {task.name}"
+            )
+        sc = self.scorer
+        wanted = [*sc.prompts, sc.baseline_prompt, sc.single_prompt]
+        if sc.negative_prompt:
+            wanted.append(sc.negative_prompt)
+        missing = missing_prompts(facts, wanted)
+        if missing:
+            raise ValueError(
+                f"vlm.pretrained: the student in {self.vlm.pretrained} holds no teacher "
+                f"embedding of prompt(s) {missing}; distill it with these prompts"
+            )
+        if self.vlm.backend == "ray":
+            raise ValueError(
+                "vlm.backend: ray shares an open_clip model between runs; a distilled student "
+                "is small and loads in each run: use vlm.backend=local"
+            )
+
     @property
     def needs_vlm(self) -> bool:
         return self.reward.mode == "vlm"
+
+    @property
+    def distilled(self) -> bool:
+        """The reward's VLM is a distilled student (``rmtl distill``): labelled DISTILLED."""
+        return self.needs_vlm and self.vlm.is_student
 
     @property
     def n_phases(self) -> int:

@@ -648,6 +648,8 @@ def reward_report(
         "PRIVILEGED surrogate VLM (embeddings from simulator state): measures the machinery, "
         "not a VLM."
         if cfg.vlm.is_surrogate
+        else f"student {cfg.vlm.pretrained}, {embedder.label}: reads pixels only."
+        if getattr(embedder, "distilled", False)
         else "RANDOM WEIGHTS: what no signal looks like."
         if random_w
         else f"weights: {cfg.vlm.pretrained}"

@@ -28,6 +28,15 @@ def make_embedder(cfg: Config):
             sim.latency_s, sim.images, sim.image_size, sim.dim, seed=cfg.run.seed
         )
 
+    if (
+        cfg.vlm.is_student
+    ):  # a distilled student folder (rmtl distill): pixels in, teacher space out
+        from rmtl.vlm.student import StudentEmbedder
+
+        return StudentEmbedder(
+            cfg.vlm.pretrained, device=cfg.vlm.device, precision=cfg.vlm.precision
+        )
+
     if cfg.vlm.backend == "ray":  # one model per node/GPU, shared with the other runs there
         from rmtl.vlm.shared import RayEmbedder
 

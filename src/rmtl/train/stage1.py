@@ -63,7 +63,7 @@ def git_commit() -> str | None:
 def new_run_dir(cfg: Config) -> tuple[Path, list[Path]]:
     """The new run's directory, created, and the folders that were made for it (outermost
     first: removed again if the run fails before it starts)."""
-    tag = "-PRIVILEGED" if cfg.privileged else ""
+    tag = ("-DISTILLED" if cfg.distilled else "") + ("-PRIVILEGED" if cfg.privileged else "")
     name = cfg.run.name or (f"{cfg.preset.replace('/', '-')}{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
     d = Path(cfg.run.out_dir).expanduser() / name
     if d.exists() and any(d.iterdir()):

@@ -1,0 +1,262 @@
+"""Distillation data: rendered frames of every view, paired with the teacher's embeddings.
+
+Rollouts come from the task's scripted expert, its scripted failures (in turn), the expert with
+Gaussian action noise and uniform random actions, spread evenly over start difficulties (the
+curriculum's levels), from seeds far from those evaluation and the reward report use. The task's
+rule picks the active micro-task on the state acted in, as in training, so the phase one-hot and
+the teacher's surrogate progress are what a run would see.
+
+Frames are rendered inside ``env.step`` at the student's resolution (what the student sees at run
+time). A teacher that reads pixels at another input size gets its own frames of the same state
+from a second renderer at its size; the PRIVILEGED surrogate embeds the state. Every image the
+teacher embeds is counted.
+
+Rollouts are written in shards of ``distill.shard_episodes`` (``data/shard-00000.npz``, written
+to a temporary name and renamed): a killed collection resumes at the first missing shard, and
+the same seeds give the same rollouts.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+KIND_CODES = {"expert": 0, "failed": 1, "noisy": 2, "random": 3, "policy": 4}
+
+
+@dataclass(frozen=True)
+class Job:
+    index: int
+    kind: str
+    difficulty: float
+    seed: int
+    variant: int = 0
+    """How many rollouts of the same kind come before it (failures take the variants in turn)."""
+
+
+def plan_jobs(dcfg) -> list[Job]:
+    """Rollout ``i``: kind and difficulty in turn over ``kinds`` x ``difficulties``, seed
+    ``seed + i``."""
+    combos = [(k, float(d)) for d in dcfg.difficulties for k in dcfg.kinds]
+    seen: dict[str, int] = {}
+    jobs = []
+    for i in range(dcfg.episodes):
+        kind, d = combos[i % len(combos)]
+        jobs.append(Job(i, kind, d, dcfg.seed + i, seen.get(kind, 0)))
+        seen[kind] = seen.get(kind, 0) + 1
+    return jobs
+
+
+def shard_path(folder: Path, index: int) -> Path:
+    return Path(folder) / "data" / f"shard-{index:05d}.npz"
+
+
+class RolloutActor:
+    """The action source of one rollout kind (``expert``, ``failed``, ``noisy``, ``random``)."""
+
+    def __init__(self, task, kind: str, noise: float, failure_index: int, rng):
+        self.kind = kind
+        self.noise = float(noise)
+        self.rng = rng
+        if kind == "failed":
+            kinds = task.failure_kinds
+            self.picker = task.make_expert(kinds[failure_index % len(kinds)]) if kinds else None
+        elif kind in ("expert", "noisy"):
+            self.picker = task.make_expert("expert")
+        else:
+            self.picker = None
+
+    def __call__(self, obs, action_space) -> np.ndarray:
+        lo, hi = action_space.low, action_space.high
+        if self.picker is None:
+            return self.rng.uniform(lo, hi).astype(np.float32)
+        a = np.asarray(self.picker(obs), dtype=np.float64)
+        if self.kind == "noisy":
+            a = a + self.rng.normal(0.0, self.noise, a.shape)
+        return np.clip(a, lo, hi).astype(np.float32)
+
+
+def teacher_needs_frames(reward_model) -> bool:
+    return not reward_model.from_states
+
+
+def collect_rollout(env, task, selector, reward_model, job: Job, actor, teacher_renderer=None):
+    """One rollout: ``(frames (T, V, H, W, 3), embeddings (T, V, D), states, phases, images)``.
+
+    ``images`` is how many images the teacher embedded."""
+    from rmtl.rewards.terms import StepBatch
+
+    env.set_difficulty_range(job.difficulty, job.difficulty)
+    obs, _ = env.reset(seed=job.seed)
+    selector.reset(1)
+    frames, tframes, states, phases, grasped = [], [], [], [], []
+    for _ in range(env.max_episode_steps):
+        phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
+        env.set_phase(phase)
+        obs, _, term, trunc, info = env.step(actor(obs, env.action_space))
+        frames.append(info["rmtl/frames"])
+        if teacher_renderer is not None:
+            tframes.append(teacher_renderer.render())
+        states.append(task.state_of(obs))
+        phases.append(phase)
+        grasped.append(bool(info["rmtl/grasped"]))
+        if term or trunc:
+            break
+    F = np.stack(frames)
+    S = np.stack(states)
+    P = np.asarray(phases, dtype=np.int64)
+    teacher_frames = np.stack(tframes) if tframes else F
+    batch = StepBatch(S, P, teacher_frames, env.rest_height, np.asarray(grasped))
+    emb = reward_model.embed_batch(batch).cpu().numpy().astype(np.float32)
+    return F, emb, S, P, int(F.shape[0] * F.shape[1])
+
+
+def write_shard(path: Path, rollouts: list[dict]) -> None:
+    """Concatenate rollouts into one npz, atomically (temporary name, fsync, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {
+        "frames": np.concatenate([r["frames"] for r in rollouts]),
+        "embeddings": np.concatenate([r["embeddings"] for r in rollouts]),
+        "states": np.concatenate([r["states"] for r in rollouts]),
+        "phases": np.concatenate([r["phases"] for r in rollouts]),
+        "rollout": np.concatenate([np.full(len(r["phases"]), r["index"]) for r in rollouts]),
+        "kind": np.array([KIND_CODES[r["kind"]] for r in rollouts], dtype=np.int64),
+        "difficulty": np.array([r["difficulty"] for r in rollouts], dtype=np.float64),
+        "seed": np.array([r["seed"] for r in rollouts], dtype=np.int64),
+        "index": np.array([r["index"] for r in rollouts], dtype=np.int64),
+        "teacher_images": np.array(sum(r["images"] for r in rollouts), dtype=np.int64),
+    }
+    tmp = path.with_name(f".tmp-{path.name}")
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def collect(cfg, reward_model, folder: Path, jobs: list[Job], progress_bar: bool = True) -> dict:
+    """Collect every shard not yet on disk; returns the counts of what was collected now."""
+    from tqdm import tqdm
+
+    from rmtl.envs.cameras import MultiViewRenderer
+    from rmtl.envs.make import make_env
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.run.logs import bar_interval
+
+    d = cfg.distill
+    task = cfg.task_spec
+    shards = [jobs[i : i + d.shard_episodes] for i in range(0, len(jobs), d.shard_episodes)]
+    todo = [(k, s) for k, s in enumerate(shards) if not shard_path(folder, k).is_file()]
+    done_now = {"rollouts": 0, "teacher_images": 0, "shards": 0}
+    if not todo:
+        return done_now
+    env = make_env(
+        task,
+        cameras=cfg.camera_specs(),
+        resolution=d.resolution,
+        visual_domain=cfg.env.visual_domain,
+        phases=cfg.env.phases,
+        max_episode_steps=cfg.env.max_episode_steps,
+    )
+    teacher_renderer = None
+    tsize = int(reward_model.embedder.input_size)
+    if teacher_needs_frames(reward_model) and tsize != d.resolution:
+        teacher_renderer = MultiViewRenderer(env.model, env.data, env.cameras, tsize, tsize)
+    selector = RuleSelector(task, cfg.selector.bins)
+    n_todo = sum(len(s) for _, s in todo)
+    bar = tqdm(
+        total=n_todo,
+        desc="distill: collect",
+        unit="rollout",
+        disable=not progress_bar,
+        mininterval=bar_interval(),
+    )
+    try:
+        for k, shard in todo:
+            rollouts = []
+            for job in shard:
+                rng = np.random.default_rng([job.seed, 0xD157])
+                actor = RolloutActor(task, job.kind, d.noise, job.variant, rng)
+                F, emb, S, P, images = collect_rollout(
+                    env, task, selector, reward_model, job, actor, teacher_renderer
+                )
+                rollouts.append(
+                    {
+                        "frames": F,
+                        "embeddings": emb,
+                        "states": S,
+                        "phases": P,
+                        "images": images,
+                        "kind": job.kind,
+                        "difficulty": job.difficulty,
+                        "seed": job.seed,
+                        "index": job.index,
+                    }
+                )
+                done_now["rollouts"] += 1
+                done_now["teacher_images"] += images
+                bar.update(1)
+            write_shard(shard_path(folder, k), rollouts)
+            done_now["shards"] += 1
+    finally:
+        bar.close()
+        if teacher_renderer is not None:
+            teacher_renderer.close()
+        env.close()
+    return done_now
+
+
+@dataclass
+class Dataset:
+    """Every collected frame, flattened over views: frame ``m`` is view ``view[m]`` of step
+    ``step[m]`` of rollout ``rollout[m]``."""
+
+    frames: np.ndarray  # (M, H, W, 3) uint8
+    embeddings: np.ndarray  # (M, D) teacher image embeddings
+    view: np.ndarray  # (M,)
+    rollout: np.ndarray  # (M,)
+    phases: np.ndarray  # (M,)
+    n_views: int
+    counts: dict
+
+
+def load_dataset(folder: Path, n_shards: int) -> Dataset:
+    frames, emb, view, rollout, phases = [], [], [], [], []
+    kinds: dict[str, int] = {}
+    images = 0
+    names = {v: k for k, v in KIND_CODES.items()}
+    n_views = 0
+    steps = 0
+    for k in range(n_shards):
+        with np.load(shard_path(folder, k), allow_pickle=False) as z:
+            F, E = z["frames"], z["embeddings"]
+            T, V = F.shape[:2]
+            n_views = V
+            steps += T
+            frames.append(F.reshape(T * V, *F.shape[2:]))
+            emb.append(E.reshape(T * V, -1))
+            view.append(np.tile(np.arange(V), T))
+            rollout.append(np.repeat(z["rollout"], V))
+            phases.append(np.repeat(z["phases"], V))
+            for c in z["kind"]:
+                kinds[names[int(c)]] = kinds.get(names[int(c)], 0) + 1
+            images += int(z["teacher_images"])
+    counts = {
+        "rollouts": int(sum(kinds.values())),
+        "rollouts_by_kind": kinds,
+        "steps": int(steps),
+        "frames": int(steps * n_views),
+        "teacher_images": images,
+    }
+    return Dataset(
+        np.concatenate(frames),
+        np.concatenate(emb),
+        np.concatenate(view),
+        np.concatenate(rollout),
+        np.concatenate(phases),
+        n_views,
+        counts,
+    )

@@ -1,0 +1,183 @@
+"""``rmtl distill TEACHER --out DIR``: collect, label, train, write the student folder.
+
+``TEACHER`` is a preset (or YAML) whose VLM is the teacher: an open_clip model with weights (what
+users run: ``paper/stage1_rmtl``), or the PRIVILEGED surrogate (``surrogate``: what runs here).
+``--set distill.*`` sets the student and the data; any other ``--set`` changes the teacher's
+config. ``DIR`` becomes the student folder (``vlm.pretrained=DIR`` loads it) and keeps the data
+(``data/``) and the training state (``train/``) beside it, so ``--resume`` loses nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from rmtl.errors import RmtlError
+
+CONFIG_COPY = "distill.yaml"
+RUN_INFO = "distill.json"
+
+
+def check_teacher(cfg) -> None:
+    """One line for a teacher that cannot be distilled (before anything is built or written)."""
+    v = cfg.vlm
+    if cfg.reward.mode != "vlm":
+        raise RmtlError(
+            f"TEACHER: preset {cfg.preset}'s reward is {cfg.reward.mode}, not a VLM; give a preset "
+            "whose VLM is the teacher (surrogate, paper/stage1_rmtl, ...)"
+        )
+    if v.is_simulated:
+        raise RmtlError(
+            "TEACHER: vlm.model=simulated is a timing stand-in whose embeddings mean nothing; "
+            "distill a real VLM or the surrogate"
+        )
+    if not v.is_surrogate and not v.is_student and v.pretrained is None:
+        raise RmtlError(
+            "TEACHER: vlm.pretrained is null, a RANDOM-WEIGHT VLM: its embeddings are noise and "
+            "a student of it learns nothing; give the teacher's weights (vlm.pretrained=TAG, "
+            "FILE or DIR) or distill the surrogate"
+        )
+    from rmtl.vlm.student import check_architecture
+
+    try:
+        check_architecture(cfg.distill.student)
+    except RmtlError as exc:
+        raise RmtlError(str(exc)) from None
+
+
+def check_resolution(cfg, teacher) -> None:
+    size = int(teacher.input_size)
+    if cfg.distill.resolution > size:
+        raise RmtlError(
+            f"distill.resolution: {cfg.distill.resolution} px is above the teacher's input "
+            f"({size} px); a student cannot see more than its teacher did"
+        )
+
+
+def teacher_record(cfg, embedder) -> dict:
+    privileged = bool(getattr(embedder, "privileged", False)) or cfg.vlm.is_surrogate
+    rec = {
+        "model": cfg.vlm.model,
+        "pretrained": None if cfg.vlm.is_surrogate else cfg.vlm.pretrained,
+        "preset": cfg.preset,
+        "privileged": privileged,
+        "input_size": int(embedder.input_size),
+    }
+    if cfg.vlm.is_surrogate:
+        rec["surrogate"] = cfg.vlm.surrogate.model_dump(mode="json")
+        rec["seed"] = cfg.run.seed
+    return rec
+
+
+def distill(cfg, out: Path, resume: bool = False, progress_bar: bool = True, say=print) -> dict:
+    """The whole job; returns the student's ``config.json`` contents."""
+    import torch
+
+    from rmtl.config.load import dump_config
+    from rmtl.distill.collect import collect, load_dataset, plan_jobs
+    from rmtl.distill.train import prompt_table, train_student
+    from rmtl.run.build import make_embedder, make_reward_model
+    from rmtl.vlm.student import count_flops, save_student
+
+    check_teacher(cfg)
+    if cfg.run.threads:
+        torch.set_num_threads(cfg.run.threads)
+    t0 = time.perf_counter()
+    embedder = make_embedder(cfg)
+    check_resolution(cfg, embedder)
+    reward_model = make_reward_model(cfg, embedder)
+    out.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        (out / CONFIG_COPY).write_text(dump_config(cfg))
+    jobs = plan_jobs(cfg.distill)
+    now = collect(cfg, reward_model, out, jobs, progress_bar)
+    t_collect = time.perf_counter() - t0
+    n_shards = -(-len(jobs) // cfg.distill.shard_episodes)
+    data = load_dataset(out, n_shards)
+    texts, E, roles = prompt_table(cfg, embedder)
+    role_list = [roles[t] for t in texts]
+    t1 = time.perf_counter()
+    model, summary = train_student(cfg, data, E, role_list, out, progress_bar)
+    t_train = time.perf_counter() - t1
+    from rmtl import __version__
+
+    meta = {
+        "rmtl_version": __version__,
+        "task": cfg.task,
+        "views": list(cfg.render.views),
+        "teacher": teacher_record(cfg, embedder),
+        "prompts": texts,
+        "prompt_roles": role_list,
+        "prompt_embeddings": E.tolist(),
+        "data": {
+            **data.counts,
+            "seeds": [cfg.distill.seed, cfg.distill.seed + cfg.distill.episodes - 1],
+            "difficulties": list(cfg.distill.difficulties),
+            "kinds": list(cfg.distill.kinds),
+            "collected_this_session": now,
+            "teacher_text_prompts": len(texts),
+        },
+        "training": summary,
+        "flops_per_image": count_flops(model),
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "wall_s": {"collect": round(t_collect, 1), "train": round(t_train, 1)},
+    }
+    save_student(out, model, meta)
+    from rmtl.vlm.student_folder import read_student_config
+
+    return read_student_config(out)
+
+
+def distill_command(args) -> int:
+    from rmtl.config.load import load_config
+    from rmtl.run.fs import check_can_create
+
+    out = Path(args.out).expanduser()
+    if args.resume:
+        saved = out / CONFIG_COPY
+        if not saved.is_file():
+            raise RmtlError(f"--resume: {out} holds no distillation ({CONFIG_COPY} missing)")
+        cfg = load_config(saved)
+        if args.overrides:
+            print(
+                f"note: --resume uses the config saved in {saved}; --set ignored",
+                file=sys.stderr,
+            )
+    else:
+        cfg = load_config(args.teacher, args.overrides)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise RmtlError(f"--out: {out} exists and is not empty; choose another or --resume it")
+        check_teacher(cfg)
+        check_can_create(out, "--out")
+    created = not out.exists()
+    try:
+        meta = distill(cfg, out, resume=args.resume, progress_bar=not args.no_progress)
+    except RmtlError:
+        if created and out.exists() and not any((out / "data").glob("shard-*.npz")):
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)  # nothing collected: leave nothing behind
+        raise
+    v = meta["training"]["validation"] or {}
+    t = meta["teacher"]
+    tag = " (DISTILLED from a PRIVILEGED teacher)" if t["privileged"] else " (DISTILLED)"
+    print(f"student written to {out}{tag}")
+    print(
+        f"  {meta['architecture']} at {meta['resolution']} px, {meta['parameters'] / 1e6:.2f}M "
+        f"parameters, {meta['flops_per_image'] / 1e9:.3f} GFLOP per image"
+    )
+    d = meta["data"]
+    print(
+        f"  data: {d['rollouts']} rollouts, {d['frames']} frames, teacher images "
+        f"{d['teacher_images']} (collected in {meta['wall_s']['collect']} s)"
+    )
+    if v:
+        views = ", ".join(f"{k} {x:.3f}" for k, x in v["per_view_rmse_std"].items())
+        print(
+            f"  held-out error (standardised cosine RMSE): {v['rmse_std']:.3f}; per view: {views}"
+        )
+    print(f"  use it: rmtl train paper/stage1_rmtl --set vlm.pretrained={out}")
+    (out / RUN_INFO).write_text(json.dumps({"argv": sys.argv, "teacher": args.teacher}) + "\n")
+    return 0

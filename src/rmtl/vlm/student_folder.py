@@ -1,0 +1,88 @@
+"""What a distilled student folder says of itself, read without torch (the config reads it).
+
+:mod:`rmtl.vlm.student` builds and loads the network; this module only reads ``config.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from rmtl.errors import WeightsError
+
+FORMAT = "rmtl-student/1"
+CONFIG_NAME = "config.json"
+WEIGHTS_NAME = "model.safetensors"
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def is_student_dir(path) -> bool:
+    """Whether ``path`` is a folder with a student's ``config.json`` (cheap: one small read)."""
+    if not path or not isinstance(path, (str, os.PathLike)):
+        return False
+    p = Path(path).expanduser()
+    cfg = p / CONFIG_NAME
+    if not cfg.is_file():
+        return False
+    try:
+        with open(cfg, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return FORMAT.encode() in head
+
+
+def read_student_config(path) -> dict:
+    """The folder's ``config.json`` (one-line :class:`WeightsError` if it is not a student's)."""
+    p = Path(path).expanduser()
+    try:
+        meta = json.loads((p / CONFIG_NAME).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WeightsError(
+            f"vlm.pretrained: {p / CONFIG_NAME} cannot be read as a student config ({exc})"
+        ) from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise WeightsError(
+            f"vlm.pretrained: {p} is not a distilled student folder (config.json format "
+            f"{meta.get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT})"
+        )
+    return meta
+
+
+@dataclass(frozen=True)
+class StudentFacts:
+    """What a config needs to know of a student folder without loading its weights."""
+
+    architecture: str
+    resolution: int
+    task: str
+    prompts: tuple[str, ...]
+    teacher_privileged: bool
+    teacher: str
+
+
+def student_facts(path) -> StudentFacts:
+    meta = read_student_config(path)
+    return StudentFacts(
+        architecture=str(meta["architecture"]),
+        resolution=int(meta["resolution"]),
+        task=str(meta["task"]),
+        prompts=tuple(meta["prompts"]),
+        teacher_privileged=bool(meta["teacher"].get("privileged", False)),
+        teacher=str(meta["teacher"].get("model", "?")),
+    )
+
+
+def missing_prompts(facts: StudentFacts, prompts: list[str]) -> list[str]:
+    have = set(facts.prompts)
+    return [p for p in prompts if p not in have]

@@ -1,0 +1,259 @@
+"""rmtl distill: the loop learns, the folder round-trips, runs load it, bad input is one line."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from rmtl.cli import main
+from rmtl.config.load import load_config
+from rmtl.distill.collect import Dataset, plan_jobs
+from rmtl.distill.train import embed_all, train_student
+from rmtl.vlm.student import StudentEmbedder, StudentEncoder, load_student, save_student
+
+from .conftest import TINY
+
+
+def _quadrant_frames(n, rng):
+    """32 px frames of four flat-coloured quadrants (12 numbers of latent per frame)."""
+    lat = rng.uniform(0, 1, (n, 2, 2, 3))
+    img = np.repeat(np.repeat(lat, 16, 1), 16, 2)
+    img = np.clip(img + rng.normal(0, 0.02, img.shape), 0, 1)
+    return (img * 255).astype(np.uint8), lat.reshape(n, 12)
+
+
+def _corr(student, frames, teacher, E):
+    s = embed_all(student, frames) @ E.T
+    t = teacher @ E.T
+    return [float(np.corrcoef(s[:, j], t[:, j])[0, 1]) for j in range(len(E))]
+
+
+@pytest.mark.slow
+def test_distillation_recovers_a_known_pixel_teacher(tmp_path):
+    """A teacher that is a fixed random projection of the pixels' quadrant colours: the student's
+    prompt cosines on held-out frames correlate with the teacher's far above an untrained one's."""
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    D, R, n = 8, 3, 500
+    A, b = rng.normal(0, 1, (D, 12)), rng.normal(0, 0.3, D)
+    E = rng.normal(0, 1, (R, D))
+    E = (E / np.linalg.norm(E, axis=1, keepdims=True)).astype(np.float32)
+    frames, lat = _quadrant_frames(n, rng)
+    t = (lat - 0.5) @ A.T + b
+    emb = (t / np.linalg.norm(t, axis=1, keepdims=True)).astype(np.float32)
+    data = Dataset(frames, emb, np.zeros(n, int), np.arange(n), np.zeros(n, int), 1, {})
+    cfg = load_config(
+        "surrogate",
+        [
+            "distill.resolution=32",
+            "distill.epochs=15",
+            "distill.batch_size=32",
+            "distill.val_every=5",
+        ],
+    )
+    model, summary = train_student(cfg, data, E, ["a", "b", "c"], tmp_path, progress_bar=False)
+    val = np.arange(n) % 5 == 4
+    trained = _corr(model, frames[val], emb[val], E)
+    torch.manual_seed(1)
+    untrained = _corr(StudentEncoder("PE-Core-T-16-384", 32, D), frames[val], emb[val], E)
+    assert min(trained) > 0.8, trained
+    assert max(abs(c) for c in untrained) < 0.5, untrained
+    # the summary's held-out figures are those same frames'
+    got = [summary["validation"]["per_prompt"][r]["corr"] for r in ("a", "b", "c")]
+    np.testing.assert_allclose(got, trained, atol=1e-4)
+
+
+def test_save_load_round_trip_is_exact(tmp_path):
+    torch.manual_seed(0)
+    m = StudentEncoder("PE-Core-T-16-384", 32, 16)
+    E = np.eye(16, dtype=np.float32)[:3]
+    meta = {
+        "task": "fetch_lift",
+        "teacher": {"model": "x", "privileged": False},
+        "prompts": ["p0", "p1", "p2"],
+        "prompt_embeddings": E.tolist(),
+    }
+    save_student(tmp_path / "s", m, meta)
+    m2, meta2 = load_student(tmp_path / "s")
+    for (k, v), (k2, v2) in zip(m.state_dict().items(), m2.state_dict().items()):
+        assert k == k2 and torch.equal(v, v2)
+    frames = np.random.default_rng(0).integers(0, 256, (5, 32, 32, 3), dtype=np.uint8)
+    emb = StudentEmbedder(tmp_path / "s", device="cpu")
+    m.eval()
+    with torch.no_grad():
+        want = m.embed_uint8(torch.from_numpy(frames))
+    assert torch.equal(emb.embed_images(frames), want)
+    assert torch.equal(emb.embed_text(["p1"]), torch.tensor(E[1:2]))
+    assert meta2["architecture"] == "PE-Core-T-16-384" and meta2["resolution"] == 32
+
+
+def test_tiny_student_folder_counts_every_teacher_call(tiny_student):
+    out, meta = tiny_student
+    d = meta["data"]
+    views = len(meta["views"])
+    # the surrogate embeds one image per view per step: every one is counted
+    assert d["teacher_images"] == d["steps"] * views == d["frames"]
+    assert d["rollouts"] == 4 and d["rollouts_by_kind"] == {"expert": 2, "random": 2}
+    assert meta["teacher"]["privileged"] is True and meta["teacher"]["model"] == "surrogate"
+    assert meta["task"] == "fetch_lift" and meta["resolution"] == 32
+    # the rollouts come from the distillation seeds, never the report's or evaluation's 0, 1, ...
+    assert d["seeds"] == [1_000_000, 1_000_003]
+    assert set(meta["views"]) == set(meta["training"]["validation"]["per_view_rmse_std"])
+
+
+def test_the_plan_spreads_kinds_difficulties_and_failure_variants():
+    cfg = load_config("surrogate", ["distill.episodes=40"])
+    jobs = plan_jobs(cfg.distill)
+    assert {(j.kind, j.difficulty) for j in jobs[:20]} == {
+        (k, d) for k in ("expert", "failed", "noisy", "random") for d in (0, 0.25, 0.5, 0.75, 1)
+    }
+    failed = [j.variant for j in jobs if j.kind == "failed"]
+    assert failed == list(range(10))  # both scripted failures are taken in turn
+    assert len({j.seed for j in jobs}) == 40
+
+
+def test_a_config_with_the_student_reads_it_and_labels_it(tiny_student):
+    out, _ = tiny_student
+    cfg = load_config("paper/stage1_rmtl", [f"vlm.pretrained={out}", "vlm.device=cpu"])
+    assert cfg.vlm.is_student and cfg.vlm.model == "PE-Core-T-16-384"
+    assert cfg.privileged and cfg.distilled  # its teacher read simulator state
+    from rmtl.run.build import make_embedder, make_reward_model, render_resolution
+
+    emb = make_embedder(cfg)
+    assert isinstance(emb, StudentEmbedder) and render_resolution(cfg, emb) == 32
+    rm = make_reward_model(cfg, emb)
+    frames = np.zeros((2, len(cfg.render.views), 32, 32, 3), np.uint8)
+    scores = rm.score(frames, np.array([0, 2]))
+    assert scores.shape == (2, len(cfg.render.views)) and np.isfinite(scores).all()
+
+
+@pytest.mark.slow
+def test_a_preset_with_the_student_trains_a_few_hundred_steps(tiny_student, tmp_path, capsys):
+    out, _ = tiny_student
+    rc = main(
+        [
+            "train",
+            "smoke",
+            "--set",
+            f"vlm.pretrained={out}",
+            "--set",
+            "run.total_steps=320",
+            "--set",
+            "run.checkpoint_every=320",
+            "--set",
+            "eval.every_steps=0",
+            "--set",
+            f"run.out_dir={tmp_path}",
+            "--set",
+            "run.name=stu",
+            "--set",
+            "env.vec_env=dummy",
+        ]
+    )
+    assert rc == 0
+    rows = [json.loads(x) for x in (tmp_path / "stu" / "metrics.jsonl").read_text().splitlines()]
+    assert rows and rows[-1]["env_steps"] >= 320
+    saved = (tmp_path / "stu" / "config.yaml").read_text()
+    assert str(out) in saved and "privileged: true" in saved
+
+
+def _cli(*args):
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", *args], capture_output=True, text=True, timeout=300
+    )
+    return r.returncode, r.stderr.strip().splitlines()
+
+
+def test_prompt_and_task_mismatch_are_one_line(tiny_student, tmp_path):
+    out, _ = tiny_student
+    rc, err = _cli(
+        "config",
+        "paper/stage1_rmtl",
+        "--set",
+        f"vlm.pretrained={out}",
+        "--set",
+        "scorer.baseline_prompt=a robot arm and a red cube",
+    )
+    assert rc == 2 and len(err) == 1 and "a robot arm and a red cube" in err[0], err
+    rc, err = _cli("config", "push/stage1_rmtl", "--set", f"vlm.pretrained={out}")
+    assert rc == 2 and len(err) == 1 and "distilled for task fetch_lift" in err[0], err
+
+
+def test_damaged_weights_are_refused_by_checksum(tiny_student, tmp_path):
+    out, _ = tiny_student
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad, ignore=shutil.ignore_patterns("data", "train"))
+    w = bad / "model.safetensors"
+    w.write_bytes(w.read_bytes()[: w.stat().st_size // 2])  # truncated
+    from rmtl.errors import WeightsError
+
+    with pytest.raises(WeightsError, match="checksum"):
+        StudentEmbedder(bad, device="cpu")
+    rc, err = _cli(
+        "reward-report",
+        "paper/stage1_rmtl",
+        "--set",
+        f"vlm.pretrained={bad}",
+        "--episodes",
+        "1",
+        "--out",
+        str(tmp_path / "rr"),
+    )
+    assert rc == 2 and len(err) == 1 and "checksum" in err[0], err
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["smoke"], "RANDOM-WEIGHT"),
+        (["surrogate", "--set", "distill.resolution=512"], "above the teacher's input"),
+        (["surrogate", "--set", "distill.student=NoSuchNet-1"], "unknown open_clip architecture"),
+        (["oracle"], "not a VLM"),
+    ],
+)
+def test_bad_distillations_are_one_line_and_leave_nothing(tmp_path, args, needle):
+    out = tmp_path / "student"
+    rc, err = _cli("distill", *args, "--out", str(out), "--no-progress")
+    assert rc == 2 and len(err) == 1 and needle in err[0], err
+    assert not out.exists()
+
+
+def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_path):
+    out, meta = tiny_student
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    rc = main(["distill", "--out", str(copy), "--resume", "--no-progress"])
+    assert rc == 0
+    again = json.loads((copy / "config.json").read_text())
+    assert again["sha256"] == meta["sha256"]  # same data, same finished state: same weights
+    assert again["data"]["collected_this_session"]["rollouts"] == 0
+
+
+def test_a_killed_collection_resumes_at_the_missing_shard(tiny_student, tmp_path):
+    out, meta = tiny_student
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "data" / "shard-00001.npz").unlink()
+    shutil.rmtree(copy / "train")
+    for f in ("config.json", "model.safetensors"):
+        (copy / f).unlink()
+    rc = main(["distill", "--out", str(copy), "--resume", "--no-progress"])
+    assert rc == 0
+    again = json.loads((copy / "config.json").read_text())
+    assert again["data"]["collected_this_session"]["rollouts"] == 2
+    # the same seeds give the same frames and labels, and training from the same start the
+    # same weights
+    assert again["sha256"] == meta["sha256"]
+    assert again["data"]["teacher_images"] == meta["data"]["teacher_images"]
+
+
+def test_an_existing_out_is_refused_without_resume(tiny_student):
+    out, _ = tiny_student
+    rc, err = _cli(
+        "distill", "surrogate", "--out", str(out), *sum([["--set", s] for s in TINY], [])
+    )
+    assert rc == 2 and len(err) == 1 and "--resume" in err[0], err
