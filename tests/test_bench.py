@@ -38,6 +38,8 @@ def test_gpu_bench_dry_run_writes_every_figure(tmp_path):
     for r in res["pipeline"]:
         assert r["steps_per_s"] > 0 and r["env_steps"] > 0
     assert res["pipeline"][2]["ratio_to_bound"] > 0
+    student = json.loads((tmp_path / "gpu-student.json").read_text())
+    assert student["flop_ratio_per_image"] > 1000 and student["cpu_img_per_s_1_thread"] > 0
     assert "| overlapped" in proc.stdout  # the table
 
 

@@ -154,6 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, help="the student folder to write")
     p.add_argument("--resume", action="store_true", help="continue a killed distillation in --out")
+    p.add_argument(
+        "--policy",
+        default=None,
+        metavar="RUN",
+        help="with --resume: the on-policy refresh -- roll out RUN's trained policy "
+        "(distill.policy_episodes), label the frames with the teacher, fine-tune the student on "
+        "all the data (distill.refresh_epochs); the student before it stays in DIR/before-refresh",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     p = sub.add_parser(

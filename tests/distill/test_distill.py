@@ -257,3 +257,55 @@ def test_an_existing_out_is_refused_without_resume(tiny_student):
         "distill", "surrogate", "--out", str(out), *sum([["--set", s] for s in TINY], [])
     )
     assert rc == 2 and len(err) == 1 and "--resume" in err[0], err
+
+
+def _tiny_oracle_run(preset, tmp_path, name):
+    over = [
+        "env.n_envs=2",
+        "env.vec_env=dummy",
+        "ppo.n_steps=40",
+        "ppo.batch_size=40",
+        "ppo.n_epochs=1",
+        "ppo.net_arch=[32,32]",
+        "run.total_steps=80",
+        "run.checkpoint_every=80",
+        "run.progress=false",
+        "run.tensorboard=false",
+        "eval.every_steps=0",
+        f"run.out_dir={tmp_path}",
+        f"run.name={name}",
+    ]
+    assert main(["train", preset, *sum((["--set", o] for o in over), [])]) == 0
+    return tmp_path / name
+
+
+@pytest.mark.slow
+def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tmp_path, capsys):
+    out, meta = tiny_student
+    run = _tiny_oracle_run("oracle", tmp_path, "lift")
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    args = ["distill", "--out", str(copy), "--resume", "--no-progress", "--policy", str(run)]
+    rc = main([*args, "--set", "distill.policy_episodes=2", "--set", "distill.refresh_epochs=1"])
+    assert rc == 0
+    assert "refreshed on 2 rollouts" in capsys.readouterr().out
+    new = json.loads((copy / "config.json").read_text())
+    r = new["refresh"]
+    assert r["data"]["rollouts_by_kind"] == {"policy": 2}
+    assert r["data"]["teacher_images"] == r["data"]["frames"]
+    err = r["held_out_error"]
+    assert err["before"]["policy_rollouts"]["frames"] > 0 and err["after"]["base_rollouts"]
+    assert new["sha256"] != meta["sha256"]  # fine-tuned
+    before = json.loads((copy / "before-refresh" / "config.json").read_text())
+    assert before["sha256"] == meta["sha256"]
+    StudentEmbedder(copy, device="cpu")  # the refreshed folder loads (checksum)
+
+
+@pytest.mark.slow
+def test_a_policy_of_another_task_is_one_line(tiny_student, tmp_path):
+    out, _ = tiny_student
+    run = _tiny_oracle_run("push/oracle", tmp_path, "push")
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    rc, err = _cli("distill", "--out", str(copy), "--resume", "--policy", str(run))
+    assert rc == 2 and len(err) == 1 and "task fetch_push" in err[0], err

@@ -559,6 +559,12 @@ class DistillConfig(_Section):
     """Every n-th rollout is held out for validation (never trained on)."""
     shard_episodes: int = Field(10, ge=1)
     """Rollouts per data shard (the unit a killed collection resumes from)."""
+    policy_episodes: int = Field(40, ge=1)
+    """``--policy RUN``: rollouts of the trained policy collected for the on-policy refresh."""
+    refresh_epochs: int = Field(3, ge=1)
+    """``--policy RUN``: fine-tuning passes over the base and policy frames together."""
+    refresh_lr: float = Field(1e-4, gt=0.0)
+    """``--policy RUN``: peak learning rate of the fine-tuning."""
 
 
 class EvalConfig(_Section):

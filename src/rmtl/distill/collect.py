@@ -50,8 +50,44 @@ def plan_jobs(dcfg) -> list[Job]:
     return jobs
 
 
-def shard_path(folder: Path, index: int) -> Path:
-    return Path(folder) / "data" / f"shard-{index:05d}.npz"
+POLICY_INDEX = 1_000_000
+"""Policy rollouts (``--policy``) are numbered from here, so a frame's rollout index says which
+pool it came from; their seeds are ``distill.seed + POLICY_INDEX + i``."""
+
+
+def plan_policy_jobs(dcfg) -> list[Job]:
+    """The on-policy refresh's rollouts: difficulties in turn, seeds apart from the base pool's."""
+    ds = [float(d) for d in dcfg.difficulties]
+    return [
+        Job(POLICY_INDEX + i, "policy", ds[i % len(ds)], dcfg.seed + POLICY_INDEX + i, i)
+        for i in range(dcfg.policy_episodes)
+    ]
+
+
+def shard_path(folder: Path, index: int, prefix: str = "shard") -> Path:
+    return Path(folder) / "data" / f"{prefix}-{index:05d}.npz"
+
+
+class PolicyActor:
+    """A trained run's policy (stochastic actions: the spread of states RL visits), on the
+    observation as its frozen normaliser saw it; seeded per rollout."""
+
+    def __init__(self, model, obs_rms, clip: float):
+        self.model, self.obs_rms, self.clip = model, obs_rms, clip
+
+    def seed(self, seed: int) -> None:
+        import torch
+
+        torch.manual_seed(seed)
+
+    def __call__(self, obs, action_space) -> np.ndarray:
+        from rmtl.eval.evaluate import normalize_obs
+
+        batch = {k: np.asarray(v)[None] for k, v in obs.items()}
+        a, _ = self.model.predict(
+            normalize_obs(batch, self.obs_rms, self.clip), deterministic=False
+        )
+        return np.clip(a[0], action_space.low, action_space.high).astype(np.float32)
 
 
 class RolloutActor:
@@ -137,8 +173,17 @@ def write_shard(path: Path, rollouts: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def collect(cfg, reward_model, folder: Path, jobs: list[Job], progress_bar: bool = True) -> dict:
-    """Collect every shard not yet on disk; returns the counts of what was collected now."""
+def collect(
+    cfg,
+    reward_model,
+    folder: Path,
+    jobs: list[Job],
+    progress_bar: bool = True,
+    policy: PolicyActor | None = None,
+    prefix: str = "shard",
+) -> dict:
+    """Collect every shard not yet on disk; returns the counts of what was collected now.
+    ``policy`` drives the ``policy`` rollouts (``--policy``), written as ``prefix-*.npz``."""
     from tqdm import tqdm
 
     from rmtl.envs.cameras import MultiViewRenderer
@@ -149,7 +194,7 @@ def collect(cfg, reward_model, folder: Path, jobs: list[Job], progress_bar: bool
     d = cfg.distill
     task = cfg.task_spec
     shards = [jobs[i : i + d.shard_episodes] for i in range(0, len(jobs), d.shard_episodes)]
-    todo = [(k, s) for k, s in enumerate(shards) if not shard_path(folder, k).is_file()]
+    todo = [(k, s) for k, s in enumerate(shards) if not shard_path(folder, k, prefix).is_file()]
     done_now = {"rollouts": 0, "teacher_images": 0, "shards": 0}
     if not todo:
         return done_now
@@ -179,7 +224,11 @@ def collect(cfg, reward_model, folder: Path, jobs: list[Job], progress_bar: bool
             rollouts = []
             for job in shard:
                 rng = np.random.default_rng([job.seed, 0xD157])
-                actor = RolloutActor(task, job.kind, d.noise, job.variant, rng)
+                if job.kind == "policy":
+                    policy.seed(job.seed)
+                    actor = policy
+                else:
+                    actor = RolloutActor(task, job.kind, d.noise, job.variant, rng)
                 F, emb, S, P, images = collect_rollout(
                     env, task, selector, reward_model, job, actor, teacher_renderer
                 )
@@ -199,7 +248,7 @@ def collect(cfg, reward_model, folder: Path, jobs: list[Job], progress_bar: bool
                 done_now["rollouts"] += 1
                 done_now["teacher_images"] += images
                 bar.update(1)
-            write_shard(shard_path(folder, k), rollouts)
+            write_shard(shard_path(folder, k, prefix), rollouts)
             done_now["shards"] += 1
     finally:
         bar.close()
@@ -223,15 +272,17 @@ class Dataset:
     counts: dict
 
 
-def load_dataset(folder: Path, n_shards: int) -> Dataset:
+def load_dataset(folder: Path, n_shards: int, n_policy_shards: int = 0) -> Dataset:
     frames, emb, view, rollout, phases = [], [], [], [], []
     kinds: dict[str, int] = {}
     images = 0
     names = {v: k for k, v in KIND_CODES.items()}
     n_views = 0
     steps = 0
-    for k in range(n_shards):
-        with np.load(shard_path(folder, k), allow_pickle=False) as z:
+    paths = [shard_path(folder, k) for k in range(n_shards)]
+    paths += [shard_path(folder, k, "policy") for k in range(n_policy_shards)]
+    for path in paths:
+        with np.load(path, allow_pickle=False) as z:
             F, E = z["frames"], z["embeddings"]
             T, V = F.shape[:2]
             n_views = V

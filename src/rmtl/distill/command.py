@@ -17,6 +17,12 @@ from pathlib import Path
 from rmtl.errors import RmtlError
 
 CONFIG_COPY = "distill.yaml"
+REFRESH_KEYS = (
+    "distill.policy_episodes",
+    "distill.refresh_epochs",
+    "distill.refresh_lr",
+    "run.threads",
+)
 RUN_INFO = "distill.json"
 
 
@@ -130,6 +136,129 @@ def distill(cfg, out: Path, resume: bool = False, progress_bar: bool = True, say
     return read_student_config(out)
 
 
+def _load_policy(cfg, run: str):
+    """The run's newest policy, as a :class:`~rmtl.distill.collect.PolicyActor` (its task must be
+    the student's)."""
+    from rmtl.distill.collect import PolicyActor
+    from rmtl.run.checkpoint import load_checkpoint_for_eval
+
+    run_cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(Path(run).expanduser())
+    if run_cfg.task != cfg.task:
+        raise RmtlError(
+            f"--policy: {run} is a run of task {run_cfg.task}; the student is of task {cfg.task}"
+        )
+    if run_cfg.env.phases != cfg.env.phases:
+        raise RmtlError(
+            f"--policy: {run} was trained with env.phases={run_cfg.env.phases}, the distillation "
+            f"renders with env.phases={cfg.env.phases}"
+        )
+    from rmtl.run.checkpoint import load_obs_rms
+
+    _, clip = load_obs_rms(ckpt)
+    return PolicyActor(model, obs_rms, clip), ckpt
+
+
+def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
+    """The on-policy refresh: the trained policy's rollouts, teacher-labelled, added to the data;
+    the student fine-tuned on both. The student before it stays in ``before-refresh/``; the
+    held-out error on the policy's rollouts before and after goes in ``config.json``."""
+    import shutil
+
+    import torch
+
+    from rmtl.distill.collect import (
+        POLICY_INDEX,
+        collect,
+        load_dataset,
+        plan_policy_jobs,
+    )
+    from rmtl.distill.train import prompt_table, train_student, validation
+    from rmtl.run.build import make_embedder, make_reward_model
+    from rmtl.vlm.student import load_student, save_student
+    from rmtl.vlm.student_folder import CONFIG_NAME, WEIGHTS_NAME, read_student_config
+
+    if not (out / CONFIG_NAME).is_file():
+        raise RmtlError(
+            f"--policy: {out} holds no finished student; distill it first (rmtl distill TEACHER "
+            f"--out {out}), then refresh it with --policy"
+        )
+    check_teacher(cfg)
+    if cfg.run.threads:
+        torch.set_num_threads(cfg.run.threads)
+    policy, ckpt = _load_policy(cfg, run)
+    before_dir = out / "before-refresh"
+    if not (before_dir / CONFIG_NAME).is_file():  # keep the student the refresh starts from
+        tmp = out / ".tmp-before-refresh"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        for f in (WEIGHTS_NAME, CONFIG_NAME):
+            shutil.copy2(out / f, tmp / f)
+        tmp.rename(before_dir)
+    base_meta = read_student_config(before_dir)
+    init, _ = load_student(before_dir)
+    embedder = make_embedder(cfg)
+    reward_model = make_reward_model(cfg, embedder)
+    t0 = time.perf_counter()
+    jobs = plan_policy_jobs(cfg.distill)
+    now = collect(cfg, reward_model, out, jobs, progress_bar, policy=policy, prefix="policy")
+    t_collect = time.perf_counter() - t0
+    d = cfg.distill
+    n_base = -(-d.episodes // d.shard_episodes)
+    n_pol = -(-d.policy_episodes // d.shard_episodes)
+    data = load_dataset(out, n_base, n_pol)
+    texts, E, roles = prompt_table(cfg, embedder)
+    role_list = [roles[t] for t in texts]
+    names = {"views": list(cfg.render.views), "roles": role_list}
+    val = (data.rollout % d.val_every) == (d.val_every - 1)
+    pol = data.rollout >= POLICY_INDEX
+    C = data.embeddings[~val] @ E.T
+    mu, sd = C.mean(0), C.std(0) + 1e-6
+
+    def errors(model) -> dict:
+        return {
+            "policy_rollouts": validation(model, data, val & pol, E, mu, sd, names),
+            "base_rollouts": validation(model, data, val & ~pol, E, mu, sd, names),
+        }
+
+    before = errors(init)
+    t1 = time.perf_counter()
+    model, summary = train_student(
+        cfg,
+        data,
+        E,
+        role_list,
+        out,
+        progress_bar,
+        init=init,
+        epochs=d.refresh_epochs,
+        lr=d.refresh_lr,
+        state_name="train-refresh",
+    )
+    after = errors(model)
+    counts = load_dataset(out, 0, n_pol).counts
+    meta = {
+        **{
+            k: v
+            for k, v in base_meta.items()
+            if k not in ("format", "architecture", "resolution", "dim", "preprocess", "sha256")
+        },
+        "refresh": {
+            "policy": str(run),
+            "checkpoint": str(ckpt),
+            "data": {**counts, "collected_this_session": now},
+            "training": summary,
+            "held_out_error": {"before": before, "after": after},
+            "wall_s": {"collect": round(t_collect, 1), "train": round(time.perf_counter() - t1, 1)},
+        },
+    }
+    meta["data"] = {
+        **base_meta["data"],
+        "teacher_images_total": base_meta["data"]["teacher_images"] + counts["teacher_images"],
+    }
+    save_student(out, model, meta)
+    return read_student_config(out)
+
+
 def distill_command(args) -> int:
     from rmtl.config.load import load_config
     from rmtl.run.fs import check_can_create
@@ -139,10 +268,14 @@ def distill_command(args) -> int:
         saved = out / CONFIG_COPY
         if not saved.is_file():
             raise RmtlError(f"--resume: {out} holds no distillation ({CONFIG_COPY} missing)")
-        cfg = load_config(saved)
-        if args.overrides:
+        refresh_keys = [o for o in args.overrides if o.split("=", 1)[0] in REFRESH_KEYS]
+        cfg = load_config(saved, refresh_keys if args.policy else [])
+        ignored = [o for o in args.overrides if not (args.policy and o in refresh_keys)]
+        if ignored:
             print(
-                f"note: --resume uses the config saved in {saved}; --set ignored",
+                f"note: --resume uses the config saved in {saved}; ignored: "
+                + " ".join(f"--set {o}" for o in ignored)
+                + (f" (with --policy only {', '.join(REFRESH_KEYS)} apply)" if args.policy else ""),
                 file=sys.stderr,
             )
     else:
@@ -151,6 +284,24 @@ def distill_command(args) -> int:
             raise RmtlError(f"--out: {out} exists and is not empty; choose another or --resume it")
         check_teacher(cfg)
         check_can_create(out, "--out")
+    if args.policy:
+        if not args.resume:
+            raise RmtlError(
+                "--policy refreshes an existing student: rmtl distill --out DIR --resume "
+                "--policy RUN"
+            )
+        meta = refresh(cfg, out, args.policy, progress_bar=not args.no_progress)
+        r = meta["refresh"]
+        b, a = r["held_out_error"]["before"], r["held_out_error"]["after"]
+        print(f"student in {out} refreshed on {r['data']['rollouts']} rollouts of {args.policy}")
+        print(
+            "  held-out error on the policy's rollouts (standardised cosine RMSE): "
+            f"{b['policy_rollouts']['rmse_std']:.3f} before, {a['policy_rollouts']['rmse_std']:.3f} "
+            f"after; on the base rollouts {b['base_rollouts']['rmse_std']:.3f} -> "
+            f"{a['base_rollouts']['rmse_std']:.3f}; teacher images {r['data']['teacher_images']}"
+        )
+        print(f"  the student before the refresh: {out / 'before-refresh'}")
+        return 0
     created = not out.exists()
     try:
         meta = distill(cfg, out, resume=args.resume, progress_bar=not args.no_progress)

@@ -140,17 +140,36 @@ def validation(model, data, val: np.ndarray, E: np.ndarray, mu, sd, names) -> di
     }
 
 
-def train_student(cfg, data, E: np.ndarray, roles: list[str], folder: Path, progress_bar=True):
-    """Train (or resume training) the student on ``data``; returns ``(model, summary)``."""
+def train_student(
+    cfg,
+    data,
+    E: np.ndarray,
+    roles: list[str],
+    folder: Path,
+    progress_bar=True,
+    init=None,
+    epochs: int | None = None,
+    lr: float | None = None,
+    state_name: str = "train",
+):
+    """Train (or resume training) the student on ``data``; returns ``(model, summary)``.
+
+    ``init``: a :class:`~rmtl.vlm.student.StudentEncoder` to fine-tune (the on-policy refresh)
+    instead of a fresh one, for ``epochs`` at peak ``lr``, its state in ``folder/state_name``."""
     from tqdm import tqdm
 
     from rmtl.run.logs import bar_interval
     from rmtl.vlm.student import StudentEncoder
 
     d = cfg.distill
+    n_epochs = int(epochs or d.epochs)
+    peak = float(lr or d.lr)
     torch.manual_seed(cfg.run.seed)
     model = StudentEncoder(d.student, d.resolution, E.shape[1])
-    opt = torch.optim.AdamW(model.parameters(), lr=d.lr, weight_decay=d.weight_decay)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    model.requires_grad_(True)
+    opt = torch.optim.AdamW(model.parameters(), lr=peak, weight_decay=d.weight_decay)
     gen = torch.Generator().manual_seed(cfg.run.seed)
     val = (data.rollout % d.val_every) == (d.val_every - 1)
     train_idx = np.flatnonzero(~val)
@@ -167,8 +186,8 @@ def train_student(cfg, data, E: np.ndarray, roles: list[str], folder: Path, prog
     Et = torch.from_numpy(E)
     sdt = torch.from_numpy(sd.astype(np.float32))
     steps_per_epoch = math.ceil(len(train_idx) / d.batch_size)
-    total = steps_per_epoch * d.epochs
-    state_dir = folder / "train"
+    total = steps_per_epoch * n_epochs
+    state_dir = folder / state_name
     meta = _load_state(state_dir, model, opt, gen)
     history = meta["history"] if meta else []
     start = int(meta["epoch"]) if meta else 0
@@ -186,13 +205,13 @@ def train_student(cfg, data, E: np.ndarray, roles: list[str], folder: Path, prog
     )
     model.train()
     try:
-        for epoch in range(start, d.epochs):
+        for epoch in range(start, n_epochs):
             perm = torch.from_numpy(train_idx)[torch.randperm(len(train_idx), generator=gen)]
             tot, n = 0.0, 0
             for b in range(steps_per_epoch):
                 idx = perm[b * d.batch_size : (b + 1) * d.batch_size]
                 for g in opt.param_groups:
-                    g["lr"] = lr_at(step, total, steps_per_epoch, d.lr)
+                    g["lr"] = lr_at(step, total, steps_per_epoch, peak)
                 s = model.embed_uint8(frames_t[idx])
                 t = target_t[idx]
                 z = (cosines(s, Et) - cosines(t, Et)) / sdt
@@ -221,7 +240,8 @@ def train_student(cfg, data, E: np.ndarray, roles: list[str], folder: Path, prog
         bar.close()
     model.eval()
     summary = {
-        "epochs": d.epochs,
+        "epochs": n_epochs,
+        "lr": peak,
         "train_frames": int(len(train_idx)),
         "val_frames": int(val.sum()),
         "standardisation": {"mean": mu.tolist(), "std": sd.tolist()},

@@ -1,0 +1,159 @@
+"""What a distilled student saves: FLOPs per image, img/s, and a whole Stage-1 run's VLM compute.
+
+    python bench/distill_cost.py STUDENT_DIR [--steps 300000] [--views 6] [--teacher PE-Core-bigG-14-448]
+    python bench/distill_cost.py --arch PE-Core-T-16-384 --resolution 64   # no folder: the architecture
+
+FLOPs are counted by ``torch.utils.flop_counter`` on one forward pass: the teacher's on the meta
+device (no weights, no memory; bigG-448 in seconds), the student's on the CPU. Throughput is the
+student's on this machine (fp32, one torch thread and all threads, a batch of 96 = one step of 16
+envs x 6 views); with CUDA also on the GPU (bf16). The whole-run figure is
+
+    paper:   steps x views x teacher FLOPs
+    student: teacher_images x teacher FLOPs              (labelling the distillation frames)
+             + 3 x train_frames x epochs x student FLOPs  (training: forward + backward ~ 3x)
+             + steps x views x student FLOPs             (the run itself)
+
+and the ratio paper / student is what the brief judges (target: >= 100). The teacher images are the
+folder's own count: for a student of the surrogate they are what a user with the real teacher would
+pay to label the same frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def teacher_flops(name: str, size: int | None) -> float:
+    import logging
+
+    import open_clip
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    logging.getLogger().setLevel(logging.ERROR)
+    with torch.device("meta"):
+        m = open_clip.create_model(name, pretrained=None, device="meta")
+        s = size or m.visual.preprocess_cfg["size"]
+        s = s[0] if isinstance(s, (list, tuple)) else s
+        with FlopCounterMode(display=False) as fc:
+            m.encode_image(torch.zeros(1, 3, s, s))
+    return float(fc.get_total_flops()), int(s)
+
+
+def img_per_s(model, device: str, batch: int, iters: int, dtype=None) -> float:
+    import contextlib
+
+    import torch
+
+    x = torch.randint(0, 256, (batch, model.resolution, model.resolution, 3), dtype=torch.uint8)
+    x = x.to(device)
+    ctx = torch.autocast(device_type="cuda", dtype=dtype) if dtype else contextlib.nullcontext()
+    with torch.no_grad(), ctx:
+        model.embed_uint8(x)
+        if device == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            model.embed_uint8(x)
+        if device == "cuda":
+            torch.cuda.synchronize()
+    return batch * iters / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("student", nargs="?", help="a student folder (rmtl distill --out)")
+    ap.add_argument("--arch", default="PE-Core-T-16-384", help="without a folder: architecture")
+    ap.add_argument("--resolution", type=int, default=64, help="without a folder: input size")
+    ap.add_argument("--teacher", default="PE-Core-bigG-14-448", help="the paper's VLM")
+    ap.add_argument("--steps", type=int, default=600_000, help="env steps of the Stage-1 run")
+    ap.add_argument("--views", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=96)
+    ap.add_argument("--iters", type=int, default=5)
+    ap.add_argument("--json", default=None, help="also write the figures here")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from rmtl.vlm.student import StudentEncoder, count_flops, load_student
+
+    if args.student:
+        model, meta = load_student(args.student)
+    else:
+        torch.manual_seed(0)
+        model, meta = StudentEncoder(args.arch, args.resolution, 1280), {}
+    model.eval()
+    s_flops = count_flops(model)
+    t_flops, t_size = teacher_flops(args.teacher, None)
+    out = {
+        "student": {"architecture": model.architecture, "resolution": model.resolution},
+        "teacher": {"model": args.teacher, "resolution": t_size},
+        "gflop_per_image": {"student": s_flops / 1e9, "teacher": t_flops / 1e9},
+        "flop_ratio_per_image": t_flops / s_flops,
+    }
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    out["cpu_img_per_s_1_thread"] = img_per_s(model, "cpu", args.batch, args.iters)
+    torch.set_num_threads(threads)
+    out[f"cpu_img_per_s_{threads}_threads"] = img_per_s(model, "cpu", args.batch, args.iters)
+    if torch.cuda.is_available():
+        gm = model.to("cuda")
+        out["gpu"] = {
+            "device": torch.cuda.get_device_name(),
+            **{
+                f"img_per_s_batch_{b}": img_per_s(gm, "cuda", b, 20, torch.bfloat16)
+                for b in (96, 1024)
+            },
+        }
+        model = gm.to("cpu")
+    data = meta.get("data", {})
+    tr = meta.get("training", {})
+    if data:
+        teacher_images = int(data["teacher_images"])
+        train = 3.0 * tr["train_frames"] * tr["epochs"] * s_flops
+        run = float(args.steps) * args.views * s_flops
+        paper = float(args.steps) * args.views * t_flops
+        labelling = teacher_images * t_flops
+        out["whole_run"] = {
+            "steps": args.steps,
+            "views": args.views,
+            "paper_flop": paper,
+            "student_flop": {"labelling": labelling, "training": train, "run": run},
+            "ratio_paper_over_student": paper / (labelling + train + run),
+            "teacher_images": teacher_images,
+        }
+    print(
+        f"per image: student {out['gflop_per_image']['student']:.3f} GFLOP "
+        f"({model.architecture} at {model.resolution} px), teacher "
+        f"{out['gflop_per_image']['teacher']:.0f} GFLOP ({args.teacher} at {t_size} px): "
+        f"ratio {out['flop_ratio_per_image']:,.0f}x"
+    )
+    print(
+        f"student on this CPU: {out['cpu_img_per_s_1_thread']:.0f} img/s (1 thread), "
+        f"{out[f'cpu_img_per_s_{threads}_threads']:.0f} img/s ({threads} threads)"
+    )
+    if "gpu" in out:
+        g = out["gpu"]
+        print(
+            f"student on {g['device']}: {g['img_per_s_batch_96']:.0f} img/s (batch 96), "
+            f"{g['img_per_s_batch_1024']:.0f} img/s (batch 1024), bf16"
+        )
+    if "whole_run" in out:
+        w = out["whole_run"]
+        s = w["student_flop"]
+        print(
+            f"a {w['steps']:,}-step Stage-1 run, {w['views']} views: paper {w['paper_flop']:.2e} "
+            f"FLOP; student {s['labelling']:.2e} (labelling {w['teacher_images']:,} frames) + "
+            f"{s['training']:.2e} (training) + {s['run']:.2e} (the run) -> ratio "
+            f"{w['ratio_paper_over_student']:,.0f}x"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()
