@@ -531,6 +531,20 @@ def train_command(args) -> int:
                 "embeds pixel subsamples); the reward is meaningless",
                 file=sys.stderr,
             )
+        elif cfg.distilled:
+            from rmtl.vlm.student_folder import student_facts
+
+            facts = student_facts(cfg.vlm.pretrained)
+            print(
+                f"note: the reward's VLM is a student DISTILLED from {facts.teacher}"
+                + (
+                    " (a PRIVILEGED teacher: what it knows came from simulator state)"
+                    if facts.teacher_privileged
+                    else ""
+                )
+                + f"; it reads pixels only ({facts.architecture} at {facts.resolution} px)",
+                file=sys.stderr,
+            )
         elif cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
             print(
                 "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
