@@ -176,7 +176,9 @@ def _spawn(tmp_path, *extra):
         "oracle",
         *sum((["--set", o] for o in over), []),
     ]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
 
 
 def _wait_for(pred, timeout=120):
@@ -221,6 +223,30 @@ def test_sigterm_saves_a_checkpoint_and_resume_continues(tmp_path):
     res = _resume(run, state["env_steps"] + 80)
     assert f"env step {state['env_steps']}" in res.stdout
     assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] > state["env_steps"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_to_the_whole_process_group_saves_a_checkpoint(tmp_path, sig):
+    """`timeout`, Slurm, Kubernetes and a closed terminal signal every process of the job: the
+    env worker processes must outlive the learner's checkpoint (they died first, and with them
+    the checkpoint, before the fix)."""
+    import os
+
+    proc = _spawn(tmp_path, "run.checkpoint_every=0", "env.vec_env=subproc")
+    run = tmp_path / "run"
+    assert _wait_for(
+        lambda: (run / "metrics.jsonl").exists() and len(rows(run / "metrics.jsonl")) >= 3
+    )
+    os.killpg(proc.pid, sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert f"{sig.name} received" in err and "interrupted at" in out
+    assert "Traceback" not in err, err[-2000:]
+    state = ck.read_state(ck.latest_checkpoint(run))
+    assert state["env_steps"] >= 240
+    res = _resume(run, state["env_steps"] + 80)
+    assert f"env step {state['env_steps']}" in res.stdout
 
 
 @pytest.mark.slow

@@ -41,11 +41,14 @@ def make_env(
 
 def _env_fn(kwargs: dict, worker: bool):
     if worker:
-        # Ctrl-C goes to the whole process group; the learner handles it (checkpoint, then close
-        # the workers). A worker dying on it first would break that.
+        # Ctrl-C, `timeout`, Slurm, Kubernetes, systemd and a closed terminal signal the whole
+        # process group; the learner handles it (checkpoint, then close the workers). A worker
+        # dying on it first would take the episodes in flight, and the checkpoint, with it. A
+        # worker whose learner is gone still ends: its pipe breaks (EOFError ends SB3's loop).
         import signal
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(s, signal.SIG_IGN)
     # Seeds are applied by VecEnv.seed() at the first reset.
     return make_env(**kwargs)
 

@@ -327,7 +327,8 @@ class Stage1Trainer:
         )
 
     def request_stop(self) -> None:
-        """Stop at the next env step, saving a checkpoint (what SIGINT/SIGTERM do); thread-safe."""
+        """Stop at the next env step, saving a checkpoint (what SIGINT/SIGTERM/SIGHUP do);
+        thread-safe."""
         self._stop = True
 
     def stage_callbacks(self) -> list:
@@ -368,7 +369,8 @@ class Stage1Trainer:
         old = {}
         if threading.current_thread() is threading.main_thread():
             old = {
-                s: signal.signal(s, self._handle_signal) for s in (signal.SIGINT, signal.SIGTERM)
+                s: signal.signal(s, self._handle_signal)
+                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
             }
         t0 = time.perf_counter()
         steps0 = self.model.num_timesteps
