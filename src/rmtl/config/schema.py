@@ -303,8 +303,8 @@ class ShapingConfig(_Section):
     across episodes, with the level continuous at micro-task switches (the VLM's own progress,
     no staircase from the rule); ``banded``: the same calibrated progress in fixed bands in
     micro-task order (leans on the rule's distance staircase: privileged structure);
-    ``literal``: the first formula (per-episode bounds from 0.45/0.70 that only widen; outputs 0
-    at real score scales); ``none``: per-episode running min-max to [-1, 0]."""
+    ``literal``: rmtl's reading of the paper's knob values, which come without a formula
+    (per-episode bounds from 0.45/0.70 that only widen; outputs 0 at real score scales); ``none``: per-episode running min-max to [-1, 0]."""
     init_lo: float = 0.45
     """Initial lower bound (``literal``: of each episode; ``calibrated``/``banded``: of each
     micro-task until its first score)."""
@@ -321,7 +321,7 @@ class ShapingConfig(_Section):
     momentum_weight: float = 0.3
     """Weight of the momentum term."""
     momentum_decay: float = Field(0.7, ge=0.0, lt=1.0)
-    """momentum <- decay * momentum + (1 - decay) * trend."""
+    """momentum <- decay * momentum + (1 - decay) * trend (rmtl's value: the paper gives none)."""
     drop_penalty: float = Field(2.0, ge=1.0)
     """Multiplier on a negative trend."""
     min_range: float = Field(1e-3, gt=0.0)

@@ -1,4 +1,4 @@
-# Offline smoke run of the full RMTL pipeline on 2 CPU cores in about 3 minutes: rendering of all
+# Offline smoke run of the full RMTL pipeline on 2 CPU cores in 3.5-7 minutes: rendering of all
 # six views, VLM scoring with a RANDOM-WEIGHT PE-Core-T-16-384 at 64 px (the reward is therefore
 # meaningless), shaping, curriculum, the rule, PPO, evaluation and checkpoints.
 extends: paper/stage1_rmtl.yaml

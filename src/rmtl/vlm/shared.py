@@ -1,7 +1,7 @@
 """One VLM per node or GPU, shared by every run on it (``vlm.backend: ray``).
 
 A sweep puts several runs on one machine; each loading its own copy of a large open_clip model
-(PE-Core-bigG is ~12 GB on a GPU) caps how many fit. With ``vlm.backend: ray`` a run does not load
+(PE-Core-bigG is ~9 GiB in fp32, 4.5 GiB in bf16) caps how many fit. With ``vlm.backend: ray`` a run does not load
 the model: :class:`RayEmbedder` sends its frames to a named Ray actor, :class:`SharedEmbedder`,
 that holds the model once and embeds the frames of all runs, concatenating the requests that
 arrive within ``vlm.ray.batch_wait_ms`` (or while a forward pass runs) into one pass of at most
