@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure whether a VLM reward is learnable (VOC, AUROC, ranking, clipping)",
         description="Roll out scripted expert, failed and time-reversed episodes through the "
         "training reward path, embed their frames once, and report per micro-task reward-quality "
-        "metrics with 95%% bootstrap intervals for the config and for one-factor variants "
+        "metrics with 95% bootstrap intervals for the config and for one-factor variants "
         "(single prompt, wide_view only, alpha 0..1, each shaping mode). Writes report.json, "
         "report.md and the alpha / multi-view figures.",
     )
@@ -193,9 +193,13 @@ def build_parser() -> argparse.ArgumentParser:
         "eval",
         help="evaluate a checkpoint on paired seeds",
         description="Paired-seed evaluation: episode i gets the same initial state for every "
-        "policy evaluated. Prints success with a 95%% interval and the behaviour breakdown.",
+        "policy evaluated. Prints success with a 95% interval and the behaviour breakdown.",
     )
-    p.add_argument("target", help="run directory or checkpoint folder")
+    p.add_argument(
+        "target",
+        help="run directory or checkpoint folder; RUN@STEP (e.g. RUN@560k) takes the run's "
+        "checkpoint at that env step",
+    )
     p.add_argument("--episodes", type=int, default=1000, help="number of episodes")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed+i)")
     p.add_argument("--difficulty", type=float, default=1.0, help="start difficulty d")
@@ -223,10 +227,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="the comparison table: several runs on the same paired seeds",
         description="Evaluate runs (RUN_DIR or checkpoint; RUN@rule or RUN@manager for another "
         "selector over the same worker) on the same paired seeds; write compare.json, "
-        "compare.md and compare.png (success with 95%% CI, reached/grasped/lifted, steps, "
+        "compare.md and compare.png (success with 95% CI, reached/grasped/lifted, steps, "
         "micro-task shares, agreement with the rule).",
     )
-    p.add_argument("runs", nargs="*", metavar="RUN", help="run directories or checkpoints")
+    p.add_argument(
+        "runs",
+        nargs="*",
+        metavar="RUN",
+        help="run directories or checkpoints; RUN@STEP (e.g. RUN@560k) takes the checkpoint at "
+        "that env step, RUN@rule / RUN@manager (or RUN@STEP@rule) another selector",
+    )
     p.add_argument(
         "--sweep",
         default=None,
@@ -278,7 +288,13 @@ def build_parser() -> argparse.ArgumentParser:
         "PRIVILEGED rehearsals that run on a CPU; vlm is the real run (weights + GPUs). Ctrl-C "
         "stops it; --resume continues.",
     )
-    p.add_argument("--reward", choices=["vlm", "surrogate", "oracle"], default="vlm")
+    p.add_argument(
+        "--reward",
+        choices=["vlm", "surrogate", "oracle"],
+        default="vlm",
+        help="vlm: the paper's VLM (weights + GPU; default); surrogate / oracle: PRIVILEGED "
+        "rehearsals that run on a CPU",
+    )
     p.add_argument("--seeds", type=int, default=3, help="training seeds (0..N-1)")
     p.add_argument("--steps", type=int, default=600_000, help="Stage-1 env steps per run")
     p.add_argument(

@@ -610,3 +610,33 @@ def test_learnability_bench_measures_the_voc_with_the_cells_overrides(tmp_path):
     env["SET"] = "vlm.surrogate.signal=0.01"
     subprocess.run(["bash", "bench/learnability.sh"], cwd=root, env=env, check=True)
     assert sum(c.startswith("reward-report") for c in log.read_text().splitlines()) == 2
+
+
+@pytest.mark.parametrize(
+    "suffix, needle",
+    [
+        ("@inf", "finite number"),
+        ("@1e400", "finite number"),
+        ("@-5", ">= 0"),
+        ("@rule@80", "@rule / @manager comes last"),
+        ("@manager@80", "@rule / @manager comes last"),
+    ],
+)
+def test_bad_step_targets_are_one_line(trained, suffix, needle):
+    """As compare takes them (parse_target) and as --worker and eval take them (at_step)."""
+    from rmtl.eval.compare import parse_target
+
+    with pytest.raises(RmtlError, match=re.escape(needle) + "|after @ comes rule"):
+        parse_target(f"{trained}{suffix}")
+    if "@rule" not in suffix and "@manager" not in suffix:
+        with pytest.raises(RmtlError, match=re.escape(needle)):
+            ck.at_step(f"{trained}{suffix}")
+
+
+def test_eval_takes_run_at_step_and_refuses_a_negative_video(trained, tmp_path, capsys):
+    out = tmp_path / "e.json"
+    args = ["eval", f"{trained}@80", "--episodes", "2", "--n-envs", "1", "--json", str(out)]
+    assert cli_main(args) == 0
+    assert json.loads(out.read_text())["checkpoint"].endswith("step_000000080")
+    assert cli_main(["eval", str(trained), "--episodes", "2", "--video", "-1"]) == 2
+    assert "--video must be >= 0" in capsys.readouterr().err

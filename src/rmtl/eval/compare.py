@@ -29,6 +29,9 @@ def parse_target(text: str) -> tuple[Path, str]:
     from rmtl.run.checkpoint import at_step
 
     sel = "run"
+    parts = text.split("@")
+    if not Path(text).exists() and any(p in ("rule", "manager") for p in parts[1:-1]):
+        raise RmtlError(f"{text}: @rule / @manager comes last (RUN@STEP@rule, e.g. RUN@560k@rule)")
     head, _, last = text.rpartition("@")
     if head and last in ("rule", "manager"):
         text, sel = head, last

@@ -304,7 +304,7 @@ def pick_selector(cfg, ckpt, which: str):
 
 
 def eval_command(args) -> int:
-    from rmtl.run.checkpoint import load_checkpoint_for_eval
+    from rmtl.run.checkpoint import at_step, load_checkpoint_for_eval
 
     if args.episodes < 1:
         raise RmtlError("--episodes must be >= 1")
@@ -316,8 +316,11 @@ def eval_command(args) -> int:
         parent = Path(args.json_out).expanduser().resolve().parent
         if not parent.is_dir():
             raise RmtlError(f"--json {args.json_out}: folder {parent} does not exist")
+    if args.video is not None and args.video < 0:
+        raise RmtlError(f"--video must be >= 0 (episodes to record), got {args.video}")
+    # RUN@STEP (e.g. RUN@560k): the run's checkpoint at that env step, as compare and --worker take
     cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(
-        Path(args.target), warn=lambda m: print(f"rmtl eval: {m}", file=sys.stderr)
+        at_step(args.target), warn=lambda m: print(f"rmtl eval: {m}", file=sys.stderr)
     )
     selector = pick_selector(cfg, ckpt, args.selector)
     result, frames = evaluate(

@@ -34,6 +34,7 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import random
 import shutil
@@ -485,7 +486,9 @@ def parse_step(text: str) -> int:
         value = float(t[:-1] if mult > 1 else t)
     except ValueError:
         raise RmtlError(f"@{text}: not a step count (e.g. @560000 or @560k)") from None
-    if value < 0 or value != value:
+    if not math.isfinite(value) or not math.isfinite(value * mult):
+        raise RmtlError(f"@{text}: a step count is a finite number (e.g. @560000 or @560k)")
+    if value < 0:
         raise RmtlError(f"@{text}: a step count is >= 0")
     return int(round(value * mult))
 
