@@ -166,3 +166,70 @@ def test_a_phase_stopped_and_resumed_counts_the_time_of_both_sessions(tmp_path, 
     text = (tmp_path / "report.md").read_text()
     assert "| stage1 | 20 | 10 |" in text
     assert f"| **all** | {sum(v['wall_s'] for v in done.values()):.0f} | |" in text
+
+
+def test_the_oracle_rehearsal_has_no_reward_report_phase_and_old_plans_skip_it(tmp_path, capsys):
+    """The reward report refuses a reward that is not a VLM: with the phase in the plan, an
+    oracle rehearsal could never finish, and every --resume stopped there again."""
+    from rmtl.sweep.reproduce import run_phase
+
+    plan = make_plan("oracle", 1, 1500, 500, 10, tmp_path)
+    kinds = [p["kind"] for p in plan["phases"]]
+    assert "reward-report" not in kinds and kinds[-2:] == ["figures", "report"]
+    assert "reward-report" not in plan["phases"][-2]["needs"]
+    old = {"id": "reward-report", "kind": "reward-report", "preset": "oracle", "set": []}
+    assert run_phase(plan, {**old, "episodes": 2}, tmp_path, None) == 0
+    assert not (tmp_path / "reward-report").exists()
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--set", "ppo.lr=1"], "ppo.lr"),
+        (["--stage2-set", "selector.nope=1"], "selector.nope"),
+        (["--max-concurrent", "0"], "--max-concurrent"),
+        (["--report-episodes", "0"], "--report-episodes"),
+        (["--eval-episodes", "0"], "--eval-episodes"),
+    ],
+)
+def test_a_refused_setting_is_one_line_before_anything_is_written(tmp_path, capsys, extra, needle):
+    out = tmp_path / "job"
+    args = ["reproduce", "--reward", "oracle", "--seeds", "1", "--steps", "1500", "--out", str(out)]
+    for dry in ([], ["--dry-run"]):
+        assert cli_main([*args, *extra, *dry]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert not out.exists()  # a fixed rerun is not refused as "exists, use --resume"
+
+
+def test_damaged_plans_and_a_file_as_out_are_one_line(tmp_path, capsys):
+    job = tmp_path / "job"
+    job.mkdir()
+    (job / "plan.json").write_text("{not json")
+    assert cli_main(["reproduce", "--out", str(job), "--resume"]) == 2
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert cli_main(["reproduce", "--reward", "oracle", "--out", str(f), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "damaged" in err[0] and "a file is in the way" in err[1], err
+
+
+def test_resume_says_when_it_ignores_a_changed_reward_or_seeds(tmp_path, capsys):
+    out = tmp_path / "job"
+    base = ["reproduce", "--reward", "oracle", "--seeds", "1", "--steps", "1500", "--out", str(out)]
+    assert cli_main([*base, "--dry-run"]) == 0
+    capsys.readouterr()
+    import rmtl.sweep.reproduce as rp
+
+    ran = []
+    orig = rp.reproduce
+    rp.reproduce = lambda plan, out, address=None: ran.append(plan) or 0
+    try:
+        rc = cli_main(
+            ["reproduce", "--reward", "surrogate", "--seeds", "2", "--out", str(out), "--resume"]
+        )
+    finally:
+        rp.reproduce = orig
+    assert rc == 0 and ran[0]["reward"] == "oracle"
+    err = capsys.readouterr().err
+    assert "ignored" in err and "--reward surrogate" in err and "--seeds 2" in err

@@ -62,6 +62,7 @@ REWARDS = {
     "oracle": ["privileged=true", "reward.mode=oracle", "env.vec_env=dummy"],
 }
 PLAN_NAME = "plan.json"
+_DEFAULTS = {"reward": "vlm", "seeds": 3}  # the CLI's: a resume that names neither changed none
 
 
 def _say(msg: str) -> None:
@@ -93,6 +94,10 @@ def make_plan(
         raise ConfigError(
             "--seeds, --steps (>= 15), --stage2-steps and --episodes must be positive"
         )
+    if report_episodes < 1 or eval_episodes < 1:
+        raise ConfigError("--report-episodes and --eval-episodes must be positive")
+    if max_concurrent is not None and max_concurrent < 1:
+        raise ConfigError(f"--max-concurrent must be at least 1, got {max_concurrent}")
     out = Path(out)
     swap = REWARDS[reward]
     entries = [
@@ -169,21 +174,24 @@ def make_plan(
                 "episodes": episodes,
             }
         )
-    phases.append(
-        {
-            "id": "reward-report",
-            "kind": "reward-report",
-            "needs": [],
-            "preset": "paper/stage1_rmtl",
-            "set": [*swap, *overrides],
-            "episodes": report_episodes,
-        }
-    )
+    # the reward report measures a VLM reward: the oracle has none (its phase could never run)
+    report = [] if reward == "oracle" else ["reward-report"]
+    if report:
+        phases.append(
+            {
+                "id": "reward-report",
+                "kind": "reward-report",
+                "needs": [],
+                "preset": "paper/stage1_rmtl",
+                "set": [*swap, *overrides],
+                "episodes": report_episodes,
+            }
+        )
     phases.append(
         {
             "id": "figures",
             "kind": "figures",
-            "needs": ["stage1", "stage2", *compares, "reward-report"],
+            "needs": ["stage1", "stage2", *compares, *report],
         }
     )
     phases.append({"id": "report", "kind": "report", "needs": ["figures"]})
@@ -290,6 +298,10 @@ def run_phase(plan: dict, ph: dict, out: Path, address: str | None) -> int:
     if kind == "reward-report":
         from rmtl.config.load import load_config
         from rmtl.eval.report import reward_report
+
+        if plan.get("reward") == "oracle":  # a plan written before the phase was left out
+            _say("reward-report: skipped (the oracle reward has no VLM to report on)")
+            return 0
 
         cfg = load_config(ph["preset"], ph["set"])
         reward_report(cfg, ph["episodes"], out / "reward-report", progress_bar=False)
@@ -426,12 +438,54 @@ def write_report(plan: dict, out: Path) -> Path:
     return path
 
 
+def validate_plan(plan: dict) -> None:
+    """Load every config the plan will run (each Stage-1 trial with its settings, Stage 2's
+    preset with its own), so a bad ``--set`` is one line before anything is written."""
+    from rmtl.config.load import load_config
+
+    s1 = plan["sweeps"]["stage1"]
+    for t in s1["trials"]:
+        load_config(t["preset"], [*s1["set"], "run.seed=0"])
+    s2 = plan["sweeps"]["stage2"]
+    for t in s2["trials"]:
+        load_config(t["preset"], [*s2["set"], "run.seed=0"])
+    for ph in plan["phases"]:
+        if ph["kind"] == "reward-report":
+            load_config(ph["preset"], ph["set"])
+
+
+def _read_plan(out: Path) -> dict:
+    try:
+        plan = json.loads((out / PLAN_NAME).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RmtlError(
+            f"--resume: {out / PLAN_NAME} is damaged ({type(exc).__name__}: {exc}); restore it "
+            "or start again with another --out"
+        ) from None
+    if not isinstance(plan, dict) or not {"phases", "sweeps", "reward"} <= set(plan):
+        raise RmtlError(f"--resume: {out / PLAN_NAME} is not a reproduce plan")
+    return plan
+
+
 def reproduce_command(args) -> int:
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise RmtlError(f"--out {out}: a file is in the way; the job needs a folder")
     if args.resume:
         if not (out / PLAN_NAME).is_file():
             raise RmtlError(f"--resume: {out} has no {PLAN_NAME}; start it without --resume")
-        plan = json.loads((out / PLAN_NAME).read_text())
+        plan = _read_plan(out)
+        changed = [
+            f"--{k} {getattr(args, k)} (the plan has {plan.get(k)})"
+            for k in ("reward", "seeds")
+            if getattr(args, k) != plan.get(k) and getattr(args, k) != _DEFAULTS[k]
+        ]
+        if changed:
+            print(
+                f"note: --resume continues the plan in {out / PLAN_NAME}; ignored: "
+                + ", ".join(changed),
+                file=sys.stderr,
+            )
     else:
         left = {p.name for p in out.iterdir()} if out.is_dir() else set()
         if left - {PLAN_NAME}:  # a dry run's plan alone may be replaced
@@ -452,6 +506,8 @@ def reproduce_command(args) -> int:
             stage2_overrides=args.stage2_overrides,
             max_concurrent=args.max_concurrent,
         )
+    if not args.resume:
+        validate_plan(plan)
     print(describe(plan))
     if args.dry_run:
         out.mkdir(parents=True, exist_ok=True)
