@@ -10,7 +10,7 @@ import pytest
 
 from rmtl.cli import main as cli_main
 from rmtl.config.load import load_config
-from rmtl.errors import ConfigError
+from rmtl.errors import ConfigError, RmtlError
 from rmtl.tasks import (
     MicroTask,
     StartState,
@@ -364,3 +364,38 @@ def test_a_task_registered_in_a_test_file_trains_evaluates_and_reports(toy_task,
     )
     assert set(rep["variants"]["base"]["voc"]) == {"reach", "touch", "overall"}
     assert rep["episodes"]["expert"] == 2
+
+
+@pytest.mark.slow
+def test_a_task_without_outcome_keys_trains_and_evaluates(tmp_path):
+    """The README's own example declares no outcomes: its first periodic evaluation crashed and
+    lost the run."""
+    import dataclasses
+
+    from rmtl.train.stage1 import run_training
+
+    spec = register(dataclasses.replace(_toy_task(), outcome_keys=()), replace=True)
+    try:
+        cfg = load_config(
+            "oracle", [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=r"]
+        )
+        assert run_training(cfg, argv=["test"])["env_steps"] == 160
+        assert rows(tmp_path / "r" / "eval.jsonl")
+    finally:
+        unregister(spec.name)
+
+
+def test_a_failing_periodic_evaluation_writes_a_checkpoint_first(tmp_path, monkeypatch):
+    from rmtl.run import checkpoint as ck
+    from rmtl.train import stage1
+
+    def broken(self, step):
+        raise ValueError("evaluation broke")
+
+    monkeypatch.setattr(stage1.Stage1Trainer, "evaluate", broken)
+    cfg = load_config("oracle", [*TINY, f"run.out_dir={tmp_path}", "run.name=r"])
+    with pytest.raises(RmtlError, match="periodic evaluation at env step") as e:
+        stage1.run_training(cfg, argv=["test"])
+    assert len(str(e.value).splitlines()) == 1 and "--resume" in str(e.value)
+    assert ck.latest_checkpoint(tmp_path / "r") is not None
+    assert "evaluation broke" in (tmp_path / "r" / "errors.log").read_text()

@@ -281,13 +281,31 @@ class Stage1Trainer:
         with open(self.run_dir / "eval.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
         self.model.logger.record("eval/success_rate", result.success_rate)
-        # the outcome nearest success (lift: lifted)
-        last = self.cfg.task_spec.outcome_keys[-1]
-        self.model.logger.record(f"eval/{last}_rate", result.rate(last))
+        keys = self.cfg.task_spec.outcome_keys
+        if keys:  # the outcome nearest success (lift: lifted); a task may declare none
+            self.model.logger.record(f"eval/{keys[-1]}_rate", result.rate(keys[-1]))
         if result.agreement is not None:
             self.model.logger.record("eval/agreement", result.agreement)
         self.last_eval = row
         return row
+
+    def evaluate_or_checkpoint(self, step: int) -> dict:
+        """The periodic evaluation; if it fails, training is not lost: a checkpoint is written
+        first, the traceback goes to ``RUN_DIR/errors.log``, and the error is one line."""
+        try:
+            return self.evaluate(step)
+        except Exception as exc:  # noqa: BLE001 - any failure of evaluation code
+            import traceback
+
+            with open(self.run_dir / "errors.log", "a") as f:
+                f.write(f"periodic evaluation at env step {step}:\n{traceback.format_exc()}\n")
+            ckpt = self.save_checkpoint()
+            why = " ".join(str(exc).split())[:200] or type(exc).__name__
+            raise RmtlError(
+                f"the periodic evaluation at env step {step} failed ({type(exc).__name__}: {why}; "
+                f"traceback in {self.run_dir / 'errors.log'}); training is saved in {ckpt}: fix "
+                f"it, or set eval.every_steps=0, and rmtl train --resume {self.run_dir}"
+            ) from None
 
     def truncate_logs_after(self, step: int) -> None:
         """After a crash, drop metric/eval rows written after the checkpoint we resume from."""
@@ -354,7 +372,9 @@ class Stage1Trainer:
             cur_cb,
             metrics_cb,
             StopCallback(lambda: self._stop),
-            PeriodicCallback(cfg.eval.every_steps, self.run_state, "next_eval", self.evaluate),
+            PeriodicCallback(
+                cfg.eval.every_steps, self.run_state, "next_eval", self.evaluate_or_checkpoint
+            ),
             PeriodicCallback(
                 cfg.run.checkpoint_every, self.run_state, "next_checkpoint", self.save_checkpoint
             ),
@@ -390,7 +410,7 @@ class Stage1Trainer:
                 or self.last_eval["env_steps"] != self.model.num_timesteps
             )
         ):
-            self.evaluate(self.model.num_timesteps)
+            self.evaluate_or_checkpoint(self.model.num_timesteps)
         final = self.save_checkpoint()
         self.plot()
         steps = self.model.num_timesteps - steps0
