@@ -11,7 +11,8 @@ import os as _os
 
 # MuJoCo picks its GL backend when it is first imported; headless EGL is the supported default
 # (osmesa does not work as installed on the reference machines). A user's own choice wins.
-_os.environ.setdefault("MUJOCO_GL", "egl")
+if not _os.environ.get("MUJOCO_GL", "").strip():  # unset or empty ("MUJOCO_GL=")
+    _os.environ["MUJOCO_GL"] = "egl"
 
 from rmtl.errors import RmtlError  # noqa: E402
 

@@ -1,3 +1,4 @@
+import re
 import subprocess
 import sys
 
@@ -172,3 +173,49 @@ def test_any_valid_config_runs_and_any_invalid_one_fails_in_one_line(keys, data)
             assert np.isfinite(rew).all()
     finally:
         stack.venv.close()
+
+
+BOMB = (
+    "[&a [1,1,1,1,1,1,1,1,1], &b [*a,*a,*a,*a,*a,*a,*a,*a,*a], &c [*b,*b,*b,*b,*b,*b,*b,*b,*b], "
+    + (
+        "&d [*c,*c,*c,*c,*c,*c,*c,*c,*c], &e [*d,*d,*d,*d,*d,*d,*d,*d,*d], &f [*e,*e,*e,*e,*e,*e,*e,*e,*e]]"
+    )
+)
+
+
+@pytest.mark.parametrize(
+    "override, fragment",
+    [
+        ("env.max_episode_steps=1", "below task fetch_lift's success streak"),
+        ("render.resolution=big", "'model' (the VLM's input size) or a size in pixels"),
+        ("run.out_dir=/tmp/" + "a" * 300, "unusable path"),
+        (f"ppo.net_arch={BOMB}", "ppo.net_arch"),
+    ],
+)
+def test_more_bad_values_are_short_one_line_errors(override, fragment):
+    with pytest.raises(ConfigError, match=re.escape(fragment)) as e:
+        load_config("oracle", [override])
+    msg = str(e.value)
+    assert len(msg.splitlines()) == 1 and len(msg) < 400, msg[:500]
+
+
+def test_the_resolution_word_in_any_case_and_a_number_as_text():
+    assert load_config("smoke", ["render.resolution=Model"]).render.resolution == "model"
+    assert load_config("smoke", ["render.resolution=' 96'"]).render.resolution == 96
+
+
+def test_a_preset_that_is_not_utf8_is_one_line(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_bytes(b"\xff\xfe run: 1")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_config(str(p))
+
+
+def test_an_empty_mujoco_gl_is_egl():
+    r = subprocess.run(
+        [sys.executable, "-c", "import rmtl, os; print(os.environ['MUJOCO_GL'])"],
+        capture_output=True,
+        text=True,
+        env={"MUJOCO_GL": "", "PATH": "/usr/bin:/bin"},
+    )
+    assert r.stdout.strip() == "egl", r.stderr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import reprlib
+
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +58,12 @@ def read_yaml_with_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str
     if path in _seen:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.object[exc.start : exc.start + 1]!r} at "
+            f"{exc.start}); save the preset as UTF-8"
+        ) from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
     if not isinstance(data, dict):
@@ -177,7 +184,16 @@ def format_validation_error(exc: ValidationError) -> str:
         head = msg.split(" ", 1)[0]
         if not loc or (head.endswith(":") and ("." in head or "[" in head)):
             return msg  # a cross-field check that names its own key
-    return f"config key '{key}': {msg} (got {err.get('input')!r})"
+    return f"config key '{key}': {msg} (got {_short(err.get('input'))})"
+
+
+def _short(value, limit: int = 120) -> str:
+    """A value's repr for an error line, cut to ``limit`` characters (a YAML alias bomb expands
+    to megabytes: the line must stay a line)."""
+    r = reprlib.Repr()
+    r.maxstring, r.maxother, r.maxlist, r.maxdict, r.maxlevel = limit, limit, 8, 8, 3
+    text = r.repr(value)
+    return text if len(text) <= limit + 20 else text[:limit] + "...(cut)"
 
 
 def config_from_dict(data: dict) -> Config:

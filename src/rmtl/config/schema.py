@@ -90,6 +90,23 @@ class RenderConfig(_Section):
             raise ValueError("needs at least one view (null: the task's default views)")
         return v
 
+    @field_validator("resolution", mode="before")
+    @classmethod
+    def _resolution_word(cls, v):
+        # "Model", " model ": the word is meant; anything else that is not a number gets a
+        # message offering it (pydantic's union error names an inner 'int' key instead)
+        if isinstance(v, str):
+            w = v.strip()
+            if w.lower() == "model":
+                return "model"
+            try:
+                return int(w)
+            except ValueError:
+                raise ValueError(
+                    f"'model' (the VLM's input size) or a size in pixels, not {v!r}"
+                ) from None
+        return v
+
     @field_validator("resolution")
     @classmethod
     def _resolution_bounded(cls, v):
@@ -629,8 +646,11 @@ class RunConfig(_Section):
 
         if not v.strip():
             raise ValueError("must not be empty")
-        if Path(v).expanduser().exists() and not Path(v).expanduser().is_dir():
-            raise ValueError(f"{v} exists and is not a folder")
+        try:
+            if Path(v).expanduser().exists() and not Path(v).expanduser().is_dir():
+                raise ValueError(f"{v} exists and is not a folder")
+        except OSError as exc:  # ENAMETOOLONG: a name past the filesystem's limit
+            raise ValueError(f"unusable path ({exc.strerror}); choose a shorter one") from None
         return v
 
 
@@ -781,6 +801,11 @@ class Config(_Section):
             raise ValueError(
                 "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "
                 f"{self.ppo.n_steps * self.env.n_envs})"
+            )
+        if self.env.max_episode_steps < task.success_streak:
+            raise ValueError(
+                f"env.max_episode_steps: {self.env.max_episode_steps} is below task {task.name}'s "
+                f"success streak ({task.success_streak} steps): no episode could succeed"
             )
         problem = task.check_bins(tuple(self.selector.bins))
         if problem:

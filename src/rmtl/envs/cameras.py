@@ -60,7 +60,8 @@ def ensure_gl_backend() -> None:
     MuJoCo loads its GL backend on import, so a bad or unusable ``MUJOCO_GL`` fails there, deep
     inside gymnasium-robotics' imports; this turns that into one line with the fix.
     """
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    if not os.environ.get("MUJOCO_GL", "").strip():  # unset or empty ("MUJOCO_GL=")
+        os.environ["MUJOCO_GL"] = "egl"
     if "mujoco" in sys.modules:
         return
     try:
