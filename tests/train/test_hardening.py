@@ -640,3 +640,28 @@ def test_eval_takes_run_at_step_and_refuses_a_negative_video(trained, tmp_path, 
     assert json.loads(out.read_text())["checkpoint"].endswith("step_000000080")
     assert cli_main(["eval", str(trained), "--episodes", "2", "--video", "-1"]) == 2
     assert "--video must be >= 0" in capsys.readouterr().err
+
+
+def test_resume_skips_damaged_metrics_lines(trained, tmp_path):
+    """Metrics are logs: a line of invalid UTF-8 or a non-number env_steps must not block a
+    resume (a UnicodeDecodeError / TypeError traceback before the fix)."""
+    import yaml
+
+    run = copy_run(trained, tmp_path / "run")
+    with open(run / "metrics.jsonl", "ab") as f:
+        f.write(b'{"env_steps": 1\xff\xfe}\n')
+        f.write(b'{"env_steps": "x", "loss": 1}\n')
+    p = run / "config.yaml"
+    cfg = yaml.safe_load(p.read_text())
+    cfg["run"]["total_steps"] = 240
+    p.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    r = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "2 damaged line(s) skipped" in r.stderr
+    steps = [row["env_steps"] for row in rows(run / "metrics.jsonl")]
+    assert steps == sorted(steps) and steps[-1] >= 240

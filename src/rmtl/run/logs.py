@@ -24,16 +24,16 @@ def read_jsonl(path: Path) -> list[dict]:
     if not path.is_file() and gz.is_file():
         import gzip
 
-        text = gzip.decompress(gz.read_bytes()).decode()
+        data = gzip.decompress(gz.read_bytes())
     elif path.is_file():
-        text = path.read_text()
+        data = path.read_bytes()
     else:
         return []
     rows = []
-    for line in text.splitlines():
-        try:
-            row = json.loads(line)
-        except ValueError:
+    for raw in data.splitlines():
+        try:  # a line of invalid UTF-8 (a torn write, a damaged disk) is dropped like a torn one
+            row = json.loads(raw.decode("utf-8"))
+        except ValueError:  # UnicodeDecodeError is a ValueError
             continue
         if isinstance(row, dict):
             rows.append(row)

@@ -313,7 +313,17 @@ class Stage1Trainer:
             path = self.run_dir / name
             if not path.exists():
                 continue
-            keep = [r for r in read_jsonl(path) if r.get("env_steps", 1e18) <= step]
+            every = read_jsonl(path)  # torn and undecodable lines are dropped there
+            lines = sum(1 for x in path.read_bytes().splitlines() if x.strip())
+
+            def numeric(r):
+                v = r.get("env_steps")
+                return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v
+
+            keep = [r for r in every if numeric(r) and r["env_steps"] <= step]
+            bad = lines - sum(1 for r in every if numeric(r))
+            if bad:
+                _say(f"{path}: {bad} damaged line(s) skipped (metrics are logs; training resumes)")
             path.write_text("".join(json.dumps(r) + "\n" for r in keep))
         csv_path = self.run_dir / "metrics.csv"
         if csv_path.exists():
