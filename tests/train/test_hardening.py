@@ -663,5 +663,11 @@ def test_resume_skips_damaged_metrics_lines(trained, tmp_path):
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert "2 damaged line(s) skipped" in r.stderr
-    steps = [row["env_steps"] for row in rows(run / "metrics.jsonl")]
+    every = rows(run / "metrics.jsonl")
+    steps = [row["env_steps"] for row in every]
     assert steps == sorted(steps) and steps[-1] >= 240
+    # the first row after the resume comes before its first update: it carries the update
+    # figures of the one before the checkpoint (nulls before the fix)
+    first = next(row for row in every if row["env_steps"] > 160)
+    for k in ("approx_kl", "entropy_loss", "value_loss", "learning_rate"):
+        assert first[k] is not None, k

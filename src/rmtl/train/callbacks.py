@@ -91,6 +91,10 @@ TIMING_COLUMNS = frozenset(
 )
 
 
+UPDATE_KEYS = ("approx_kl", "clip_fraction", "entropy_loss", "value_loss", "learning_rate")
+"""The last PPO update's figures in each metrics row."""
+
+
 class MetricsCallback(BaseCallback):
     """One row per PPO rollout to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
 
@@ -120,8 +124,12 @@ class MetricsCallback(BaseCallback):
         self._t_start = time.perf_counter() - run_state.elapsed_s  # time_s spans resumes
         self._names = reward_wrapper.phaser.task.phase_names
         self.parked = ParkedWatch()
+        # a resumed run's first row comes before its first update: its update figures are those
+        # of the update before the checkpoint, the last row's (the logger starts empty)
+        self._prev_update: dict = {}
         for row in read_jsonl(self.run_dir / "metrics.jsonl"):  # a resumed run's earlier rows
             self.parked.observe(row)
+            self._prev_update = {k: row.get(k) for k in UPDATE_KEYS}
         self._reset_window()
 
     def _render_seconds(self) -> float:
@@ -205,11 +213,7 @@ class MetricsCallback(BaseCallback):
             "forward_switches": len(fwd),
             "switch_raw_delta": float(np.mean([s[2] for s in fwd])) if fwd else None,
             "switch_reward_delta": float(np.mean([s[3] for s in fwd])) if fwd else None,
-            "approx_kl": last.get("train/approx_kl"),
-            "clip_fraction": last.get("train/clip_fraction"),
-            "entropy_loss": last.get("train/entropy_loss"),
-            "value_loss": last.get("train/value_loss"),
-            "learning_rate": last.get("train/learning_rate"),
+            **{k: last.get(f"train/{k}", self._prev_update.get(k)) for k in UPDATE_KEYS},
         }
         calib = getattr(self.reward.shaper, "calibration", None)
         if calib is not None:  # per-micro-task bounds and offsets of the calibrated shaping
