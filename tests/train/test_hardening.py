@@ -671,3 +671,17 @@ def test_resume_skips_damaged_metrics_lines(trained, tmp_path):
     first = next(row for row in every if row["env_steps"] > 160)
     for k in ("approx_kl", "entropy_loss", "value_loss", "learning_rate"):
         assert first[k] is not None, k
+
+
+def test_a_negative_step_count_in_a_checkpoint_is_refused(trained, tmp_path):
+    run = copy_run(trained, tmp_path / "run")
+    latest = ck.list_checkpoints(run)[-1]
+    p = latest / "ppo.json"
+    c = json.loads(p.read_text())
+    c["num_timesteps"] = -5
+    p.write_text(json.dumps(c))
+    man = json.loads((latest / "manifest.json").read_text())  # edited to match, as a user could
+    man["files"]["ppo.json"] = {"size": p.stat().st_size, "sha256": ck._sha256(p)}
+    (latest / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(RmtlError, match="num_timesteps is -5, not a count"):
+        ck.load_checkpoint_for_eval(latest)

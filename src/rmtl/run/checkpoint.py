@@ -453,6 +453,13 @@ def restore_model(model, ckpt: Path) -> None:
     model.policy.load_state_dict(blob["policy"])
     model.policy.optimizer.load_state_dict(blob["optimizer"])
     c = read_ppo_counters(ckpt)
+    for key in ("num_timesteps", "n_updates", "episode_num"):
+        v = c.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise RmtlError(
+                f"{ckpt}: ppo.json's {key} is {v!r}, not a count (>= 0); the checkpoint is "
+                "damaged: resume from an earlier one (delete this folder)"
+            )
     model.num_timesteps = int(c["num_timesteps"])
     model._n_updates = int(c["n_updates"])
     model._episode_num = int(c["episode_num"])
