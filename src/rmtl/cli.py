@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rmtl.errors import FilesystemError, RmtlError
+from rmtl.errors import FilesystemError, RmtlError, ScorerError
 
 EXIT_USAGE = 2
 EXIT_FILESYSTEM = 1  # the disk or the filesystem refused a write (full, read-only, permission)
@@ -468,7 +468,9 @@ def main(argv: list[str] | None = None) -> int:
             return 0
     except RmtlError as exc:
         print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_FILESYSTEM if isinstance(exc, FilesystemError) else EXIT_USAGE
+        # a disk that refused a write or a scorer that failed mid-run: the environment, not the
+        # command line (the run keeps its last checkpoint)
+        return EXIT_FILESYSTEM if isinstance(exc, (FilesystemError, ScorerError)) else EXIT_USAGE
     except OSError as exc:  # a full disk, a read-only mount, a missing permission
         from rmtl.run.fs import describe_os_error
 

@@ -21,5 +21,10 @@ class WeightsError(RmtlError):
     """VLM weights could not be loaded (offline, wrong name, missing local file)."""
 
 
+class ScorerError(RmtlError):
+    """The background VLM scorer failed (the cause is chained); the CLI exits with 1: the run
+    keeps its last checkpoint and resumes from it."""
+
+
 class FilesystemError(RmtlError):
     """The filesystem refused a write (full, read-only, permissions); the CLI exits with 1."""

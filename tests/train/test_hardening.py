@@ -685,3 +685,34 @@ def test_a_negative_step_count_in_a_checkpoint_is_refused(trained, tmp_path):
     (latest / "manifest.json").write_text(json.dumps(man))
     with pytest.raises(RmtlError, match="num_timesteps is -5, not a count"):
         ck.load_checkpoint_for_eval(latest)
+
+
+def test_a_background_scorer_failure_is_one_line_with_the_traceback_in_the_run(
+    tmp_path, monkeypatch, capsys
+):
+    from rmtl.vlm.surrogate import SurrogateVLM
+
+    calls = {"n": 0}
+    real = SurrogateVLM.embed_states
+
+    def flaky(self, batch, views):
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise FloatingPointError("the model broke on step 51")
+        return real(self, batch, views)
+
+    monkeypatch.setattr(SurrogateVLM, "embed_states", flaky)
+    over = ["eval.every_steps=0", "vlm.overlap=true", "run.checkpoint_every=40"]
+    argv = ["train", "surrogate", *sum((["--set", o] for o in cfg_overrides(tmp_path, over)), [])]
+    assert cli_main(argv) == 1
+    err = [x for x in capsys.readouterr().err.strip().splitlines() if "error" in x]
+    assert len(err) == 1 and "background VLM scorer failed (FloatingPointError" in err[0], err
+    assert "--resume" in err[0] and "Traceback" not in err[0]
+    log = (tmp_path / "run" / "errors.log").read_text()
+    assert "Traceback" in log and "the model broke on step 51" in log
+
+
+def cfg_overrides(tmp_path, extra):
+    from tests.train.test_train import TINY
+
+    return [*TINY, f"run.out_dir={tmp_path}", "run.name=run", *extra]

@@ -266,7 +266,15 @@ class VecRewardWrapper(VecEnvWrapper):
     def _finish_oldest(self) -> None:
         step = self._pending.popleft()
         t0 = time.perf_counter()
-        raw, extras = step.future.result()
+        try:
+            raw, extras = step.future.result()
+        except Exception as exc:  # noqa: BLE001 - whatever the model raised, on its own thread
+            from rmtl.errors import ScorerError
+
+            why = " ".join(str(exc).split())[:200] or type(exc).__name__
+            raise ScorerError(
+                f"the background VLM scorer failed ({type(exc).__name__}: {why})"
+            ) from exc
         self.wait_seconds += time.perf_counter() - t0
         self._finals[step.step_id] = self._finish(step, raw, extras)
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
 from rmtl.config.schema import Config
-from rmtl.errors import FilesystemError, RmtlError
+from rmtl.errors import FilesystemError, RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
@@ -407,6 +407,15 @@ class Stage1Trainer:
         try:
             if remaining > 0:
                 self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+        except ScorerError as exc:
+            import traceback
+
+            with open(self.run_dir / "errors.log", "a") as f:
+                f.write("".join(traceback.format_exception(exc.__cause__ or exc)) + "\n")
+            raise ScorerError(
+                f"{exc}; traceback in {self.run_dir / 'errors.log'}; the last checkpoint is kept: "
+                f"rmtl train --resume {self.run_dir}"
+            ) from None
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
