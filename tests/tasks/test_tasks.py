@@ -399,3 +399,20 @@ def test_a_failing_periodic_evaluation_writes_a_checkpoint_first(tmp_path, monke
     assert len(str(e.value).splitlines()) == 1 and "--resume" in str(e.value)
     assert ck.latest_checkpoint(tmp_path / "r") is not None
     assert "evaluation broke" in (tmp_path / "r" / "errors.log").read_text()
+
+
+def test_a_task_whose_state_dim_misfits_its_observation_is_one_line(tmp_path, capsys):
+    """It trained Stage 1 and crashed Stage 2 with a shape traceback."""
+    import dataclasses
+
+    spec = register(dataclasses.replace(_toy_task(), state_dim=24), replace=True)
+    try:
+        over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=r"]
+        rc = cli_main(["train", "oracle", *sum((["--set", o] for o in over), [])])
+        assert rc == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "state_dim is 24 but its state_keys" in err[0], err
+        assert "set state_dim=25" in err[0]
+        assert not (tmp_path / "r").exists()  # nothing left behind
+    finally:
+        unregister(spec.name)

@@ -41,6 +41,26 @@ _PARK = np.array([3.0, 3.0, 0.5, 1.0, 0.0, 0.0, 0.0])
 _PLACE_STEPS = 12  # env steps (x n_substeps sim steps) for the mocap to settle the arm
 
 
+def check_state_size(task, spaces) -> None:
+    """The task's ``state_dim`` must be what its ``state_keys`` hold (the manager's input, the
+    surrogate and the rule read that state): a mismatch is one line naming both, at the first
+    env, not a shape error at Stage 2."""
+    from rmtl.errors import RmtlError
+
+    missing = [k for k in task.state_keys if k not in spaces]
+    if missing:
+        raise RmtlError(
+            f"task {task.name}: state_keys {missing} are not in the observation "
+            f"(it has {sorted(spaces)})"
+        )
+    size = int(sum(int(np.prod(spaces[k].shape)) for k in task.state_keys))
+    if size != int(task.state_dim):
+        raise RmtlError(
+            f"task {task.name}: state_dim is {task.state_dim} but its state_keys "
+            f"{list(task.state_keys)} hold {size} numbers; set state_dim={size}"
+        )
+
+
 def _import_base_env(path: str):
     """The class named ``module:Class``. gymnasium_robotics prints a Farama notice about Adroit
     reward versions to stderr on import; it does not concern Fetch, and it would be the first
@@ -201,6 +221,7 @@ class FetchTaskEnv(gym.Env):
         if phases:
             spaces["phase"] = gym.spaces.Box(0.0, 1.0, (self.n_phases,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict(spaces)
+        check_state_size(task, spaces)
         self._phase = 0
         self.set_difficulty_range(*difficulty_range)
         self.curriculum_stage = 0

@@ -126,6 +126,9 @@ class Stage1Trainer:
 
         cfg = self.cfg
         ensure_gl_backend()  # a bad MUJOCO_GL is one line here, not a worker-process traceback
+        from rmtl.run.build import spaces_env
+
+        spaces_env(cfg).close()  # a task that does not fit its env: one line here, not in a worker
         if cfg.run.threads:
             torch.set_num_threads(cfg.run.threads)
         if self.resume:
