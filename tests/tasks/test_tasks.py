@@ -416,3 +416,21 @@ def test_a_task_whose_state_dim_misfits_its_observation_is_one_line(tmp_path, ca
         assert not (tmp_path / "r").exists()  # nothing left behind
     finally:
         unregister(spec.name)
+
+
+@pytest.mark.slow
+def test_stage2_over_a_custom_task_takes_the_workers_task(toy_task, tmp_path):
+    """It said "give a Stage-2 preset" without saying how: the default preset now takes the
+    worker's task."""
+    from rmtl.train.stage1 import run_training
+    from tests.train.test_stage2 import S2
+
+    over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=w", "eval.every_steps=0"]
+    run_training(load_config("oracle", over), argv=["test"])
+    s2 = [*S2, f"run.out_dir={tmp_path}", "run.name=s2", "run.total_steps=80"]
+    rc = cli_main(
+        ["train", "stage2", "--worker", str(tmp_path / "w"), *sum((["--set", o] for o in s2), [])]
+    )
+    assert rc == 0
+    saved = (tmp_path / "s2" / "config.yaml").read_text()
+    assert "task: toy_touch" in saved and "kind: manager" in saved

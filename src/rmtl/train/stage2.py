@@ -103,7 +103,8 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
             f"--worker {worker}: this worker has no phase one-hot input (env.phases=false), "
             "so a manager cannot drive it"
         )
-    if preset == "stage2":
+    auto = preset == "stage2"
+    if auto:
         preset = stage2_preset_for(wcfg.preset)
     path = resolve_preset(preset)
     pdata = read_yaml_with_extends(path)
@@ -111,10 +112,18 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     from rmtl.tasks import DEFAULT_TASK
 
     wtask, ptask = wcfg.task, pdata.get("task", DEFAULT_TASK)
+    if ptask != wtask and auto:
+        # no Stage-2 preset was made for this task: the one picked for the worker's preset takes
+        # the worker's task (the task-dependent keys -- rule bins, curriculum stages -- it leaves
+        # unset, so they come from that task)
+        _say(f"Stage 2 of a {wtask} worker with {preset}'s settings on task {wtask}")
+        ptask = pdata["task"] = wtask
     if ptask != wtask:
         raise RmtlError(
             f"--worker {worker}: a {wtask} worker; the Stage-2 preset {preset} is for task "
-            f"{ptask} (its rule and curriculum are that task's): give a Stage-2 preset of {wtask}"
+            f"{ptask} (its rule and curriculum are that task's): give a Stage-2 preset of "
+            f"{wtask}, e.g. a YAML of the two lines 'extends: stage2' and 'task: {wtask}', "
+            "or the default (no preset) to take the worker's task"
         )
     data = {k: wdata[k] for k in WORKER_KEYS if k in wdata}
     data.update({k: pdata[k] for k in STAGE2_KEYS if k in pdata})
