@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -222,3 +223,68 @@ def test_legend_outside_sits_right_of_the_axes():
     renderer = fig.canvas.get_renderer()
     assert leg.get_window_extent(renderer).x0 > ax.get_window_extent(renderer).x1
     plt.close(fig)
+
+
+def _damage(run: Path, how: str) -> None:
+    if how == "eval_no_success":
+        with open(run / "eval.jsonl", "a") as f:
+            f.write(json.dumps({"env_steps": 400, "episodes": 10}) + "\n")
+    elif how == "eval_null":
+        with open(run / "eval.jsonl", "a") as f:
+            f.write(json.dumps({"env_steps": 400, "success_rate": None}) + "\n")
+    elif how == "config_not_yaml":
+        (run / "config.yaml").write_text("a: [unclosed\n")
+    elif how == "config_not_mapping":
+        (run / "config.yaml").write_text("- 1\n- 2\n")
+    elif how == "metrics_no_stage":
+        with open(run / "metrics.jsonl", "a") as f:
+            f.write(json.dumps({"env_steps": 400}) + "\n")
+    elif how == "metrics_not_utf8":
+        with open(run / "metrics.jsonl", "ab") as f:
+            f.write(b'{"env_steps": 4\xff}\n')
+
+
+@pytest.mark.parametrize(
+    "how, needle",
+    [
+        ("eval_no_success", "eval.jsonl:3: success_rate missing or not a number"),
+        ("eval_null", "eval.jsonl:3: success_rate missing or not a number"),
+        ("config_not_yaml", "config.yaml: not a readable YAML file"),
+        ("config_not_mapping", "config.yaml: the top level must be a mapping"),
+        ("metrics_no_stage", "metrics.jsonl:7: curriculum_stage missing"),
+        ("metrics_not_utf8", "metrics.jsonl:7: not UTF-8"),
+    ],
+)
+def test_damaged_runs_are_one_line_and_write_nothing(tmp_path, how, needle):
+    run = _run(tmp_path / "runs", "a-seed0", 0, [(100, 0.2), (300, 0.5)], [(1, 120)])
+    _damage(run, how)
+    out = tmp_path / "figs"
+    with pytest.raises(RmtlError, match=re.escape(needle)):
+        make_figures([tmp_path / "runs"], out)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", ["{broken", '{"a": 1}'])
+def test_a_damaged_compare_json_is_one_line(tmp_path, content):
+    d = tmp_path / "cmp"
+    d.mkdir()
+    (d / "compare.json").write_text(content)
+    (d / "compare.md").write_text("")
+    with pytest.raises(RmtlError, match="compare.json"):
+        make_figures([d], tmp_path / "figs")
+    assert not (tmp_path / "figs").exists()
+
+
+def test_a_story_that_is_missing_or_an_oracle_run_fails_before_any_figure(tmp_path):
+    run = _run(tmp_path / "runs", "a-seed0", 0, [(100, 0.2)], [(1, 120)])
+    out = tmp_path / "figs"
+    with pytest.raises(RmtlError, match="--story .*not a run directory"):
+        make_figures([tmp_path / "runs"], out, story=tmp_path / "nope")
+    with pytest.raises(RmtlError, match="reward.mode oracle"):
+        make_figures([tmp_path / "runs"], out, story=run)
+    assert not out.exists()
+
+
+def test_eval_json_to_a_folder_fails_before_the_evaluation(tmp_path, capsys):
+    assert cli_main(["eval", str(tmp_path), "--episodes", "2", "--json", str(tmp_path)]) == 2
+    assert "a folder; give a file name" in capsys.readouterr().err

@@ -313,6 +313,8 @@ def eval_command(args) -> int:
     if args.n_envs < 1:
         raise RmtlError(f"--n-envs must be at least 1, got {args.n_envs}")
     if args.json_out:  # fail now, not after the whole evaluation ran
+        if Path(args.json_out).expanduser().is_dir():
+            raise RmtlError(f"--json {args.json_out}: a folder; give a file name (e.g. eval.json)")
         parent = Path(args.json_out).expanduser().resolve().parent
         if not parent.is_dir():
             raise RmtlError(f"--json {args.json_out}: folder {parent} does not exist")

@@ -523,6 +523,73 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v
+
+
+def _check_rows(path: Path, required: tuple[str, ...]) -> None:
+    """Every non-blank line of a JSON-lines log a figure reads is a JSON object with numbers
+    under ``required``; else one line naming the file and the line."""
+    if not path.is_file():
+        return
+    for i, raw in enumerate(path.read_bytes().splitlines(), 1):
+        if not raw.strip():
+            continue
+        try:
+            row = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise RmtlError(f"{path}:{i}: not UTF-8 text; remove or repair the line") from None
+        except ValueError:
+            raise RmtlError(f"{path}:{i}: not a JSON object; remove or repair the line") from None
+        if not isinstance(row, dict):
+            raise RmtlError(f"{path}:{i}: not a JSON object; remove or repair the line")
+        bad = [k for k in required if not _number(row.get(k))]
+        if bad:
+            raise RmtlError(
+                f"{path}:{i}: {', '.join(bad)} missing or not a number; remove or repair the line"
+            )
+
+
+def check_inputs(found: dict, story: Path | None) -> None:
+    """Everything the figures will read, checked before anything is written: one line naming the
+    file (and line) of the first damaged input, and nothing left in ``--out``."""
+    import yaml
+
+    for run_dir in found["runs"]:
+        p = Path(run_dir) / "config.yaml"
+        try:
+            cfg = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, yaml.YAMLError) as exc:
+            why = str(exc).splitlines()[0]
+            raise RmtlError(f"{p}: not a readable YAML file ({why})") from None
+        if not isinstance(cfg, dict):
+            raise RmtlError(f"{p}: the top level must be a mapping")
+        _check_rows(Path(run_dir) / "eval.jsonl", ("env_steps", "success_rate"))
+        _check_rows(Path(run_dir) / "metrics.jsonl", ("env_steps", "curriculum_stage"))
+        _check_rows(Path(run_dir) / "curriculum.jsonl", ("env_steps", "stage"))
+    for c in found["compares"][:1]:
+        p = Path(c) / "compare.json"
+        try:
+            rows = json.loads(p.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise RmtlError(f"{p}: not readable JSON ({exc})") from None
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            raise RmtlError(f"{p}: not an rmtl compare table (a list of rows)")
+    if story is not None:
+        story = Path(story)
+        if not (story / "config.yaml").is_file():
+            raise RmtlError(f"--story {story}: not a run directory (no config.yaml)")
+        cfg = yaml.safe_load((story / "config.yaml").read_text()) or {}
+        mode = (cfg.get("reward") or {}).get("mode", "vlm") if isinstance(cfg, dict) else None
+        if mode != "vlm":
+            raise RmtlError(
+                f"--story {story}: a run with reward.mode {mode}; the policy figures show VLM "
+                "scores: give a VLM-reward run"
+            )
+        if not any((story / "checkpoints").glob("step_*")):
+            raise RmtlError(f"--story {story}: the run has no checkpoint yet")
+
+
 def story_run(records: list[dict]) -> Path | None:
     """The run the policy figures use: the first micro-task VLM run with a checkpoint."""
     for r in records:
@@ -541,6 +608,7 @@ def make_figures(
             "found no run directory, rmtl compare folder or reward report under "
             + ", ".join(str(p) for p in paths)
         )
+    check_inputs(found, story)
     out.mkdir(parents=True, exist_ok=True)
     records = [run_record(p) for p in found["runs"]]
     title = "runs: " + ", ".join(dict.fromkeys(r["group"] for r in records))
