@@ -309,3 +309,23 @@ def test_a_policy_of_another_task_is_one_line(tiny_student, tmp_path):
     shutil.copytree(out, copy)
     rc, err = _cli("distill", "--out", str(copy), "--resume", "--policy", str(run))
     assert rc == 2 and len(err) == 1 and "task fetch_push" in err[0], err
+
+
+def test_a_student_whose_format_key_comes_last_is_still_a_student(tiny_student, tmp_path):
+    """A student written before `format` led the file was silently not one: the surrogate scored
+    in its place (caught when its reward report equalled the teacher's to the digit)."""
+    out, _ = tiny_student
+    copy = tmp_path / "late"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("data", "train"))
+    meta = json.loads((copy / "config.json").read_text())
+    fmt = meta.pop("format")
+    (copy / "config.json").write_text(json.dumps({**meta, "format": fmt}, indent=1))
+    cfg = load_config("surrogate", [f"vlm.pretrained={copy}"])
+    assert cfg.vlm.is_student and cfg.vlm.model == "PE-Core-T-16-384"
+
+
+def test_a_surrogate_config_pointing_at_a_folder_that_is_no_student_is_refused(tmp_path):
+    from rmtl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not a distilled student folder"):
+        load_config("surrogate", [f"vlm.pretrained={tmp_path}"])

@@ -666,6 +666,19 @@ def _student_defaults(data: dict) -> None:
         return
     pre = vlm.get("pretrained")
     if not isinstance(pre, str) or not is_student_dir(pre):
+        from pathlib import Path
+
+        if (
+            vlm.get("model") == SURROGATE
+            and isinstance(pre, str)
+            and Path(pre).expanduser().is_dir()
+        ):
+            # the surrogate has no weights: a folder here was meant as a student, and scoring
+            # with the surrogate instead would pass its numbers off as the student's
+            raise ValueError(
+                f"vlm.pretrained: {pre} is not a distilled student folder (no config.json of "
+                "format rmtl-student/1); give the folder rmtl distill --out wrote"
+            )
         return
     try:
         facts = student_facts(pre)

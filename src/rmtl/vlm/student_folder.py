@@ -27,19 +27,18 @@ def file_sha256(path: Path) -> str:
 
 
 def is_student_dir(path) -> bool:
-    """Whether ``path`` is a folder with a student's ``config.json`` (cheap: one small read)."""
+    """Whether ``path`` is a folder with a student's ``config.json`` (its ``format`` key; the
+    file is tens of kB, read whole)."""
     if not path or not isinstance(path, (str, os.PathLike)):
         return False
-    p = Path(path).expanduser()
-    cfg = p / CONFIG_NAME
-    if not cfg.is_file():
-        return False
+    cfg = Path(path).expanduser() / CONFIG_NAME
     try:
-        with open(cfg, "rb") as f:
-            head = f.read(4096)
-    except OSError:
+        if not cfg.is_file():
+            return False
+        meta = json.loads(cfg.read_bytes())
+    except (OSError, ValueError):
         return False
-    return FORMAT.encode() in head
+    return isinstance(meta, dict) and meta.get("format") == FORMAT
 
 
 def read_student_config(path) -> dict:
