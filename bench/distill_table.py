@@ -63,6 +63,16 @@ def main(argv=None) -> str:
     for role in ROLES:
         pv = reps[role]["views"]["per_view_voc"]
         lines.append(f"| {role} | " + " | ".join(fmt(pv.get(v)) for v in views) + " |")
+    names_mt = [n for n in names if n != "overall"]
+    if all("per_view_voc_by_micro_task" in reps[r]["views"] for r in ROLES):
+        lines += ["", "| per-view VOC by micro-task | VLM | " + " | ".join(views) + " |"]
+        lines += ["|---|---|" + "---|" * len(views)]
+        for m in names_mt:
+            for role in ROLES:
+                by = reps[role]["views"]["per_view_voc_by_micro_task"]
+                lines.append(
+                    f"| {m} | {role} | " + " | ".join(fmt(by[v].get(m)) for v in views) + " |"
+                )
     text = "\n".join(lines)
     print(text)
     cost = out / "cost.json"

@@ -86,6 +86,13 @@ def test_cli_report_on_the_surrogate(tmp_path, capsys):
         assert key in b
     assert rep["privileged"] and "PRIVILEGED" in rep["label"]
     assert set(rep["views"]["per_view_voc"]) == set(load_config("surrogate").render.views)
+    by = rep["views"]["per_view_voc_by_micro_task"]
+    assert set(by) == set(rep["views"]["per_view_voc"])
+    assert all(set(v) == {"approach", "align", "grasp"} for v in by.values())
+    # a micro-task's per-view VOCs pool to the view's overall one (same stretches, same weights)
+    v0 = next(iter(by))
+    assert min(x["mean"] for x in by[v0].values()) <= rep["views"]["per_view_voc"][v0]["mean"]
+    assert max(x["mean"] for x in by[v0].values()) >= rep["views"]["per_view_voc"][v0]["mean"]
     for f in ("report.md", "alpha_timeseries.png", "alpha_state_sweep.png", "multiview_trace.png"):
         assert (out / f).is_file()
     # the literal formula's defect is visible: clipped on every step at this score scale

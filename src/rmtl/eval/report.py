@@ -411,12 +411,23 @@ def view_metrics(cfg, rs: Rescorer, episodes, n_boot, seed) -> dict:
     single = cfg.scorer.mode == "single_prompt"
     expert = [e for e in episodes if e.kind == "expert"]
     pv = {id(e): rs.per_view(e, single, cfg.scorer.alpha) for e in expert}
-    out: dict = {"per_view_voc": {}}
+    out: dict = {"per_view_voc": {}, "per_view_voc_by_micro_task": {}}
+    names = cfg.task_spec.phase_names
     for v, name in enumerate(rs.views):
         segs = [q.voc_segments(pv[id(e)][:, v], e.active_progress, e.phases) for e in expert]
         out["per_view_voc"][name] = q.bootstrap_ratio(
             [sum(r for _, r in sg) for sg in segs], [len(sg) for sg in segs], n_boot, seed
         )
+        # which camera carries which micro-task's signal (pooled as the overall VOC is)
+        out["per_view_voc_by_micro_task"][name] = {
+            names[k]: q.bootstrap_ratio(
+                [sum(r for kk, r in sg if kk == k) for sg in segs],
+                [sum(1 for kk, _ in sg if kk == k) for sg in segs],
+                n_boot,
+                seed,
+            )
+            for k in range(len(names))
+        }
     V = len(rs.views)
     if V > 1:
         corr = [
@@ -508,8 +519,19 @@ def write_markdown(report: dict, path: Path) -> None:
             f"{rs['p5']:.4f}–{rs['p95']:.4f} |"
         )
     vm = report["views"]
-    lines += ["", "## Per view (base variant)", "", "| view | VOC |", "|---|---|"]
-    lines += [f"| {v} | {_ci(d)} |" for v, d in vm["per_view_voc"].items()]
+    by = vm.get("per_view_voc_by_micro_task") or {}
+    mts = list(next(iter(by.values()))) if by else []
+    lines += [
+        "",
+        "## Per view (base variant)",
+        "",
+        "| view | VOC | " + " | ".join(f"VOC {m}" for m in mts) + " |",
+        "|---|---|" + "---|" * len(mts),
+    ]
+    lines += [
+        f"| {v} | {_ci(d)} | " + " | ".join(_ci(by.get(v, {}).get(m)) for m in mts) + " |"
+        for v, d in vm["per_view_voc"].items()
+    ]
     if vm.get("inter_view_correlation"):
         lines += ["", f"Mean inter-view correlation: {_ci(vm['inter_view_correlation'])}."]
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in report["figures"]), ""]
