@@ -329,3 +329,20 @@ def test_a_surrogate_config_pointing_at_a_folder_that_is_no_student_is_refused(t
 
     with pytest.raises(ConfigError, match="not a distilled student folder"):
         load_config("surrogate", [f"vlm.pretrained={tmp_path}"])
+
+
+def test_the_loss_scale_by_prompt_and_within_each_micro_task():
+    from rmtl.distill.train import loss_scale
+
+    # two prompts; micro-task 0 frames swing prompt 0 by +-1, micro-task 1 frames by +-0.1
+    C = np.array([[1.0, 5], [-1.0, 5], [0.1, 3], [-0.1, 3], [9.0, 9]], dtype=np.float64)
+    phases = np.array([0, 0, 1, 1, 1])
+    train = np.array([True, True, True, True, False])  # the last frame is held out
+    by_prompt = loss_scale(C, phases, train, "prompt")
+    np.testing.assert_allclose(by_prompt[0], C[:4].std(0) + 1e-6, rtol=1e-6)
+    assert (by_prompt == by_prompt[0]).all()
+    within = loss_scale(C, phases, train, "micro_task")
+    np.testing.assert_allclose(within[0], [1.0 + 1e-6, 1e-6], rtol=1e-5)
+    np.testing.assert_allclose(within[2], [0.1 + 1e-6, 1e-6], rtol=1e-5)
+    # the held-out frame takes its micro-task's training scale, never its own value
+    np.testing.assert_allclose(within[4], within[2])

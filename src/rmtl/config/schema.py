@@ -567,6 +567,11 @@ class DistillConfig(_Section):
     """Peak AdamW learning rate (linear warm-up over the first epoch, cosine decay to 0)."""
     weight_decay: float = Field(0.05, ge=0.0)
     """AdamW weight decay."""
+    standardise: Literal["prompt", "micro_task"] = "prompt"
+    """How the prompt cosines are standardised in the loss: ``prompt``, by each prompt's spread over
+    all training frames; ``micro_task``, by its spread within each active micro-task (the rule's,
+    on the frame's state), so within-micro-task errors -- the ordering VOC and the reward read --
+    weigh as much as the large between-micro-task swings."""
     embed_weight: float = Field(0.0, ge=0.0)
     """Weight of the second target, the cosine to the teacher's whole image embedding (what
     prompts not distilled with would need; it stores the teacher embeddings too). 0: the

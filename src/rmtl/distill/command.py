@@ -21,6 +21,7 @@ REFRESH_KEYS = (
     "distill.policy_episodes",
     "distill.refresh_epochs",
     "distill.refresh_lr",
+    "distill.standardise",
     "run.threads",
 )
 RUN_INFO = "distill.json"

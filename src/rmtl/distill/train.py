@@ -98,6 +98,25 @@ def _load_state(folder: Path, model, opt, gen: torch.Generator) -> dict | None:
     return meta
 
 
+def loss_scale(C: np.ndarray, phases: np.ndarray, train: np.ndarray, mode: str) -> np.ndarray:
+    """``(M, R)`` per-frame, per-prompt scale of the standardised loss.
+
+    ``prompt``: each prompt's standard deviation over the training frames; ``micro_task``: over
+    the training frames of the frame's own active micro-task (a micro-task with fewer than two
+    training frames keeps the all-frames value)."""
+    sd = C[train].std(0) + 1e-6
+    scale = np.broadcast_to(sd, C.shape).astype(np.float32).copy()
+    if mode == "micro_task":
+        for k in np.unique(phases):
+            rows = phases == k
+            ref = rows & train
+            if ref.sum() > 1:
+                scale[rows] = C[ref].std(0) + 1e-6
+    elif mode != "prompt":
+        raise ValueError(f"distill.standardise: unknown mode {mode!r}")
+    return scale
+
+
 def cosines(s: torch.Tensor, E: torch.Tensor) -> torch.Tensor:
     return s @ E.T
 
@@ -183,8 +202,10 @@ def train_student(
     C = data.embeddings @ E.T
     mu = C[train_idx].mean(0)
     sd = C[train_idx].std(0) + 1e-6
+    # the reported validation error stays on ``sd``; the loss uses distill.standardise's scale
+    scale = loss_scale(C, data.phases, ~val, d.standardise)
     Et = torch.from_numpy(E)
-    sdt = torch.from_numpy(sd.astype(np.float32))
+    scale_t = torch.from_numpy(scale)
     steps_per_epoch = math.ceil(len(train_idx) / d.batch_size)
     total = steps_per_epoch * n_epochs
     state_dir = folder / state_name
@@ -214,7 +235,7 @@ def train_student(
                     g["lr"] = lr_at(step, total, steps_per_epoch, peak)
                 s = model.embed_uint8(frames_t[idx])
                 t = target_t[idx]
-                z = (cosines(s, Et) - cosines(t, Et)) / sdt
+                z = (cosines(s, Et) - cosines(t, Et)) / scale_t[idx]
                 loss = z.pow(2).mean()
                 if d.embed_weight:
                     loss = loss + d.embed_weight * (1.0 - (s * t).sum(-1)).mean()
