@@ -346,3 +346,28 @@ def test_the_loss_scale_by_prompt_and_within_each_micro_task():
     np.testing.assert_allclose(within[2], [0.1 + 1e-6, 1e-6], rtol=1e-5)
     # the held-out frame takes its micro-task's training scale, never its own value
     np.testing.assert_allclose(within[4], within[2])
+
+
+def test_past_success_plays_the_expert_on_to_the_horizon():
+    """At success the cube is 2 cm up; played on, the expert keeps lifting it."""
+    from rmtl.distill.collect import Job, RolloutActor, collect_rollout
+    from rmtl.envs.make import make_env
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.run.build import make_embedder, make_reward_model
+
+    cfg = load_config("surrogate", ["render.views=[front]"])
+    task = cfg.task_spec
+    rm = make_reward_model(cfg, make_embedder(cfg))
+    env = make_env(task, cameras=cfg.camera_specs(), resolution=32)
+    sel = RuleSelector(task, cfg.selector.bins)
+    job = Job(0, "expert", 0.0, 7)
+    lengths, lifts = [], []
+    for past in (False, True):
+        actor = RolloutActor(task, "expert", 0.0, 0, np.random.default_rng(0))
+        F, emb, S, P, images = collect_rollout(env, task, sel, rm, job, actor, None, past)
+        lengths.append(len(S))
+        lifts.append(float(S[:, task.obs_slices["object_pos"]][:, 2].max() - env.rest_height))
+        assert images == len(S) * 1 and F.shape[:2] == (len(S), 1)
+    env.close()
+    assert lengths[0] < lengths[1] == task.horizon
+    assert lifts[0] < 0.1 < lifts[1]  # measured: 5.6 cm at success, 58 cm at the horizon

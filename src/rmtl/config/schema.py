@@ -554,6 +554,11 @@ class DistillConfig(_Section):
     with Gaussian action noise (``noise``), and uniform random actions."""
     difficulties: list[float] = Field(default_factory=lambda: [0.0, 0.25, 0.5, 0.75, 1.0])
     """Start difficulties d of the rollouts (the curriculum's levels; 1 = the full start draw)."""
+    past_success: bool = False
+    """Play rollouts to the horizon instead of stopping at success: the scripted expert keeps
+    lifting, so many frames show the cube held off the table (stopped at success, a lift expert
+    episode holds two or three such frames: at d = 0 it ends after 10 steps, the cube 5.6 cm up;
+    played on, 40 steps and 58 cm)."""
     noise: float = Field(0.5, ge=0.0, le=2.0)
     """Action noise std of ``noisy`` rollouts (actions are in [-1, 1])."""
     seed: int = 1_000_000

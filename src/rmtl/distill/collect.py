@@ -119,10 +119,13 @@ def teacher_needs_frames(reward_model) -> bool:
     return not reward_model.from_states
 
 
-def collect_rollout(env, task, selector, reward_model, job: Job, actor, teacher_renderer=None):
+def collect_rollout(
+    env, task, selector, reward_model, job: Job, actor, teacher_renderer=None, past_success=False
+):
     """One rollout: ``(frames (T, V, H, W, 3), embeddings (T, V, D), states, phases, images)``.
 
-    ``images`` is how many images the teacher embedded."""
+    ``images`` is how many images the teacher embedded; ``past_success``: play on to the
+    horizon after the task's success."""
     from rmtl.rewards.terms import StepBatch
 
     env.set_difficulty_range(job.difficulty, job.difficulty)
@@ -139,7 +142,7 @@ def collect_rollout(env, task, selector, reward_model, job: Job, actor, teacher_
         states.append(task.state_of(obs))
         phases.append(phase)
         grasped.append(bool(info["rmtl/grasped"]))
-        if term or trunc:
+        if trunc or (term and not past_success):
             break
     F = np.stack(frames)
     S = np.stack(states)
@@ -230,7 +233,7 @@ def collect(
                 else:
                     actor = RolloutActor(task, job.kind, d.noise, job.variant, rng)
                 F, emb, S, P, images = collect_rollout(
-                    env, task, selector, reward_model, job, actor, teacher_renderer
+                    env, task, selector, reward_model, job, actor, teacher_renderer, d.past_success
                 )
                 rollouts.append(
                     {
