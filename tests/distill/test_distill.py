@@ -1,6 +1,7 @@
 """rmtl distill: the loop learns, the folder round-trips, runs load it, bad input is one line."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -371,3 +372,17 @@ def test_past_success_plays_the_expert_on_to_the_horizon():
     env.close()
     assert lengths[0] < lengths[1] == task.horizon
     assert lifts[0] < 0.1 < lifts[1]  # measured: 5.6 cm at success, 58 cm at the horizon
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("distill.difficulties=[1.5]", "in [0, 1]"),
+        ("distill.kinds=[]", "at least one rollout kind"),
+    ],
+)
+def test_bad_distill_settings_are_one_line(override, needle):
+    from rmtl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        load_config("surrogate", [override])

@@ -321,7 +321,8 @@ class ShapingConfig(_Section):
     no staircase from the rule); ``banded``: the same calibrated progress in fixed bands in
     micro-task order (leans on the rule's distance staircase: privileged structure);
     ``literal``: rmtl's reading of the paper's knob values, which come without a formula
-    (per-episode bounds from 0.45/0.70 that only widen; outputs 0 at real score scales); ``none``: per-episode running min-max to [-1, 0]."""
+    (per-episode bounds from 0.45/0.70 that only widen; outputs 0 at real score scales);
+    ``none``: per-episode running min-max to [-1, 0]."""
     init_lo: float = 0.45
     """Initial lower bound (``literal``: of each episode; ``calibrated``/``banded``: of each
     micro-task until its first score)."""
@@ -564,8 +565,8 @@ class DistillConfig(_Section):
     seed: int = 1_000_000
     """Seed of rollout 0 (rollout i: seed + i); far from the seeds evaluation and the reward
     report use (0, 1, ...), so distillation frames are never the held-out episodes'."""
-    epochs: int = Field(12, ge=1)
-    """Passes over the training frames."""
+    epochs: int = Field(10, ge=1)
+    """Passes over the training frames (the measured lift student: 10)."""
     batch_size: int = Field(128, ge=1)
     """Frames per gradient step."""
     lr: float = Field(3e-4, gt=0.0)
@@ -592,6 +593,20 @@ class DistillConfig(_Section):
     """``--policy RUN``: fine-tuning passes over the base and policy frames together."""
     refresh_lr: float = Field(1e-4, gt=0.0)
     """``--policy RUN``: peak learning rate of the fine-tuning."""
+
+    @field_validator("difficulties")
+    @classmethod
+    def _difficulties_in_range(cls, v):
+        if not v or any(not 0.0 <= d <= 1.0 for d in v):
+            raise ValueError("one or more start difficulties, each in [0, 1]")
+        return v
+
+    @field_validator("kinds")
+    @classmethod
+    def _some_kind(cls, v):
+        if not v:
+            raise ValueError("at least one rollout kind (expert, failed, noisy, random)")
+        return v
 
 
 class EvalConfig(_Section):
