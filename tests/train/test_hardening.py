@@ -645,23 +645,13 @@ def test_eval_takes_run_at_step_and_refuses_a_negative_video(trained, tmp_path, 
 def test_resume_skips_damaged_metrics_lines(trained, tmp_path):
     """Metrics are logs: a line of invalid UTF-8 or a non-number env_steps must not block a
     resume (a UnicodeDecodeError / TypeError traceback before the fix)."""
-    import yaml
-
     run = copy_run(trained, tmp_path / "run")
     with open(run / "metrics.jsonl", "ab") as f:
         f.write(b'{"env_steps": 1\xff\xfe}\n')
         f.write(b'{"env_steps": "x", "loss": 1}\n')
-    p = run / "config.yaml"
-    cfg = yaml.safe_load(p.read_text())
-    cfg["run"]["total_steps"] = 240
-    p.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    r = subprocess.run(
-        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-2000:]
+    from tests.train.test_train import _resume
+
+    r = _resume(run, 240)
     assert "2 damaged line(s) skipped" in r.stderr
     every = rows(run / "metrics.jsonl")
     steps = [row["env_steps"] for row in every]

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import errno
 import fcntl
-import hashlib
 import json
 import math
 import os
@@ -47,6 +46,7 @@ import numpy as np
 import torch
 
 from rmtl.errors import FilesystemError, RmtlError
+from rmtl.run.fs import file_sha256
 
 CKPT_DIR = "checkpoints"
 FORMAT = 2
@@ -131,11 +131,7 @@ def _fsync_dir(path: Path) -> None:
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return file_sha256(path)
 
 
 # -- RNG ------------------------------------------------------------------------------------------

@@ -34,6 +34,17 @@ def describe_os_error(exc: OSError) -> str | None:
     return f"cannot write {where}: {reason}; {_HINTS[exc.errno]}"
 
 
+def file_sha256(path: Path) -> str:
+    """The SHA-256 hex digest of a file, read in 1 MiB chunks."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def check_can_create(path: Path, what: str) -> None:
     """Fail now, in one line, if ``path`` (a folder to be made or filled later) cannot be
     written: its nearest existing ancestor must be a writable folder."""

@@ -5,25 +5,29 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from rmtl.errors import WeightsError
+from rmtl.run.fs import file_sha256
+
+__all__ = [
+    "CONFIG_NAME",
+    "FORMAT",
+    "WEIGHTS_NAME",
+    "StudentFacts",
+    "file_sha256",
+    "is_student_dir",
+    "missing_prompts",
+    "read_student_config",
+    "student_facts",
+]
 
 FORMAT = "rmtl-student/1"
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def is_student_dir(path) -> bool:
