@@ -479,8 +479,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"rmtl {args.command}: error: {line}", file=sys.stderr)
         return EXIT_FILESYSTEM
-    except KeyboardInterrupt:
-        print(f"rmtl {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a SetupInterrupted says what it stopped and what is kept
+        print(str(exc) or f"rmtl {args.command}: interrupted", file=sys.stderr)
         return 130
     finally:  # the checkpoints an eval/compare held for reading (rotation waits for them)
         ck = sys.modules.get("rmtl.run.checkpoint")

@@ -233,3 +233,42 @@ def test_resume_says_when_it_ignores_a_changed_reward_or_seeds(tmp_path, capsys)
     assert rc == 0 and ran[0]["reward"] == "oracle"
     err = capsys.readouterr().err
     assert "ignored" in err and "--reward surrogate" in err and "--seeds 2" in err
+
+
+@pytest.mark.slow
+def test_sigterm_to_the_whole_job_stops_reproduce_with_its_runs_saved(tmp_path):
+    """`timeout`/Slurm signal every process of the job: reproduce stops its Stage-1 sweep as
+    Ctrl-C does, every running trial writes a checkpoint, and it says how to continue."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("ray.tune")
+    out = tmp_path / "job"
+    cmd = [sys.executable, "-m", "rmtl.cli", "reproduce", "--reward", "oracle", "--seeds", "1"]
+    cmd += ["--steps", "100000", "--max-concurrent", "1", "--out", str(out)]
+    for o in ("env.n_envs=4", "ppo.batch_size=32", "run.checkpoint_every=320", "run.threads=1"):
+        cmd += ["--set", o]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
+    deadline = time.time() + 400
+
+    def running_checkpoints():
+        return sorted((out / "stage1" / "trials").glob("*/checkpoints/step_*"))
+
+    while time.time() < deadline and proc.poll() is None and not running_checkpoints():
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
+    os.killpg(proc.pid, signal.SIGTERM)
+    text = proc.communicate(timeout=300)[0].decode()
+    assert proc.returncode == 130, text[-3000:]
+    assert f"continue with: rmtl reproduce --out {out} --resume" in text, text[-3000:]
+    assert "Traceback" not in text, text[-3000:]
+    assert "stage1" in json.loads((out / "partial.json").read_text())
+    states = [json.loads(p.read_text()) for p in (out / "stage1" / "state").glob("*.json")]
+    assert sorted(s["status"] for s in states)[0] == "interrupted"  # the rest never started
+    assert {s["status"] for s in states} <= {"interrupted", "new"}

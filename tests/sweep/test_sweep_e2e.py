@@ -174,3 +174,42 @@ def test_a_relative_worker_path_means_where_the_sweep_was_started(tmp_path):
     assert res.returncode == 0, (res.stdout + res.stderr)[-2000:] + log.read_text()[-2000:]
     assert _state(tmp_path / "sweeps" / "s2", "m-seed0")["status"] == "done"
     assert (tmp_path / "sweeps" / "s2" / "trials" / "m-seed0" / "final_eval.json").is_file()
+
+
+@pytest.mark.slow
+def test_sigterm_to_the_whole_group_interrupts_the_sweep_and_its_trial_saves(tmp_path):
+    """`timeout`/Slurm/Kubernetes signal every process of the job: the driver waits for its
+    trial to write a checkpoint, marks it interrupted and says how to resume (before: the driver
+    died at once, with no state written)."""
+    f = tmp_path / "mini.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0]\nset: {SMALL}\nresources: {{cpu: 1}}\n"
+        "eval: {episodes: 4, n_envs: 2}\n"
+        "trials:\n  - {name: long, preset: oracle, set: {run.total_steps: 100000}}\n"
+    )
+    sweep = tmp_path / "mini"
+    cmd = [sys.executable, "-m", "rmtl.cli", "sweep", str(f)]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
+    deadline = time.time() + 400
+    long_ck = sweep / "trials" / "long-seed0" / "checkpoints"
+    while time.time() < deadline and proc.poll() is None:
+        if long_ck.is_dir() and any(long_ck.iterdir()):
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
+    os.killpg(proc.pid, signal.SIGTERM)
+    out = proc.communicate(timeout=300)[0].decode()
+    assert proc.returncode == 130, out[-3000:]
+    assert "--resume" in out and "Traceback" not in out, out[-3000:]
+    assert _state(sweep, "long-seed0")["status"] == "interrupted"
+    log_file = sweep / "logs" / "long-seed0.log"
+    for _ in range(60):  # the run prints its summary after it let go of its folder
+        if "interrupted at" in log_file.read_text():
+            break
+        time.sleep(0.5)
+    log = log_file.read_text()
+    assert "SIGTERM received; saving a checkpoint" in log and "interrupted at" in log, log[-2000:]
+    assert "Traceback" not in log, log[-2000:]

@@ -500,3 +500,76 @@ def test_compare_sweep_evaluates_the_three_policies_of_each_stage2_trial(worker,
     assert cli_main(["compare", "--sweep", str(tmp_path), "--out", str(out)]) == 2
     assert "not a sweep directory" in capsys.readouterr().err
     assert cli_main(["compare", "--out", str(out)]) == 2
+
+
+def _children(pid: int) -> list[int]:
+    """Every descendant process of ``pid`` (read from /proc)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            kids = Path(f"/proc/{p}/task/{p}/children").read_text().split()
+        except OSError:
+            continue
+        out += [int(k) for k in kids]
+        todo += [int(k) for k in kids]
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_a_signal_to_the_whole_group_during_the_bc_warm_start_exits_cleanly(worker, tmp_path, sig):
+    """A signal to every process of the job in the BC warm start (before the first env step,
+    nothing trained): one line, exit 130, no traceback, no env worker left behind, and no run
+    folder that --resume would find without a checkpoint. (Before: the learner died at once, the
+    env workers, which ignore the signal, were orphaned, and the folder stayed.)"""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    over = [
+        *S2,
+        "selector.bc_episodes=100000",  # the warm start outlasts the test
+        "env.vec_env=subproc",
+        f"run.out_dir={tmp_path}",
+        "run.name=s2",
+    ]
+    cmd = [sys.executable, "-m", "rmtl.cli", "train", "stage2", "--worker", str(worker)]
+    cmd += sum((["--set", o] for o in over), [])
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.monotonic() + 180
+    # the training envs (2) and the warm start's rule-guided envs (2) are up: BC is collecting
+    while len(_children(proc.pid)) < 4 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None and len(_children(proc.pid)) >= 4
+    time.sleep(2.0)
+    os.killpg(proc.pid, getattr(signal, sig))
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    line = err.strip().splitlines()[-1]
+    assert f"{sig} received before the first env step" in line and "BC warm start" in line
+    assert "run the same command again" in line
+    assert not (tmp_path / "s2").exists()
+    left = []
+    for _ in range(50):  # nothing of the job is left running
+        left = [
+            q.name
+            for q in Path("/proc").iterdir()
+            if q.name.isdigit() and _pgid(int(q.name)) == proc.pid
+        ]
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, [Path(f"/proc/{q}/cmdline").read_bytes()[:200] for q in left]
+
+
+def _pgid(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[2])
+    except (OSError, IndexError, ValueError):
+        return None

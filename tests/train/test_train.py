@@ -239,6 +239,8 @@ def test_a_signal_to_the_whole_process_group_saves_a_checkpoint(tmp_path, sig):
         lambda: (run / "metrics.jsonl").exists() and len(rows(run / "metrics.jsonl")) >= 3
     )
     os.killpg(proc.pid, sig)
+    time.sleep(0.05)
+    os.killpg(proc.pid, sig)  # supervisors repeat it: the save of the first must go on
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert f"{sig.name} received" in err and "interrupted at" in out

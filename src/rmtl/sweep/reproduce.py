@@ -31,6 +31,7 @@ from pathlib import Path
 import yaml
 
 from rmtl.errors import ConfigError, RmtlError
+from rmtl.run.signals import signals_interrupt
 
 # The paper's behavioural comparison (fetch grasp-and-lift, 1000 paired seeds, random init).
 PAPER = {
@@ -331,7 +332,8 @@ def reproduce(plan: dict, out: Path, address: str | None = None) -> int:
         _say(f"{ph['id']} ...")
         t0 = time.perf_counter()
         try:
-            rc = run_phase(plan, ph, out, address)
+            with signals_interrupt("rmtl reproduce"):  # SIGTERM/SIGHUP to the job: as Ctrl-C
+                rc = run_phase(plan, ph, out, address)
         except KeyboardInterrupt:
             rc = 130
         if rc != 0:

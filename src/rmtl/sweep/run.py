@@ -166,6 +166,8 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    # Ray's processes start with the job's signals blocked (run_sweep); the run must take them
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
 
 
 def _rows_since(path: Path, offset: int) -> tuple[list[dict], int]:
@@ -480,6 +482,7 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
         from ray import tune
     except ImportError:
         raise RmtlError("rmtl sweep needs Ray: pip install 'rmtl[ray]'") from None
+    from rmtl.run.signals import job_signals_blocked, signals_as_ctrl_c
     from rmtl.vlm.shared import NAMESPACE, stop_shared_embedders
 
     started_here = not ray.is_initialized()
@@ -487,15 +490,16 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
         for k, v in _KEEP_CHILDREN.items():  # a local cluster started here reads them at start
             os.environ.setdefault(k, v)
         try:
-            ctx = ray.init(
-                address=address,
-                namespace=NAMESPACE,
-                log_to_driver=False,
-                configure_logging=False,
-                # Ray kills a worker's child processes when the worker exits; a trial's run must
-                # outlive its Tune worker long enough to write its checkpoint (SIGTERM).
-                runtime_env={"env_vars": dict(_KEEP_CHILDREN)},
-            )
+            with job_signals_blocked():  # the local cluster outlives a signal to the whole job
+                ctx = ray.init(
+                    address=address,
+                    namespace=NAMESPACE,
+                    log_to_driver=False,
+                    configure_logging=False,
+                    # Ray kills a worker's child processes when the worker exits; a trial's run must
+                    # outlive its Tune worker long enough to write its checkpoint (SIGTERM).
+                    runtime_env={"env_vars": dict(_KEEP_CHILDREN)},
+                )
         except ConnectionError as exc:
             raise RmtlError(f"--address {address}: cannot join the Ray cluster ({exc})") from None
         url = getattr(ctx, "dashboard_url", None)
@@ -532,7 +536,8 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
     )
     interrupted = False
     try:
-        grid = tuner.fit()
+        with signals_as_ctrl_c():  # SIGTERM/SIGHUP to the whole job stop it as Ctrl-C does
+            grid = tuner.fit()
         interrupted = any(r.metrics is None or not r.metrics.get("done") for r in grid) and all(
             r.error is None for r in grid
         )

@@ -32,6 +32,7 @@ from rmtl.errors import FilesystemError, RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
+from rmtl.run.signals import SignalInterrupt, signals_interrupt
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -349,8 +350,13 @@ class Stage1Trainer:
 
     # -- the run ---------------------------------------------------------------------------------
     def _handle_signal(self, signum, frame):
-        if self._stop:  # second signal: give up at once
-            raise KeyboardInterrupt
+        if self._stop:
+            # A second Ctrl-C gives up at once. A second SIGTERM/SIGHUP does not: supervisors
+            # and a sweep's trial (its Tune worker's stop and its parent's death) send more than
+            # one, and the first is still being saved.
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return
         self._stop = True
         print(
             f"\nrmtl train: {signal.Signals(signum).name} received; saving a checkpoint",
@@ -408,32 +414,33 @@ class Stage1Trainer:
         t0 = time.perf_counter()
         steps0 = self.model.num_timesteps
         try:
-            if remaining > 0:
-                self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
-        except ScorerError as exc:
-            import traceback
+            try:
+                if remaining > 0:
+                    self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+            except ScorerError as exc:
+                import traceback
 
-            with open(self.run_dir / "errors.log", "a") as f:
-                f.write("".join(traceback.format_exception(exc.__cause__ or exc)) + "\n")
-            raise ScorerError(
-                f"{exc}; traceback in {self.run_dir / 'errors.log'}; the last checkpoint is kept: "
-                f"rmtl train --resume {self.run_dir}"
-            ) from None
+                with open(self.run_dir / "errors.log", "a") as f:
+                    f.write("".join(traceback.format_exception(exc.__cause__ or exc)) + "\n")
+                raise ScorerError(
+                    f"{exc}; traceback in {self.run_dir / 'errors.log'}; the last checkpoint is "
+                    f"kept: rmtl train --resume {self.run_dir}"
+                ) from None
+            wall = time.perf_counter() - t0
+            interrupted = self._stop
+            if (
+                not interrupted
+                and cfg.eval.every_steps
+                and (
+                    not hasattr(self, "last_eval")
+                    or self.last_eval["env_steps"] != self.model.num_timesteps
+                )
+            ):
+                self.evaluate_or_checkpoint(self.model.num_timesteps)
+            final = self.save_checkpoint()  # under the handlers: a repeated SIGTERM waits for it
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
-        wall = time.perf_counter() - t0
-        interrupted = self._stop
-        if (
-            not interrupted
-            and cfg.eval.every_steps
-            and (
-                not hasattr(self, "last_eval")
-                or self.last_eval["env_steps"] != self.model.num_timesteps
-            )
-        ):
-            self.evaluate_or_checkpoint(self.model.num_timesteps)
-        final = self.save_checkpoint()
         self.plot()
         steps = self.model.num_timesteps - steps0
         return {
@@ -495,6 +502,10 @@ def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
     (run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
 
 
+class SetupInterrupted(SignalInterrupt):
+    """A job signal while a run is being set up (before its first env step): nothing to save."""
+
+
 def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv=None) -> dict:
     """Train (or resume) one run and return a summary dict."""
     if resume_dir is not None:
@@ -524,11 +535,23 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
     trainer = trainer_cls(cfg, run_dir, resume=resume_dir is not None)
     try:
         try:
-            trainer.setup()
-        except BaseException:
+            with signals_interrupt("rmtl train", SetupInterrupted):
+                trainer.setup()
+        except BaseException as exc:
             if resume_dir is None:  # nothing ran: do not leave an empty run directory behind
                 shutil.rmtree(run_dir, ignore_errors=True)
                 remove_created(created)
+            if isinstance(exc, SetupInterrupted):
+                kept = (
+                    f"{run_dir} is as it was: rmtl train --resume {run_dir}"
+                    if resume_dir is not None
+                    else "its folder is removed: run the same command again"
+                )
+                raise SetupInterrupted(
+                    f"{exc} before the first env step (building the envs"
+                    f"{', the BC warm start' if cfg.selector.kind == 'manager' else ''}): "
+                    f"nothing was trained, so nothing is saved; {kept}"
+                ) from None
             raise
         if cfg.privileged:  # after setup: a failed setup stays a one-line error
             print(
