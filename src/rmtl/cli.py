@@ -13,10 +13,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rmtl.errors import FilesystemError, RmtlError, ScorerError
+from rmtl.errors import ClusterError, FilesystemError, RmtlError, ScorerError
 
 EXIT_USAGE = 2
 EXIT_FILESYSTEM = 1  # the disk or the filesystem refused a write (full, read-only, permission)
+# exit 1: the environment (disk, scorer, cluster), not the input
+ENVIRONMENT_ERRORS = (FilesystemError, ScorerError, ClusterError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -312,6 +314,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="runs at once at most (default: as many as the CPUs/GPUs allow)",
     )
+    p.add_argument(
+        "--gpu-per-run",
+        type=float,
+        default=0.25,
+        help="--reward vlm: the share of a GPU each run asks Ray for; the runs on a GPU share one "
+        "copy of the VLM (vlm.backend=ray). 0: no GPU (with --set vlm.device=cpu) (default: 0.25)",
+    )
     p.add_argument("--address", default=None, help="Ray cluster to join (default: a local one)")
     p.add_argument("--out", required=True, metavar="DIR", help="the job's folder")
     p.add_argument("--resume", action="store_true", help="continue the job in --out")
@@ -470,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rmtl {args.command}: error: {exc}", file=sys.stderr)
         # a disk that refused a write or a scorer that failed mid-run: the environment, not the
         # command line (the run keeps its last checkpoint)
-        return EXIT_FILESYSTEM if isinstance(exc, (FilesystemError, ScorerError)) else EXIT_USAGE
+        return EXIT_FILESYSTEM if isinstance(exc, ENVIRONMENT_ERRORS) else EXIT_USAGE
     except OSError as exc:  # a full disk, a read-only mount, a missing permission
         from rmtl.run.fs import describe_os_error
 

@@ -28,3 +28,8 @@ class ScorerError(RmtlError):
 
 class FilesystemError(RmtlError):
     """The filesystem refused a write (full, read-only, permissions); the CLI exits with 1."""
+
+
+class ClusterError(RmtlError):
+    """The Ray cluster named by ``--address`` or ``RAY_ADDRESS`` does not answer; the CLI exits
+    with 1 (the environment, not the input)."""

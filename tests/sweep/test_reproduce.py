@@ -272,3 +272,62 @@ def test_sigterm_to_the_whole_job_stops_reproduce_with_its_runs_saved(tmp_path):
     states = [json.loads(p.read_text()) for p in (out / "stage1" / "state").glob("*.json")]
     assert sorted(s["status"] for s in states)[0] == "interrupted"  # the rest never started
     assert {s["status"] for s in states} <= {"interrupted", "new"}
+
+
+def test_the_vlm_plan_asks_for_gpus_and_the_shared_scorer_and_rehearsals_do_not(tmp_path):
+    """Ray hides GPUs from a trial that asks for none: the real run asks for a share of one and
+    scores through one shared copy of the VLM per GPU (as paper_grid does)."""
+    vlm = make_plan("vlm", 1, 1500, 500, 10, tmp_path)
+    for name in ("stage1", "stage2"):
+        sw = vlm["sweeps"][name]
+        assert sw["resources"] == {"cpu": 1, "gpu": 0.25}
+        assert "vlm.backend=ray" in sw["set"]
+        for t in expand(parse_sweep(sw)):  # a trial's own --set still comes last
+            assert t.overrides.index("vlm.backend=ray") < len(t.overrides)
+    cpu = make_plan("vlm", 1, 1500, 500, 10, tmp_path, gpu_per_run=0)
+    assert cpu["sweeps"]["stage1"]["resources"] == {"cpu": 1}
+    assert "vlm.backend=ray" not in cpu["sweeps"]["stage1"]["set"]
+    for reward in ("surrogate", "oracle"):
+        sw = make_plan(reward, 1, 1500, 500, 10, tmp_path)["sweeps"]["stage1"]
+        assert sw["resources"] == {"cpu": 1} and "vlm.backend=ray" not in sw["set"]
+    with pytest.raises(ConfigError, match="--gpu-per-run"):
+        make_plan("vlm", 1, 1500, 500, 10, tmp_path, gpu_per_run=2)
+
+
+def test_a_vlm_job_with_no_gpu_to_schedule_on_is_one_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch
+):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    out = tmp_path / "job"
+    assert cli_main(["reproduce", "--reward", "vlm", "--seeds", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no GPU here" in err[0] and "--gpu-per-run 0" in err[0]
+    assert not out.exists()
+    # the dry run still prints and writes the plan (it may be planned on a laptop)
+    dry = ["reproduce", "--reward", "vlm", "--seeds", "1", "--out", str(out), "--dry-run"]
+    assert cli_main(dry) == 0
+    assert (out / "plan.json").is_file()
+
+
+@pytest.mark.parametrize("how", ["--address", "RAY_ADDRESS"])
+def test_an_unreachable_cluster_is_one_line_within_seconds_and_leaves_nothing(
+    tmp_path, capsys, monkeypatch, how
+):
+    import time
+
+    pytest.importorskip("ray")
+    dead = "127.0.0.1:9"  # the discard port: nothing listens there
+    args = ["reproduce", "--reward", "oracle", "--seeds", "1", "--out", str(tmp_path / "job")]
+    if how == "--address":
+        args += ["--address", dead]
+    else:
+        monkeypatch.setenv("RAY_ADDRESS", dead)
+    t0 = time.monotonic()
+    assert cli_main(args) == 1
+    assert time.monotonic() - t0 < 30
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{how} {dead}: no Ray cluster answers there" in err[0], err
+    assert not (tmp_path / "job").exists()

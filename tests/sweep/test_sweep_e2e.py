@@ -213,3 +213,44 @@ def test_sigterm_to_the_whole_group_interrupts_the_sweep_and_its_trial_saves(tmp
     log = log_file.read_text()
     assert "SIGTERM received; saving a checkpoint" in log and "interrupted at" in log, log[-2000:]
     assert "Traceback" not in log, log[-2000:]
+
+
+@pytest.mark.parametrize("how", ["--address", "RAY_ADDRESS"])
+def test_a_sweep_on_an_unreachable_cluster_is_one_line_and_leaves_no_folder(
+    tmp_path, capsys, monkeypatch, how
+):
+    f = tmp_path / "mini.yaml"
+    f.write_text(f"out_dir: {tmp_path}\nseeds: [0]\ntrials:\n  - {{name: a, preset: oracle}}\n")
+    args = ["sweep", str(f)]
+    if how == "--address":
+        args += ["--address", "127.0.0.1:9"]
+    else:
+        monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
+    t0 = time.monotonic()
+    assert main(args) == 1
+    assert time.monotonic() - t0 < 30
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no Ray cluster answers there" in err[0], err
+    assert not (tmp_path / "mini").exists()
+
+
+@pytest.mark.slow
+def test_a_trial_that_asks_for_a_gpu_share_gets_a_device(tmp_path):
+    """With Ray's logical GPUs (num_gpus declared on a CPU machine) a trial asking for a share
+    of one is given a device (CUDA_VISIBLE_DEVICES), recorded in its state."""
+    import ray
+
+    from rmtl.sweep.run import run_sweep
+
+    f = tmp_path / "gpu.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0]\nset: {SMALL}\nresources: {{cpu: 1, gpu: 0.25}}\n"
+        "trials:\n  - {name: g, preset: oracle, set: {run.total_steps: 64}}\n"
+    )
+    ray.init(num_cpus=2, num_gpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        assert run_sweep(f) == 0
+    finally:
+        ray.shutdown()
+    attempt = _state(tmp_path / "gpu", "g-seed0")["attempts"][0]
+    assert attempt["gpus"] == "0"

@@ -24,6 +24,7 @@ and runs nothing. Ctrl-C stops at the current phase (sweeps checkpoint their tri
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -75,6 +76,12 @@ def worker_step(steps: int) -> int:
     return steps * 14 // 15
 
 
+# Four runs share each GPU and, through the shared scorer, one copy of the VLM (paper_grid's
+# figure): the GPU's memory holds the model once (bigG-448: ~4.5 GiB in bf16), so the share is
+# set by throughput, not memory.
+GPU_PER_RUN = 0.25
+
+
 def make_plan(
     reward: str,
     seeds: int,
@@ -87,8 +94,13 @@ def make_plan(
     eval_episodes: int = 200,
     stage2_overrides: list[str] = (),
     max_concurrent: int | None = None,
+    gpu_per_run: float = GPU_PER_RUN,
 ) -> dict:
-    """Everything ``rmtl reproduce`` will run, in order, with what each phase needs."""
+    """Everything ``rmtl reproduce`` will run, in order, with what each phase needs.
+
+    With ``reward="vlm"`` every run asks Ray for ``gpu_per_run`` of a GPU (Ray hides the GPUs
+    from a trial that asks for none) and scores through the shared scorer (``vlm.backend=ray``:
+    one copy of the model per GPU, not one per run), as the ``paper_grid`` sweep does."""
     if reward not in REWARDS:
         raise ConfigError(f"--reward: one of {', '.join(REWARDS)}, not {reward!r}")
     if seeds < 1 or steps < 15 or stage2_steps < 1 or episodes < 1:
@@ -99,7 +111,12 @@ def make_plan(
         raise ConfigError("--report-episodes and --eval-episodes must be positive")
     if max_concurrent is not None and max_concurrent < 1:
         raise ConfigError(f"--max-concurrent must be at least 1, got {max_concurrent}")
+    if not 0 <= gpu_per_run <= 1:
+        raise ConfigError(f"--gpu-per-run must be in [0, 1], got {gpu_per_run}")
     out = Path(out)
+    vlm_runs = reward == "vlm" and gpu_per_run > 0
+    resources = {"cpu": 1, **({"gpu": gpu_per_run} if vlm_runs else {})}
+    shared = ["vlm.backend=ray"] if vlm_runs else []
     swap = REWARDS[reward]
     entries = [
         (label, preset)
@@ -118,9 +135,10 @@ def make_plan(
             f"run.checkpoint_every={every}",
             "run.keep_checkpoints=5",  # the 14/15 one survives interruptions near the end
             "run.threads=1",
+            *shared,
             *overrides,
         ],
-        "resources": {"cpu": 1},
+        "resources": resources,
         "max_concurrent": max_concurrent,
         "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
         "trials": [{"name": label, "preset": preset} for label, preset in entries],
@@ -136,10 +154,11 @@ def make_plan(
             f"run.total_steps={stage2_steps}",
             f"stage2.freeze_steps={max(stage2_steps // 4, 1)}",
             "run.threads=1",
+            *shared,
             *overrides,
             *stage2_overrides,
         ],
-        "resources": {"cpu": 1},
+        "resources": resources,
         "max_concurrent": max_concurrent,
         "eval": {"episodes": eval_episodes, "difficulty": 1.0, "seed": 0, "n_envs": 8},
         "trials": [
@@ -469,6 +488,15 @@ def _read_plan(out: Path) -> dict:
     return plan
 
 
+def _gpus_reachable(args) -> bool:
+    """A GPU this job can schedule on: here, or on the cluster it joins (Ray's count there)."""
+    if args.address or os.environ.get("RAY_ADDRESS"):
+        return True  # the cluster's GPUs are Ray's to count; its trials wait for them
+    import torch
+
+    return torch.cuda.is_available()
+
+
 def reproduce_command(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -507,9 +535,22 @@ def reproduce_command(args) -> int:
             eval_episodes=args.eval_episodes,
             stage2_overrides=args.stage2_overrides,
             max_concurrent=args.max_concurrent,
+            gpu_per_run=args.gpu_per_run,
         )
     if not args.resume:
         validate_plan(plan)
+    if not args.dry_run:
+        from rmtl.vlm.shared import check_ray_address
+
+        check_ray_address(args.address)  # before anything is written
+        gpu = plan.get("sweeps", {}).get("stage1", {}).get("resources", {}).get("gpu", 0)
+        if gpu and not _gpus_reachable(args):
+            raise RmtlError(
+                f"--reward vlm: no GPU here (torch.cuda.is_available() is False) and no "
+                f"--address: every run asks Ray for {gpu} of a GPU and would wait "
+                "forever; run it where the GPUs are, join a GPU cluster with --address, or "
+                "score on the CPU (slow) with --gpu-per-run 0 --set vlm.device=cpu"
+            )
     print(describe(plan))
     if args.dry_run:
         out.mkdir(parents=True, exist_ok=True)

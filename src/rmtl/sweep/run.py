@@ -274,6 +274,8 @@ def run_trial(config: dict) -> dict:
     info = read_state(sweep_dir, trial.name)
     t0 = time.time()
     attempt = {"started": round(t0, 1), "resumed": status == "partial"}
+    if env.get("CUDA_VISIBLE_DEVICES"):  # the GPU(s) Ray gave this trial (its `gpu` request)
+        attempt["gpus"] = env["CUDA_VISIBLE_DEVICES"]
     info.setdefault("attempts", []).append(attempt)
     info["status"] = "running"
     write_state(sweep_dir, trial.name, info)
@@ -389,6 +391,9 @@ def run_sweep(
 
     if max_concurrent is not None and max_concurrent < 1:
         raise ConfigError(f"--max-concurrent {max_concurrent}: must be at least 1")
+    from rmtl.vlm.shared import check_ray_address
+
+    check_ray_address(address)  # before the sweep's folder exists: nothing left to block a retry
     spec, sweep_dir, trials = prepare(target, resume, out)
     if max_concurrent is not None:
         spec = spec.model_copy(update={"max_concurrent": max_concurrent})

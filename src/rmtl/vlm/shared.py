@@ -34,7 +34,7 @@ import os
 import numpy as np
 import torch
 
-from rmtl.errors import RmtlError, WeightsError
+from rmtl.errors import ClusterError, RmtlError, WeightsError
 
 NAMESPACE = "rmtl"
 NAME_PREFIX = "rmtl-vlm-"
@@ -171,10 +171,34 @@ class SharedEmbedder:
         self._flusher = None
 
 
+def check_ray_address(address: str | None = None, timeout: float = 5.0) -> None:
+    """A cluster address (``address``, else ``RAY_ADDRESS``) that does not answer is a one-line
+    :class:`~rmtl.errors.ClusterError` within ``timeout`` seconds (``ray.init`` retries for minutes).
+    No address, ``auto`` and ``local`` are left to Ray."""
+    import socket
+
+    addr = address or os.environ.get("RAY_ADDRESS") or ""
+    if addr in ("", "auto", "local"):
+        return
+    name = "--address" if address else "RAY_ADDRESS"
+    hostport = addr.split("://", 1)[1] if "://" in addr else addr
+    host, _, port = hostport.rstrip("/").rpartition(":")
+    try:
+        socket.create_connection((host or "localhost", int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as exc:
+        why = "not HOST:PORT" if isinstance(exc, ValueError) else (exc.strerror or str(exc))
+        raise ClusterError(
+            f"{name} {addr}: no Ray cluster answers there ({why}); start it (ray start --head) "
+            f"or point {name} at a running one"
+            + (", or unset RAY_ADDRESS to start a local one" if not address else "")
+        ) from None
+
+
 def connect(address: str | None = None):
     """Join the Ray cluster (``address``, else ``RAY_ADDRESS``, else a new local instance)."""
     ray = _import_ray()
     if not ray.is_initialized():
+        check_ray_address(address)
         address = address or os.environ.get("RAY_ADDRESS") or None
         ray.init(
             address=address,
