@@ -126,3 +126,26 @@ def test_missing_weights_offline_stops_training_in_one_line(monkeypatch, tmp_pat
     assert rc == 2 and len(err) == 1
     assert "cannot fetch VLM weights PE-Core-T-16-384" in err[0] and "vlm.pretrained=" in err[0]
     assert not any(tmp_path.iterdir())  # no half-made run directory left behind
+
+
+def test_every_option_with_a_default_says_it_in_its_help():
+    import argparse
+
+    from rmtl.cli import build_parser
+
+    parser = build_parser()
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)][0]
+    missing = []
+    for name, sp in subs.choices.items():
+        text = sp.format_help()
+        assert "%%" not in text, name
+        for a in sp._actions:
+            d = a.default
+            if a.help in (None, argparse.SUPPRESS) or isinstance(a, argparse._HelpAction):
+                continue
+            if d is None or d is False or d is argparse.SUPPRESS or d == []:
+                continue
+            if "default" not in a.help:
+                missing.append((name, a.dest))
+    assert not missing
+    assert "(default: 1000)" in subs.choices["eval"].format_help()

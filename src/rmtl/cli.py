@@ -53,6 +53,20 @@ def _shipped_sweeps() -> list[str]:
     return sorted(p.stem for p in here.glob("*.yaml"))
 
 
+def _show_defaults(parser: argparse.ArgumentParser) -> None:
+    """Every option's help ends with its default, unless it already says it or has none."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for sp in [parser, *(c for a in subs for c in a.choices.values())]:
+        for a in sp._actions:
+            d = a.default
+            if a.help in (None, argparse.SUPPRESS) or isinstance(a, argparse._HelpAction):
+                continue
+            if d is None or d is False or d is argparse.SUPPRESS or d == []:
+                continue
+            if "default" not in a.help:
+                a.help += " (default: %(default)s)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rmtl",
@@ -383,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--docs", action="store_true", help="one line per key: key = value  # documentation"
     )
+    _show_defaults(parser)
     return parser
 
 

@@ -425,7 +425,9 @@ class CurriculumConfig(_Section):
     """Scalar reverse curriculum on the gripper's start."""
 
     enabled: bool = True
-    """False: start and stay at the last stage (the no-curriculum ablation)."""
+    """False: start and stay at the last stage. With the default stages that is d in [0.75, 1];
+    the paper's no-curriculum ablation (every start at d = 1) also sets one stage with
+    ``d_range: [1.0, 1.0]`` (the ``ablations/no_curriculum`` preset)."""
     window: int = Field(100, ge=1)
     """Rolling window (episodes) of the success rate."""
     stages: list[CurriculumStageConfig] | None = None

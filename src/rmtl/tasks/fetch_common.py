@@ -2,8 +2,10 @@
 workspace box, start-state geometry, the camera bank, progress pieces and the scripted picker.
 
 Every Fetch task of gymnasium-robotics observes the same 25-D state (gripper position, object
-position, object - gripper, finger joints, object rotation, object linear/angular velocity,
-gripper velocity, finger velocities); tasks with a goal append ``desired_goal`` (3) to it.
+position, object - gripper, finger joints, object rotation, object linear velocity *relative to
+the gripper* and angular velocity, gripper velocity, finger velocities: gymnasium-robotics'
+``_get_obs`` subtracts the gripper's velocity from the object's); tasks with a goal append
+``desired_goal`` (3) to it.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ FETCH_SLICES = {
     "object_rel_pos": slice(6, 9),  # object - gripper
     "fingers": slice(9, 11),
     "object_rot": slice(11, 14),
-    "object_velp": slice(14, 17),
+    "object_velp": slice(14, 17),  # relative to the gripper (upstream subtracts grip_velp)
     "object_velr": slice(17, 20),
     "grip_velp": slice(20, 23),
     "finger_vel": slice(23, 25),

@@ -31,6 +31,11 @@ HOVER = 0.06  # approach aims this far above the pushing pose (the scripted push
 OVER_POSE = 0.03  # the grip horizontally this close to the pushing pose: align (lower to it)
 ALIGN_SCALE = 0.1  # metres over which align progress goes from 0 to 1
 MOVED = 0.02
+# The pick-and-place arm's home: FetchPush-v4's own is 3.6 mm further in x (1.3455, 0.7490).
+# Kept (every push result was measured with it); docs/method.md says so, with the second
+# departure: the cube is drawn over the whole square, without upstream's redraw of cubes within
+# 0.1 m of the gripper's home (the gripper starts elsewhere at d = 1; starts inside the cube are
+# raised above it).
 HOME_XY = np.array([1.3419, 0.7491])
 RANGE = 0.15  # object and goal within this of the arm's home (gymnasium-robotics' ranges)
 GOAL_MIN_DISTANCE = 0.08
