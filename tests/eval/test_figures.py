@@ -288,3 +288,28 @@ def test_a_story_that_is_missing_or_an_oracle_run_fails_before_any_figure(tmp_pa
 def test_eval_json_to_a_folder_fails_before_the_evaluation(tmp_path, capsys):
     assert cli_main(["eval", str(tmp_path), "--episodes", "2", "--json", str(tmp_path)]) == 2
     assert "a folder; give a file name" in capsys.readouterr().err
+
+
+def test_compare_md_prints_no_shares_or_agreement_for_a_policy_that_sees_no_micro_task():
+    from rmtl.eval.compare import markdown
+
+    row = {
+        "label": "non-hierarchical worker",
+        "ci95": [0.8, 0.9],
+        "success_rate": 0.85,
+        "phase_names": ["approach", "align", "grasp"],
+        "phase_share": [0.5, 0.3, 0.2],
+        "mean_steps_to_success": 20.0,
+        "agreement": 1.0,
+        "outcome_keys": [],
+        "episodes": 10,
+        "seed": 0,
+        "difficulty": 1.0,
+        "task": "fetch_lift",
+    }
+    seen = markdown([{**row, "sees_micro_task": True}])
+    assert "approach 0.50" in seen and "| 1.000 |" in seen
+    blind = markdown([{**row, "sees_micro_task": False}])
+    assert "approach 0.50" not in blind and "1.000" not in blind
+    assert blind.count("— (sees no micro-task)") == 2
+    assert "approach 0.50" in markdown([row])  # rows written before the field: as they were

@@ -244,3 +244,20 @@ def test_potential_shaping_has_no_clipped_steps_in_the_report(surrogate_episodes
     _, shaped = res.pop("_series")
     flat = np.concatenate(list(shaped.values()))
     assert (flat > 0).any() and res["clipped_fraction"] == 0.0  # positive steps are not clipped
+
+
+def test_the_header_counts_the_per_view_intervals_dropped_resamples_and_the_auroc_resamples():
+    from rmtl.eval.report import _dropped_text
+
+    iv = {"mean": 0.5, "lo": 0.4, "hi": 0.6, "dropped": 0}
+    rep = {
+        "bootstrap": 1000,
+        "variants": {"base": {"voc": {"approach": dict(iv)}}},
+        "views": {"per_view_voc": {"front": {**iv, "dropped": 7}}},
+    }
+    text = _dropped_text(rep)
+    assert "1000 resamples (200 for the AUROC intervals)" in text
+    assert "1 intervals left out undefined resamples" in text and "at most 7" in text
+    rep["views"]["per_view_voc"]["front"]["dropped"] = 0
+    assert _dropped_text(rep).endswith("none undefined")
+    assert _dropped_text({**rep, "bootstrap": 100}) == "100 resamples; none undefined"

@@ -125,6 +125,12 @@ def test_report_puts_the_papers_numbers_beside_the_runs(tmp_path):
     assert f"| {100 * PAPER['manager']:.1f} | 85.0 |" in line and "(paper 73)" in line
     assert "90.0 [85.0, 95.0], 80.0 [75.0, 85.0]" in line
     assert next(x for x in text.splitlines() if x.startswith("| non-hierarchical")).count("not run")
+    # the freeze is said, and why the surrogate's single prompt is not the paper's baseline
+    assert "Stage 2 500 (the worker frozen for the first 125) over the worker" in text
+    assert "global prompt responds as its grasp target does" in text
+    oracle = make_plan("oracle", 2, 1500, 500, 10, tmp_path / "o")
+    (tmp_path / "o").mkdir()
+    assert "global prompt" not in write_report(oracle, tmp_path / "o").read_text()
 
 
 def test_a_stage2_sweep_entry_needs_a_stage2_preset():

@@ -112,6 +112,9 @@ def compare(
                 "checkpoint": str(ckpt),
                 "preset": cfg.preset,
                 "privileged_reward": cfg.privileged,
+                # a non-hierarchical worker (env.phases false): the rule still picks the reward's
+                # micro-task, but the policy never sees one -- shares and agreement mean nothing
+                "sees_micro_task": bool(cfg.env.phases),
                 **result.to_dict(),
             }
         )
@@ -140,6 +143,8 @@ def markdown(rows: list[dict]) -> str:
         shares = " / ".join(f"{n} {s:.2f}" for n, s in zip(names, r["phase_share"]))
         steps = "—" if r["mean_steps_to_success"] is None else f"{r['mean_steps_to_success']:.1f}"
         agree = "—" if r["agreement"] is None else f"{r['agreement']:.3f}"
+        if not r.get("sees_micro_task", True):
+            shares = agree = "— (sees no micro-task)"
         lines.append(
             f"| {r['label']} | {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}] | "
             + "".join(f"{r[k + '_rate']:.3f} | " for k in keys)

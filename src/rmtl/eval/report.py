@@ -327,7 +327,7 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
             for e in expert
         }
 
-        n_auroc = min(n_boot, 200)  # not decomposable per episode: fewer resamples
+        n_auroc = min(n_boot, AUROC_RESAMPLES)  # not decomposable per episode: fewer
 
         def auroc_stat(k):
             def stat(eps):
@@ -451,6 +451,9 @@ def _ci(d) -> str:
     return f"{d['mean']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}]"
 
 
+AUROC_RESAMPLES = 200  # an AUROC is not a sum over episodes: each resample recomputes it
+
+
 def dropped_resamples(tree) -> tuple[int, int]:
     """(most resamples dropped by one interval, intervals with any dropped) over a report."""
     worst, count = 0, 0
@@ -468,12 +471,15 @@ def dropped_resamples(tree) -> tuple[int, int]:
 
 
 def _dropped_text(report: dict) -> str:
-    worst, count = dropped_resamples(report["variants"])
+    # every interval of the report: the variants' and the per-view ones
+    worst, count = dropped_resamples({k: report.get(k) for k in ("variants", "views")})
     n = report.get("bootstrap", 0)
+    n_auroc = min(n, AUROC_RESAMPLES)
+    each = f"{n} resamples" + (f" ({n_auroc} for the AUROC intervals)" if n_auroc != n else "")
     if not count:
-        return f"{n} resamples; none undefined"
+        return f"{each}; none undefined"
     return (
-        f"{n} resamples; {count} intervals left out undefined resamples (no stretch of the "
+        f"{each}; {count} intervals left out undefined resamples (no stretch of the "
         f"micro-task drawn), at most {worst}"
     )
 

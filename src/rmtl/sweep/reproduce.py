@@ -387,13 +387,16 @@ def write_report(plan: dict, out: Path) -> Path:
         if ph["kind"] == "compare" and (out / ph["id"] / "compare.json").is_file():
             for r in json.loads((out / ph["id"] / "compare.json").read_text()):
                 per_role.setdefault(r["role"], []).append(r)
+    s2_set = plan.get("sweeps", {}).get("stage2", {}).get("set", [])
+    freeze = [o.split("=", 1)[1] for o in s2_set if o.startswith("stage2.freeze_steps=")]
+    freeze_text = f" (the worker frozen for the first {int(freeze[-1]):,})" if freeze else ""
     lines = [
         f"# rmtl reproduce: reward {plan['reward']}{tag}",
         "",
         f"{plan['seeds']} training seed(s); Stage 1 {plan['steps']:,} env steps per run; Stage 2 "
-        f"{plan['stage2_steps']:,} over the worker at {plan['worker_step']:,}; each policy on "
-        f"{plan['episodes']} paired seeds at d = 1. The paper's numbers are for the real VLM "
-        "(PE-Core-bigG-14-448, 600k + 200k steps).",
+        f"{plan['stage2_steps']:,}{freeze_text} over the worker at {plan['worker_step']:,}; each "
+        f"policy on {plan['episodes']} paired seeds at d = 1. The paper's numbers are for the "
+        "real VLM (PE-Core-bigG-14-448, 600k + 200k steps, the worker frozen for the first 50k).",
         "",
         "| policy | paper | this run: success, mean over seeds (%) | 95% CI across seeds | per seed (95% Wilson) | agreement with the rule |",
         "|---|---|---|---|---|---|",
@@ -429,6 +432,16 @@ def write_report(plan: dict, out: Path) -> Path:
         lines.append(
             f"| {role} | {_pct(paper)} | {_pct(m)} | [{_pct(lo)}, {_pct(hi)}] | {per_seed} | {ag} |"
         )
+    if plan["reward"] == "surrogate" and per_role.get("single prompt"):
+        lines += [
+            "",
+            "Why the single prompt learns here and not in the paper: the PRIVILEGED surrogate's "
+            "global prompt responds as its grasp target does -- to grasp progress and, through "
+            "its crosstalk, to the other micro-tasks' progress, all computed from simulator "
+            "state -- so it carries a chain-wide signal by construction; a real VLM's single "
+            "prompt scored 0% in the paper. This row measures the machinery, not the "
+            "single-prompt baseline.",
+        ]
     lines += ["", "## Stage 1 over seeds", ""]
     if (out / "stage1" / "sweep.yaml").is_file():
         lines.append(sweep_report(out / "stage1")["markdown_text"])
