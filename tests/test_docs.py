@@ -18,7 +18,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 # a placeholder the reader fills in: RUN_DIR, PRESET, DIR, N, SWEEP.yaml, KEY=VALUE, ...
 _PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_]*(\.yaml)?(@[A-Za-z0-9_]+)?(=[A-Z]+)?$|^\.\.\.$|^…$")
 # The README's worked example registers its task in the user's own code: not a shipped one.
-_USER_TASKS = ("task=touch",)
+_USER_TASKS = ("task=touch", "rmtl tasks touch")
 
 
 def doc_commands() -> list[tuple[str, str]]:
@@ -151,3 +151,58 @@ def test_every_repository_path_in_the_docs_exists():
             if not found or not all(p.exists() for p in found):
                 missing.append(f"{f.name}: {rel}")
     assert not missing, missing
+
+
+def _own_task_module() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("### RMTL on your own task", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+@pytest.mark.slow
+def test_the_readmes_own_task_runs_as_written_through_the_cli(tmp_path):
+    """The README's module, written to a file and named in RMTL_TASKS: `rmtl tasks`, a tiny
+    `rmtl train` (env workers in subprocesses: they import it too), `rmtl eval` of that run and
+    `rmtl reward-report` on it, each as a user would type it; without RMTL_TASKS, one line."""
+    import os
+    import subprocess
+    import sys
+
+    mod = tmp_path / "my_tasks.py"
+    mod.write_text(_own_task_module())
+    env = dict(os.environ, RMTL_TASKS=str(mod), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+
+    def rmtl(*args, environ=env):
+        r = subprocess.run(
+            [sys.executable, "-m", "rmtl.cli", *args],
+            capture_output=True,
+            text=True,
+            env=environ,
+            timeout=600,
+            cwd=tmp_path,
+        )
+        return r.returncode, r.stdout + r.stderr
+
+    rc, out = rmtl("tasks", "touch")
+    assert rc == 0 and "touch the cube" in out, out[-2000:]
+    tiny = ["env.n_envs=2", "env.vec_env=subproc", "ppo.n_steps=40", "ppo.batch_size=40"]
+    tiny += ["ppo.n_epochs=1", "run.total_steps=160", "eval.every_steps=80", "eval.episodes=2"]
+    tiny += ["eval.n_envs=2", "run.progress=false", f"run.out_dir={tmp_path}", "run.name=run"]
+    rc, out = rmtl("train", "oracle", "--set", "task=touch", *sum((["--set", o] for o in tiny), []))
+    assert rc == 0 and "finished at" in out, out[-3000:]
+    rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", "--n-envs", "2")
+    assert rc == 0 and "success" in out, out[-2000:]
+    rc, out = rmtl(
+        "reward-report", "surrogate", "--set", "task=touch", "--episodes", "2",
+        "--bootstrap", "0", "--out", str(tmp_path / "rep"),
+    )  # fmt: skip
+    assert rc == 0 and (tmp_path / "rep" / "report.md").is_file(), out[-2000:]
+    bare = {k: v for k, v in env.items() if k != "RMTL_TASKS"}
+    rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", environ=bare)
+    assert rc == 2 and "unknown task 'touch'" in out and "RMTL_TASKS" in out, out[-2000:]
+    assert "Traceback" not in out
+    broken = tmp_path / "broken.py"
+    broken.write_text("import no_such_module_here\n")
+    rc, out = rmtl("tasks", environ={**bare, "RMTL_TASKS": str(broken)})
+    assert rc == 2 and "RMTL_TASKS" in out and "ModuleNotFoundError" in out, out[-2000:]
+    assert len(out.strip().splitlines()) == 1

@@ -426,10 +426,10 @@ def describe_task(task) -> str:
 def tasks_command(args) -> int:
     from rmtl.tasks import UnknownTaskError, get_task, task_names
 
-    names = [args.name] if args.name else task_names()
     try:
+        names = [args.name] if args.name else task_names()
         blocks = [describe_task(get_task(n)) for n in names]
-    except UnknownTaskError as exc:
+    except UnknownTaskError as exc:  # a TaskModuleError (RMTL_TASKS that fails) is one too
         raise RmtlError(str(exc)) from None
     print("\n\n".join(blocks))
     return 0

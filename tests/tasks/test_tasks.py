@@ -36,13 +36,33 @@ def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_p
 
     cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run"])
     run_training(cfg, argv=["test"])
-    want = json.loads(PIN.read_text())[preset]
+    # one pin per CPU seen: on a second CPU the first rows differ by 1e-9 and the surrogate
+    # run's trajectory forks at one rule switch (tests/data/pin_tiny_runs_cpu2.json, _note)
+    pins = [
+        json.loads(f.read_text())[preset] for f in (PIN, PIN.with_name(PIN.stem + "_cpu2.json"))
+    ]
     got = [
         {k: v for k, v in r.items() if k not in TIMING_COLUMNS}
         for r in rows(tmp_path / "run" / "metrics.jsonl")
     ]
-    assert got == want["metrics"]
-    assert rows(tmp_path / "run" / "eval.jsonl") == want["eval"]
+    # Same keys, same integers and flags, floats to 1e-6: a refactor that moved a number moves it
+    # far more; last-bit float differences come from the CPU (MuJoCo and BLAS take other
+    # vector paths on other machines: 1e-9 relative seen between two of this project's hosts, and
+    # 3e-9 absolute on an approx-KL of 1.6e-5, a difference of near-equal log-probabilities).
+    evals = rows(tmp_path / "run" / "eval.jsonl")
+    assert any(_close(got, w["metrics"]) and _close(evals, w["eval"]) for w in pins)
+
+
+def _close(a, b) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) or isinstance(b, float):
+        if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
+            return a == b
+        return a == pytest.approx(b, rel=1e-6, abs=1e-8)
+    return a == b and type(a) is type(b)
 
 
 # -- the registry ------------------------------------------------------------------------------
@@ -434,3 +454,42 @@ def test_stage2_over_a_custom_task_takes_the_workers_task(toy_task, tmp_path):
     assert rc == 0
     saved = (tmp_path / "s2" / "config.yaml").read_text()
     assert "task: toy_touch" in saved and "kind: manager" in saved
+
+
+def test_an_entry_point_in_the_rmtl_tasks_group_registers_its_task(tmp_path, monkeypatch):
+    """A package of the user's declares `[project.entry-points."rmtl.tasks"]`: get_task finds
+    its task with no environment variable (its module imported on the first unknown name)."""
+    import importlib.metadata as md
+    import sys
+
+    import rmtl.tasks as tasks
+
+    (tmp_path / "ep_pkg_tasks.py").write_text(
+        "import dataclasses\n"
+        "from tests.tasks.test_tasks import _toy_task\n"
+        "from rmtl.tasks import register\n"
+        "register(dataclasses.replace(_toy_task(), name='ep_touch'), replace=True)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ep = md.EntryPoint(name="ep_touch", value="ep_pkg_tasks", group=tasks.ENTRY_POINTS)
+    monkeypatch.setattr(
+        md, "entry_points", lambda group=None: [ep] if group == tasks.ENTRY_POINTS else []
+    )
+    monkeypatch.delenv(tasks.TASKS_ENV, raising=False)
+    monkeypatch.setattr(tasks, "_IMPORTED", set())
+    try:
+        assert tasks.get_task("ep_touch").name == "ep_touch"
+        assert "ep_touch" in tasks.task_names()
+        assert tasks._LOADED["ep_touch"].startswith("the rmtl.tasks entry point ep_touch")
+    finally:
+        tasks.unregister("ep_touch")
+        sys.modules.pop("ep_pkg_tasks", None)
+
+
+def test_the_pinned_comparison_can_fail():
+    row = {"env_steps": 80, "reward_mean": -0.59, "approx_kl": None, "ok": True}
+    assert _close([row], [{**row, "reward_mean": -0.59 * (1 + 1e-9)}])
+    assert not _close([row], [{**row, "reward_mean": -0.59 * (1 + 1e-4)}])
+    assert not _close([row], [{**row, "env_steps": 81}])
+    assert not _close([row], [{**row, "approx_kl": 0.0}])
+    assert not _close([row], [{k: v for k, v in row.items() if k != "ok"}])

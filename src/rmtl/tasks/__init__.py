@@ -13,6 +13,9 @@ from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, Visual
 
 __all__ = [
     "DEFAULT_TASK",
+    "ENTRY_POINTS",
+    "TASKS_ENV",
+    "TaskModuleError",
     "MicroTask",
     "StartState",
     "StepContext",
@@ -20,6 +23,7 @@ __all__ = [
     "UnknownTaskError",
     "VisualEdits",
     "get_task",
+    "load_task_modules",
     "register",
     "task_names",
 ]
@@ -38,7 +42,7 @@ _REGISTRY: dict[str, TaskSpec] = {}
 
 
 class UnknownTaskError(ValueError):
-    """A task name that is neither shipped nor registered."""
+    """A task name that is neither shipped nor registered (nor in ``RMTL_TASKS``)."""
 
 
 def register(spec: TaskSpec, replace: bool = False) -> TaskSpec:
@@ -57,15 +61,93 @@ def unregister(name: str) -> None:
 
 
 def task_names() -> list[str]:
-    """Every task that :func:`get_task` knows: the shipped ones and any registered since."""
+    """Every task that :func:`get_task` knows: the shipped ones, any registered since, and those
+    of ``RMTL_TASKS`` and the ``rmtl.tasks`` entry points."""
+    load_task_modules()
     return sorted(set(_BUILTIN) | set(_REGISTRY))
 
 
+TASKS_ENV = "RMTL_TASKS"
+"""Environment variable: modules that register tasks of your own, imported before a task name is
+looked up -- module names (``my_pkg.tasks``) or ``.py`` file paths, separated by commas. Every
+``rmtl`` command reads it, and child processes (sweep trials, env workers) inherit it."""
+ENTRY_POINTS = "rmtl.tasks"
+"""Entry-point group: an installed package of yours declares
+``[project.entry-points."rmtl.tasks"] touch = "my_pkg.tasks"`` and every ``rmtl`` command finds
+the task without an environment variable (each entry point's module is imported; its import
+registers the task)."""
+_LOADED: dict[str, str] = {}  # task name -> where it came from (RMTL_TASKS=..., entry point ...)
+
+
+class TaskModuleError(UnknownTaskError):
+    """A module named by ``RMTL_TASKS`` or an ``rmtl.tasks`` entry point that does not import."""
+
+
+def _import_task_module(ref: str, origin: str) -> None:
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    before = set(_REGISTRY)
+    try:
+        if ref.endswith(".py") or "/" in ref:
+            path = Path(ref).expanduser().resolve()
+            if not path.is_file():
+                raise TaskModuleError(f"{origin}: {ref}: no such file")
+            mod_name = f"rmtl_user_tasks_{path.stem}"
+            spec = importlib.util.spec_from_file_location(mod_name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[mod_name] = module  # dataclasses and pickling look modules up by name
+            spec.loader.exec_module(module)
+            # env workers (forkserver) unpickle the task's functions: a file is no importable
+            # module there, so they travel by value
+            import cloudpickle
+
+            cloudpickle.register_pickle_by_value(module)
+        else:
+            importlib.import_module(ref)
+    except TaskModuleError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the user's module: say which and why, in one line
+        raise TaskModuleError(
+            f"{origin}: {ref} failed to import: {type(exc).__name__}: {exc}"
+        ) from None
+    for name in set(_REGISTRY) - before:
+        _LOADED[name] = f"{origin} ({ref})"
+
+
+def load_task_modules() -> None:
+    """Import the modules of ``RMTL_TASKS`` and of the ``rmtl.tasks`` entry points (each once)."""
+    import os
+    from importlib.metadata import entry_points
+
+    refs = [r.strip() for r in os.environ.get(TASKS_ENV, "").split(",") if r.strip()]
+    for ref in refs:
+        if ref not in _IMPORTED:
+            _IMPORTED.add(ref)
+            _import_task_module(ref, TASKS_ENV)
+    for ep in entry_points(group=ENTRY_POINTS):
+        key = f"entry point {ep.name}"
+        if key not in _IMPORTED:
+            _IMPORTED.add(key)
+            _import_task_module(ep.value.split(":")[0], f"the {ENTRY_POINTS} {key}")
+
+
+_IMPORTED: set[str] = set()
+
+
 def get_task(name: str | None = None) -> TaskSpec:
-    """The spec of task ``name`` (None: :data:`DEFAULT_TASK`)."""
+    """The spec of task ``name`` (None: :data:`DEFAULT_TASK`): a shipped one, one registered in
+    this process, or one that ``RMTL_TASKS`` or an ``rmtl.tasks`` entry point registers."""
     name = DEFAULT_TASK if name is None else name
     if name not in _REGISTRY and name in _BUILTIN:
         importlib.import_module(_BUILTIN[name])
     if name not in _REGISTRY:
-        raise UnknownTaskError(f"unknown task {name!r}; tasks: {', '.join(task_names())}")
+        load_task_modules()
+    if name not in _REGISTRY:
+        raise UnknownTaskError(
+            f"unknown task {name!r}; tasks: {', '.join(task_names())} (a task of your own: "
+            f"{TASKS_ENV}=my_tasks.py, a module path or file that registers it, or an "
+            f"{ENTRY_POINTS!r} entry point of your package)"
+        )
     return _REGISTRY[name]
