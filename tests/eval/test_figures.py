@@ -313,3 +313,89 @@ def test_compare_md_prints_no_shares_or_agreement_for_a_policy_that_sees_no_micr
     assert "approach 0.50" not in blind and "1.000" not in blind
     assert blind.count("— (sees no micro-task)") == 2
     assert "approach 0.50" in markdown([row])  # rows written before the field: as they were
+
+
+def test_level_entries_close_together_share_one_label_and_runs_of_one_name_are_told_apart():
+    from rmtl.eval.figures import _clusters, _run_label, label_runs
+
+    entries = [
+        {"level": 2, "entered_at": 50_000},
+        {"level": 3, "entered_at": 60_000},
+        {"level": 4, "entered_at": 65_000},
+        {"level": 5, "entered_at": 200_000},
+    ]
+    assert _clusters(entries, 300_000) == [(50_000, 2, 4), (200_000, 5, 5)]
+    assert _clusters(entries, 10_000_000) == [(50_000, 2, 5)]
+    assert _clusters([], 1) == []
+    recs = label_runs(
+        [
+            {"run": "a-seed0", "path": "/x/stage1/trials/a-seed0", "privileged": True},
+            {"run": "a-seed0", "path": "/x/old/a-seed0", "privileged": False},
+            {"run": "b-seed0", "path": "/x/stage1/trials/b-seed0", "privileged": False},
+        ]
+    )
+    assert [_run_label(r) for r in recs] == [
+        "stage1/a-seed0 (PRIVILEGED)",
+        "old/a-seed0",
+        "b-seed0",
+    ]
+
+
+def test_the_curriculum_figure_names_only_the_runs_it_draws(tmp_path, monkeypatch):
+    from rmtl.eval import figures
+
+    sweep = tmp_path / "sweep" / "trials"
+    _run(sweep, "rmtl-seed0", 0, [(100, 0.1), (200, 0.5)], [(1, 100)], end=200)
+    titles = {}
+    real = figures.rc_figure
+
+    def spy(records, out, title):
+        titles["rc"] = title
+        return real(records, out, title)
+
+    monkeypatch.setattr(figures, "rc_figure", spy)
+    run = sweep / "rmtl-seed0"
+    import yaml
+
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg.setdefault("curriculum", {})["enabled"] = False
+    nocur = sweep / "no_curriculum-seed0"
+    import shutil
+
+    shutil.copytree(run, nocur)
+    (nocur / "config.yaml").write_text(yaml.safe_dump(cfg))
+    figures.make_figures([tmp_path / "sweep"], tmp_path / "figs")
+    assert titles["rc"].startswith("curriculum progression: rmtl\n")
+    assert "not drawn, no reverse curriculum: no_curriculum-seed0" in titles["rc"]
+
+
+def test_the_behaviour_legend_gives_roles_agreement_and_what_a_policy_sees():
+    from rmtl.eval.compare import legend_label
+
+    base = {"label": "learned manager (paper/stage2_rmtl, manager-seed0) [PRIVILEGED reward]"}
+    r = {**base, "role": "learned manager", "agreement": 0.8951, "privileged_reward": True}
+    assert legend_label(r) == (
+        "learned manager (paper/stage2_rmtl, manager-seed0); agreement with the rule 0.895 "
+        "[PRIVILEGED reward]"
+    )
+    rule = {**base, "role": "rule (same worker)", "agreement": 1.0, "privileged_reward": False}
+    assert legend_label(rule) == "rule (same worker) (paper/stage2_rmtl, manager-seed0)"
+    blind = {**rule, "sees_micro_task": False, "role": "non-hierarchical worker"}
+    assert legend_label(blind).endswith("; sees no micro-task")
+
+
+def test_rmtl_score_marks_the_surrogate_privileged_and_a_single_prompt_background(tmp_path):
+    from rmtl.cli import main
+
+    for preset, extra in (
+        ("surrogate", []),
+        ("ablations/single_prompt_6views", ["vlm.model=surrogate", "privileged=true"]),
+    ):
+        out = tmp_path / f"{preset.replace('/', '_')}.png"
+        args = ["score", preset, "--set", "render.views=[front]", "--out", str(out)]
+        for o in extra:
+            args += ["--set", o]
+        assert main(args) == 0
+        data = json.loads(out.with_suffix(".json").read_text())
+        assert "PRIVILEGED" in data["title"]
+        assert data["single_prompt"] == (preset != "surrogate")

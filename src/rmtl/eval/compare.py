@@ -161,6 +161,20 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def legend_label(r: dict) -> str:
+    """The policy's role (rmtl reproduce names them) or its label, its agreement with the rule
+    where the policy sees micro-tasks and a learned selector chose them, and the PRIVILEGED mark."""
+    text = r.get("role") or r["label"].split(" [PRIVILEGED")[0]
+    if r.get("role"):
+        text += f" ({r['label'].split(' (', 1)[1].split(')')[0]})" if " (" in r["label"] else ""
+    ag = r.get("agreement")
+    if not r.get("sees_micro_task", True):
+        text += "; sees no micro-task"
+    elif ag is not None and ag < 1.0:
+        text += f"; agreement with the rule {ag:.3f}"
+    return text + (" [PRIVILEGED reward]" if r.get("privileged_reward") else "")
+
+
 def plot(rows: list[dict], out: Path) -> Path:
     import matplotlib
 
@@ -175,7 +189,7 @@ def plot(rows: list[dict], out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(6, 2 + 1.6 * len(keys)), 4))
     for i, r in enumerate(rows):
         vals = [r[k] for k in keys]
-        bars = ax.bar(x + (i - (len(rows) - 1) / 2) * w, vals, w, label=r["label"])
+        bars = ax.bar(x + (i - (len(rows) - 1) / 2) * w, vals, w, label=legend_label(r))
         lo, hi = r["ci95"]
         b = bars[0]
         ax.errorbar(
@@ -185,6 +199,17 @@ def plot(rows: list[dict], out: Path) -> Path:
             color="k",
             capsize=3,
         )
+        for bar, v in zip(bars, vals):  # the value on every bar
+            ax.text(
+                bar.get_x() + bar.get_width() / 2,
+                0.02,
+                f"{v:.2f}",
+                ha="center",
+                va="bottom",
+                rotation=90,
+                fontsize=6,
+                color="white",
+            )
     ax.set_xticks(x, ["success", *outcomes])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel(f"rate over {rows[0]['episodes']} paired seeds")

@@ -143,9 +143,22 @@ def plot_success_curves(records: list[dict], out: Path, title: str) -> Path:
         grid, ys = _aligned([r["curve"] for r in rs])
         label = g + (" (PRIVILEGED)" if any(r["privileged"] for r in rs) else "")
         label += f", {len(rs)} seed{'s' if len(rs) > 1 else ''}"
-        (line,) = ax.plot(grid, ys.mean(0), label=label)
+        # markers on every evaluation: a group with one evaluation is a point, not nothing
+        (line,) = ax.plot(grid, ys.mean(0), marker="o", ms=3, label=label)
         if len(rs) > 1:
             ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
+        offsets = sorted({r["step_offset"] for r in rs if r["step_offset"]})
+        for k, x0 in enumerate(offsets):  # a Stage-2 group branches off its worker here
+            ax.axvline(x0, color=line.get_color(), lw=0.8, ls="--")
+            ax.annotate(
+                f"{g} starts\n(worker at {x0:,})" if k == 0 else "",
+                (x0, 0.02),
+                xytext=(4, 0),
+                textcoords="offset points",
+                color=line.get_color(),
+                fontsize=7,
+                va="bottom",
+            )
     ax.set_xlabel("env steps")
     ax.set_ylabel("eval success (d = 1)")
     ax.set_ylim(-0.02, 1.02)
@@ -210,6 +223,36 @@ def level_spans(rec: dict) -> list[dict]:
     return out
 
 
+def _run_label(r: dict) -> str:
+    return r.get("label", r["run"]) + (" (PRIVILEGED)" if r["privileged"] else "")
+
+
+def label_runs(records: list[dict]) -> list[dict]:
+    """``label``: the run's folder name, with its parent's where two runs share a name."""
+    import os
+
+    for r in records:
+        r["label"] = r["run"]
+        same = [Path(q["path"]).resolve() for q in records if q["run"] == r["run"]]
+        if len(same) > 1:
+            rel = Path(r["path"]).resolve().relative_to(os.path.commonpath(same))
+            parts = [x for x in rel.parts if x != "trials"]
+            r["label"] = "/".join(parts) if parts else r["run"]
+    return records
+
+
+def _clusters(entries: list[dict], span: float, frac: float = 0.06) -> list[tuple[int, int, int]]:
+    """(x, first level, last level) of runs of level entries closer than ``frac`` of the x span."""
+    out: list[list[int]] = []
+    for sp in entries:
+        x, lv = int(sp["entered_at"]), int(sp["level"])
+        if out and x - out[-1][0] < frac * span:
+            out[-1][2] = lv
+        else:
+            out.append([x, lv, lv])
+    return [tuple(c) for c in out]
+
+
 def rc_figure(records: list[dict], out: Path, title: str) -> list[str]:
     plt = _plt()
     spans, series = [], []
@@ -237,12 +280,13 @@ def rc_figure(records: list[dict], out: Path, title: str) -> list[str]:
     for i, r in enumerate(records):
         sp = {s["level"]: s["env_steps"] for s in level_spans(r)}
         x = np.arange(1, n_levels + 1) + (i - (len(records) - 1) / 2) * w
-        ax.bar(x, [sp.get(lv, 0) for lv in range(1, n_levels + 1)], w, label=r["run"])
+        ax.bar(x, [sp.get(lv, 0) for lv in range(1, n_levels + 1)], w, label=_run_label(r))
     ax.set_xticks(range(1, n_levels + 1))
     ax.set_xlabel("curriculum level (1: starts nearest the goal)")
     ax.set_ylabel("env steps at the level")
     legend_outside(ax, fontsize=7)
     ax = axes[1]
+    span = max((r["metrics"][-1]["env_steps"] for r in records if r["metrics"]), default=1)
     for i, r in enumerate(records):  # the run's colour as above; a mark where it enters a level
         xs = np.array([m["env_steps"] for m in r["metrics"]], dtype=float)
         ys = np.array(
@@ -254,20 +298,25 @@ def rc_figure(records: list[dict], out: Path, title: str) -> list[str]:
             ]
         )
         colour = f"C{i % 10}"
-        ax.plot(xs, ys, color=colour, lw=1, label=r["run"])
-        for sp in level_spans(r)[1:]:
+        ax.plot(xs, ys, color=colour, lw=1, label=_run_label(r))
+        entries = level_spans(r)[1:]
+        for sp in entries:
             ax.axvline(sp["entered_at"], color=colour, lw=0.6, ls=":")
-            ax.text(
-                sp["entered_at"],
-                1.0,
-                f"L{sp['level']}",
+        # one label per cluster of entries (levels passed in quick succession), one row per run
+        for x0, first, last in _clusters(entries, span):
+            ax.annotate(
+                f"L{first}" if first == last else f"L{first}–{last}",
+                (x0, 1.02),
+                xytext=(0, 2 + 9 * i),
+                textcoords="offset points",
                 color=colour,
                 fontsize=7,
-                ha="center",
+                ha="left",
                 va="bottom",
+                annotation_clip=False,
             )
     legend_outside(ax, fontsize=7)
-    ax.set_xlabel("env steps")
+    ax.set_xlabel("env steps (Lk, dotted: the run enters curriculum level k)")
     ax.set_ylabel("rolling success at the current level")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
@@ -423,7 +472,11 @@ def snapshot_figure(roll: dict, out: Path) -> list[str]:
     (out / "per_view_snapshot.json").write_text(json.dumps(data, indent=1))
     cols = min(len(views), 3)
     rows = int(np.ceil(len(views) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.4 * rows), squeeze=False)
+    # constrained layout keeps each view's title in its own row's space (tight_layout let the
+    # second row's titles run into the first row's images)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(3.2 * cols, 3.6 * rows), squeeze=False, layout="constrained"
+    )
     for k, ax in enumerate(axes.flat):
         ax.axis("off")
         if k < len(views):
@@ -437,7 +490,6 @@ def snapshot_figure(roll: dict, out: Path) -> list[str]:
         ),
         fontsize=9,
     )
-    fig.tight_layout()
     fig.savefig(out / "per_view_snapshot.png", dpi=110)
     plt.close(fig)
     return ["per_view_snapshot.png", "per_view_snapshot.json"]
@@ -610,7 +662,7 @@ def make_figures(
         )
     check_inputs(found, story)
     out.mkdir(parents=True, exist_ok=True)
-    records = [run_record(p) for p in found["runs"]]
+    records = label_runs([run_record(p) for p in found["runs"]])
     title = "runs: " + ", ".join(dict.fromkeys(r["group"] for r in records))
     if any(r["privileged"] for r in records):
         title += " [PRIVILEGED rewards marked]"
@@ -625,7 +677,10 @@ def make_figures(
     if rc:
         skipped = [r["run"] for r in records if not r["has_curriculum"]]
         why = f"; not drawn (no reverse curriculum): {', '.join(skipped)}" if skipped else ""
-        note(rc_figure(rc, out, title), f"curriculum.jsonl and metrics.jsonl{why}")
+        rc_title = "curriculum progression: " + ", ".join(dict.fromkeys(r["group"] for r in rc))
+        if skipped:
+            rc_title += f"\n(not drawn, no reverse curriculum: {', '.join(skipped)})"
+        note(rc_figure(rc, out, rc_title), f"curriculum.jsonl and metrics.jsonl{why}")
     for c in found["compares"][:1]:
         note(behaviour_figure(c, out), str(c / "compare.json"))
     for r in found["reports"][:1]:

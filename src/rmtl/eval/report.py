@@ -579,12 +579,31 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
         s = rs.per_view(ep, single, a).mean(1)
         data["raw_by_alpha"][f"{a:g}"] = s.tolist()
         c = cmap(i / max(len(alphas) - 1, 1))
-        axes[0].plot(t, s, color=c, lw=1.3, label=f"α={a:g}")
-        axes[1].plot(t, _rescale(s), color=c, lw=1.3)
+        mine = abs(a - cfg.scorer.alpha) < 1e-9  # the config's α: drawn over the rest, dashed
+        style = {"lw": 2.4, "ls": "--", "zorder": 5} if mine else {"lw": 1.3}
+        label = f"α={a:g}" + (" (the config's)" if mine else "")
+        axes[0].plot(t, s, color=c, label=label, **style)
+        axes[1].plot(t, _rescale(s), color=c, **style)
     axes[0].set_ylabel("raw score (mean of views)")
     axes[1].set_ylabel("min-max rescaled")
     axes[1].set_xlabel("env step (background: active micro-task)")
     legend_outside(axes[0], fontsize=7)
+    from matplotlib.patches import Patch
+
+    shown = sorted({int(p) for p in ep.phases})
+    who = "the rule's micro-task (one prompt scores all)" if single else "active micro-task"
+    axes[1].legend(
+        handles=[
+            Patch(color=PHASE_COLOURS[k % len(PHASE_COLOURS)], label=task.phase_names[k])
+            for k in shown
+        ],
+        fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        frameon=False,
+        title=f"background: {who}",
+        title_fontsize=7,
+    )
     fig.suptitle(f"{title}\nα sweep on one expert episode", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "alpha_timeseries.png", dpi=110, bbox_inches="tight")

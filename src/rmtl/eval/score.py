@@ -124,9 +124,16 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
     bands(ax)
     ax.plot(t, series["dense"], "C2", lw=2, label=f"dense reference {series['dense_text']}")
     ax.set_ylabel("metres")
-    ax.set_xlabel("env step")
+    ax.set_xlabel(
+        "env step (background: the rule's micro-task; one prompt scores every step)"
+        if series.get("single_prompt")
+        else "env step (background: active micro-task)"
+    )
+    # one prompt scores every step of a single-prompt reward: the background is then the
+    # rule's micro-task, drawn for reference (the prompt does not change with it)
+    who = "the rule's micro-task" if series.get("single_prompt") else "active"
     handles = [
-        matplotlib.patches.Patch(color=PHASE_COLOURS[i], label=f"active: {n}")
+        matplotlib.patches.Patch(color=PHASE_COLOURS[i], label=f"{who}: {n}")
         for i, n in enumerate(series["phase_names"])
     ]
     legend_outside(ax, handles=[*ax.get_legend_handles_labels()[0], *handles], fontsize=8)
@@ -147,16 +154,21 @@ def score_command(args) -> int:
         raise RmtlError(f"--out {out}: the plot is written as .png")
     out.parent.mkdir(parents=True, exist_ok=True)
     series = run_scored_episode(cfg, args.seed, args.difficulty)
-    weights = (
-        "RANDOM WEIGHTS: curves are meaningless"
-        if cfg.vlm.pretrained is None
-        else f"weights: {cfg.vlm.pretrained}"
-    )
+    if cfg.vlm.is_surrogate:
+        weights = "PRIVILEGED: embeddings from simulator state, not a VLM"
+    elif cfg.vlm.pretrained is None:
+        weights = "RANDOM WEIGHTS: curves are meaningless"
+    else:
+        weights = f"weights: {cfg.vlm.pretrained}"
+        if cfg.privileged:  # a student DISTILLED from a PRIVILEGED teacher
+            weights += "; a student DISTILLED from a PRIVILEGED teacher"
     title = (
         f"{cfg.vlm.model} ({weights})\nscorer={cfg.scorer.mode}, alpha={cfg.scorer.alpha}, "
         f"{len(cfg.render.views)} views; {cfg.task} scripted expert, seed {args.seed}, "
         f"d={args.difficulty}"
     )
+    series["single_prompt"] = cfg.scorer.mode == "single_prompt"
+    series["title"] = title
     plot_scored_episode(series, out, title)
     out.with_suffix(".json").write_text(json.dumps(series))
     ok = any(series["success"])
