@@ -104,3 +104,41 @@ def test_pp_failures_classifies_synthetic_episodes(monkeypatch):
     assert b["first_move_in"] == {"approach": 0, "align": 1, "grasp": 0, "transport": 0}
     assert b["first_move_grip_cm"] == [pytest.approx(10.0)]
     assert b["carried_nearest"] == {"<5 cm": 0, "5-10 cm": 1, ">=10 cm": 0}
+
+
+def test_pixel_runs_table_reads_runs_beside_their_teachers(tmp_path):
+    import yaml
+
+    def run(d, seed, evals, last):
+        d.mkdir(parents=True)
+        (d / "config.yaml").write_text(yaml.safe_dump({"run": {"seed": seed}}))
+        (d / "eval.jsonl").write_text(
+            "".join(
+                json.dumps(
+                    {"env_steps": s, "success_rate": v, "reached_rate": 0.5,
+                     "grasped_rate": 0.25, "lifted_rate": 0.125}
+                ) + "\n"
+                for s, v in evals
+            )
+        )  # fmt: skip
+        if last:
+            (d / "metrics.jsonl").write_text(json.dumps(last) + "\nnot json\n")
+
+    last = {"env_steps": 500, "curriculum_stage": 0, "rolling_success_100": 0.0,
+            "share_approach": 0.1, "share_grasp": 0.9}  # fmt: skip
+    run(tmp_path / "student", 3, [(100, 0.0), (200, 0.1), (300, 0.2)], last)
+    run(tmp_path / "teacher-3", 3, [(100, 0.5), (200, 0.8)], None)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "pixel_runs_table.py"), "--runs",
+         str(tmp_path / "student"), "--teacher", str(tmp_path / "teacher-{seed}")],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "| 3 | 200 | 0.10 | 0.80 | 0.50 / 0.25 / 0.12 |" in out
+    assert "| 3 | 300 | 0.20 | — |" in out
+    assert "micro-task shares approach 0.10, grasp 0.90" in out
+    assert (
+        "seed 3, last shared step 200: student 0.10 vs teacher 0.80, ratio 0.125, gap 70 points"
+        in out
+    )
