@@ -518,11 +518,13 @@ def _children(pid: int) -> list[int]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
-def test_a_signal_to_the_whole_group_during_the_bc_warm_start_exits_cleanly(worker, tmp_path, sig):
-    """A signal to every process of the job in the BC warm start (before the first env step,
-    nothing trained): one line, exit 130, no traceback, no env worker left behind, and no run
-    folder that --resume would find without a checkpoint. (Before: the learner died at once, the
-    env workers, which ignore the signal, were orphaned, and the folder stayed.)"""
+def test_a_signal_to_the_whole_group_during_the_bc_warm_start_saves_and_resumes(
+    worker, tmp_path, sig
+):
+    """A signal to every process of the job in the BC warm start: a checkpoint at env step 0,
+    exit 130, no traceback, no env worker left behind, and --resume redoes the warm start and
+    trains on. (Before: the learner died at once, the env workers, which ignore the signal, were
+    orphaned, and the folder stayed without a checkpoint.)"""
     import os
     import signal
     import subprocess
@@ -531,8 +533,9 @@ def test_a_signal_to_the_whole_group_during_the_bc_warm_start_exits_cleanly(work
 
     over = [
         *S2,
-        "selector.bc_episodes=100000",  # the warm start outlasts the test
+        "selector.bc_episodes=100000",  # the warm start outlasts the signal
         "env.vec_env=subproc",
+        "run.total_steps=80",
         f"run.out_dir={tmp_path}",
         "run.name=s2",
     ]
@@ -542,19 +545,21 @@ def test_a_signal_to_the_whole_group_during_the_bc_warm_start_exits_cleanly(work
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     deadline = time.monotonic() + 180
-    # the training envs (2) and the warm start's rule-guided envs (2) are up: BC is collecting
+    # the training env workers are up (forkserver + 2 + its tracker); the worker loads in about
+    # a second after them, then the warm start collects (it would for hours): signal well inside
     while len(_children(proc.pid)) < 4 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert proc.poll() is None and len(_children(proc.pid)) >= 4
-    time.sleep(2.0)
+    time.sleep(10.0)
     os.killpg(proc.pid, getattr(signal, sig))
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
-    line = err.strip().splitlines()[-1]
-    assert f"{sig} received before the first env step" in line and "BC warm start" in line
-    assert "run the same command again" in line
-    assert not (tmp_path / "s2").exists()
+    assert f"{sig} received; saving a checkpoint" in err and "stopped in the BC warm start" in err
+    assert "interrupted at 0 env steps" in out or "interrupted at" in out, out
+    run = tmp_path / "s2"
+    ckpt = ck.latest_checkpoint(run)
+    assert ck.read_state(ckpt)["env_steps"] == 0 and ck.read_tree(ckpt, "stage2")["bc"] is None
     left = []
     for _ in range(50):  # nothing of the job is left running
         left = [
@@ -566,6 +571,88 @@ def test_a_signal_to_the_whole_group_during_the_bc_warm_start_exits_cleanly(work
             break
         time.sleep(0.2)
     assert not left, [Path(f"/proc/{q}/cmdline").read_bytes()[:200] for q in left]
+    # resume with a warm start that ends: it is redone, then training runs to the budget
+    cfg_file = run / "config.yaml"
+    import yaml
+
+    cfg = yaml.safe_load(cfg_file.read_text())
+    cfg["selector"]["bc_episodes"] = 4
+    cfg_file.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    res = subprocess.run(
+        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "BC warm start on" in res.stderr
+    assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] >= 80
+
+
+def test_a_warm_start_stopped_and_resumed_is_the_same_as_running_straight_through(
+    worker, tmp_path, monkeypatch
+):
+    """The step-0 checkpoint of a stopped warm start holds the RNG of its first step: --resume
+    redoes it exactly, and the run ends with the same manager and worker weights."""
+    from rmtl.train import stage2 as s2mod
+
+    extra = ["run.total_steps=160", "selector.bc_episodes=4"]
+    straight = run_training(s2(worker, tmp_path / "a", *extra, name="s2"), argv=["test"])
+    assert not straight["interrupted"]
+
+    real = s2mod.Stage2Trainer.warm_start
+    calls = {"n": 0}
+
+    def stop_midway(self):
+        calls["n"] += 1
+        if calls["n"] == 1:  # the first (fresh) warm start is stopped after its first steps
+            import rmtl.eval.evaluate as ev
+
+            real_stack = ev.eval_stack
+
+            def stack(*a, **k):
+                venv, phaser = real_stack(*a, **k)
+                step = venv.step
+                count = {"n": 0}
+
+                def stepping(actions):
+                    count["n"] += 1
+                    if count["n"] == 3:
+                        self.request_stop()
+                    return step(actions)
+
+                venv.step = stepping
+                return venv, phaser
+
+            monkeypatch.setattr(ev, "eval_stack", stack)
+            try:
+                return real(self)
+            finally:
+                monkeypatch.setattr(ev, "eval_stack", real_stack)
+        return real(self)
+
+    monkeypatch.setattr(s2mod.Stage2Trainer, "warm_start", stop_midway)
+    stopped = run_training(s2(worker, tmp_path / "b", *extra, name="s2"), argv=["test"])
+    assert stopped["interrupted"] and stopped["env_steps"] == 0
+    resumed = run_training(resume_dir=tmp_path / "b" / "s2")
+    assert resumed["env_steps"] == straight["env_steps"]
+    ca, cb = (
+        ck.latest_checkpoint(tmp_path / "a" / "s2"),
+        ck.latest_checkpoint(tmp_path / "b" / "s2"),
+    )
+    ma, mb = ck.load_checkpoint_for_eval(ca)[1], ck.load_checkpoint_for_eval(cb)[1]
+    for pa, pb in zip(ma.policy.parameters(), mb.policy.parameters()):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+    sa, sb = ck.read_tree(ca, "selector"), ck.read_tree(cb, "selector")
+    for k in sa["net"]:
+        np.testing.assert_array_equal(np.asarray(sa["net"][k]), np.asarray(sb["net"][k]))
+    assert sa["rng"] == sb["rng"]
+    ba, bb = ck.read_tree(ca, "stage2")["bc"], ck.read_tree(cb, "stage2")["bc"]
+    np.testing.assert_array_equal(np.asarray(ba["labels"]), np.asarray(bb["labels"]))
+    assert ba["accuracy"] == bb["accuracy"]
+    ra = rows(tmp_path / "a" / "s2" / "metrics.jsonl")
+    rb = rows(tmp_path / "b" / "s2" / "metrics.jsonl")
+    assert [r["reward_mean"] for r in ra] == [r["reward_mean"] for r in rb]
 
 
 def _pgid(pid: int) -> int | None:

@@ -49,6 +49,8 @@ def _env_fn(kwargs: dict, worker: bool):
 
         for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             signal.signal(s, signal.SIG_IGN)
+    if callable(kwargs.get("task")):  # a loader of a task the worker must import itself
+        kwargs = {**kwargs, "task": kwargs["task"]()}
     # Seeds are applied by VecEnv.seed() at the first reset.
     return make_env(**kwargs)
 

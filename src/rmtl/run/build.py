@@ -170,13 +170,12 @@ def build_env_stack(
         views = len(cfg.camera_specs())
         ring = FrameRing(n_envs, views, resolution, resolution, slots=cfg.vlm.overlap_depth + 2)
     try:
-        base = make_vec_env(
-            n_envs,
-            seed,
-            kind=kind,
-            frame_ring=ring,
-            **env_kwargs(cfg, resolution, term.needs_frames, difficulty),
-        )
+        kw = env_kwargs(cfg, resolution, term.needs_frames, difficulty)
+        if uses_subprocesses(kind, n_envs):
+            from rmtl.tasks import portable
+
+            kw["task"] = portable(kw["task"])  # a user's task file: the worker imports it too
+        base = make_vec_env(n_envs, seed, kind=kind, frame_ring=ring, **kw)
         if ring is not None:
             base.get_attr("render_seconds")  # a round trip: every env is built, the ring mapped
             ring.seal()

@@ -24,6 +24,7 @@ __all__ = [
     "VisualEdits",
     "get_task",
     "load_task_modules",
+    "portable",
     "register",
     "task_names",
 ]
@@ -99,11 +100,6 @@ def _import_task_module(ref: str, origin: str) -> None:
             module = importlib.util.module_from_spec(spec)
             sys.modules[mod_name] = module  # dataclasses and pickling look modules up by name
             spec.loader.exec_module(module)
-            # env workers (forkserver) unpickle the task's functions: a file is no importable
-            # module there, so they travel by value
-            import cloudpickle
-
-            cloudpickle.register_pickle_by_value(module)
         else:
             importlib.import_module(ref)
     except TaskModuleError:
@@ -134,6 +130,15 @@ def load_task_modules() -> None:
 
 
 _IMPORTED: set[str] = set()
+
+
+def portable(spec: TaskSpec):
+    """What to send an env worker process for ``spec``: the spec itself, or -- for a task that
+    ``RMTL_TASKS`` or an entry point registered, whose module a worker cannot import by name --
+    a loader (``get_task`` of its name) the worker calls, importing the module itself."""
+    import functools
+
+    return functools.partial(get_task, spec.name) if spec.name in _LOADED else spec
 
 
 def get_task(name: str | None = None) -> TaskSpec:

@@ -14,6 +14,7 @@ command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.js
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -32,7 +33,7 @@ from rmtl.errors import FilesystemError, RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
-from rmtl.run.signals import SignalInterrupt, signals_interrupt
+from rmtl.run.signals import JOB_SIGNALS, SignalInterrupt, signals_interrupt
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -206,7 +207,9 @@ class Stage1Trainer:
     def setup_extra(self, ckpt: Path | None, state: dict) -> None:
         """Hook after the PPO model is built and (on resume) restored; Stage 2 adds its parts."""
 
-    def _episode_state(self) -> dict:
+    def _episode_state(self) -> dict | None:
+        if self.model._last_obs is None:  # before the first env step: no episode is running
+            return None
         mon = self.stack.monitor
         return {
             "reward": self.stack.reward.get_episode_state(),
@@ -363,6 +366,20 @@ class Stage1Trainer:
             file=sys.stderr,
         )
 
+    @contextlib.contextmanager
+    def signals_stop(self):
+        """Within the block, SIGINT/SIGTERM/SIGHUP ask the run to stop (``self._stop``) and save
+        a checkpoint, as they do in training; work in the block checks ``self._stop``."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = {s: signal.signal(s, self._handle_signal) for s in JOB_SIGNALS}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
     def request_stop(self) -> None:
         """Stop at the next env step, saving a checkpoint (what SIGINT/SIGTERM/SIGHUP do);
         thread-safe."""
@@ -415,7 +432,7 @@ class Stage1Trainer:
         steps0 = self.model.num_timesteps
         try:
             try:
-                if remaining > 0:
+                if remaining > 0 and not self._stop:  # (stopped in setup: Stage 2's warm start)
                     self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
             except ScorerError as exc:
                 import traceback
@@ -548,8 +565,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
                     else "its folder is removed: run the same command again"
                 )
                 raise SetupInterrupted(
-                    f"{exc} before the first env step (building the envs"
-                    f"{', the BC warm start' if cfg.selector.kind == 'manager' else ''}): "
+                    f"{exc} before the first env step (building the envs, loading the worker): "
                     f"nothing was trained, so nothing is saved; {kept}"
                 ) from None
             raise

@@ -322,13 +322,18 @@ class Stage2Trainer(Stage1Trainer):
             self.set_frozen(bool(saved["frozen"]))
             if saved.get("reference") is not None:  # checkpoints before the drift metric: none
                 self._keep_reference(saved["reference"])
+            if self.bc is None:  # stopped in its warm start: the checkpoint holds the RNG of
+                self.bc = self.warm_start()  # the warm start's first step, so this is exact
         else:
             self.load_worker(Path(cfg.stage2.worker))
             self._keep_reference()
         # after the worker loaded: a refused worker is one line, not a warning and a line
         self.warn_of_choice_dependent_returns()
         if ckpt is None:
-            self.bc = self.warm_start()
+            # A signal in the warm start stops it (collection) or lets it finish (the fit, a few
+            # seconds) and then saves a checkpoint at env step 0, instead of killing the setup.
+            with self.signals_stop():
+                self.bc = self.warm_start()
             self.set_frozen(cfg.stage2.freeze_steps > 0)
 
     def warn_of_choice_dependent_returns(self) -> None:
@@ -407,9 +412,12 @@ class Stage2Trainer(Stage1Trainer):
             d_range=self.curriculum.d_range,
         )
         states, labels, finished, successes = [], [], 0, 0
+        rng0 = ck.rng_state()  # a stop here resumes from this state (the warm start redone)
         try:
             obs = venv.reset()
             while finished < m.bc_episodes or len(states) < m.bc_min_segments:
+                if self._stop:  # a signal (SIGINT/SIGTERM/SIGHUP) in the collection
+                    break
                 actions, _ = self.model.predict(obs, deterministic=False)
                 obs, _, dones, infos = venv.step(actions)
                 for j, info in enumerate(infos):
@@ -423,6 +431,13 @@ class Stage2Trainer(Stage1Trainer):
                     break  # a worker that never finishes episodes: stop collecting
         finally:
             venv.close()
+        if self._stop:
+            ck.set_rng_state(rng0)
+            _say(
+                f"rmtl train: stopped in the BC warm start after {finished} of {m.bc_episodes} "
+                "episodes; the checkpoint at env step 0 redoes it on --resume"
+            )
+            return None
         x, y = np.stack(states), np.asarray(labels, dtype=np.int64)
         acc = behaviour_clone(
             self.manager,
