@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -239,8 +240,13 @@ def test_a_signal_to_the_whole_process_group_saves_a_checkpoint(tmp_path, sig):
         lambda: (run / "metrics.jsonl").exists() and len(rows(run / "metrics.jsonl")) >= 3
     )
     os.killpg(proc.pid, sig)
-    time.sleep(0.05)
-    os.killpg(proc.pid, sig)  # supervisors repeat it: the save of the first must go on
+    # supervisors repeat it: the save of the first, and the exit after it, must go on (a second
+    # SIGTERM during the save, or between the save and the exit, used to kill the process)
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert f"{sig.name} received" in err and "interrupted at" in out

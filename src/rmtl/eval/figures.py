@@ -147,7 +147,7 @@ def plot_success_curves(records: list[dict], out: Path, title: str) -> Path:
         (line,) = ax.plot(grid, ys.mean(0), marker="o", ms=3, label=label)
         if len(rs) > 1:
             ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
-        offsets = sorted({r["step_offset"] for r in rs if r["step_offset"]})
+        offsets = sorted({r.get("step_offset", 0) for r in rs if r.get("step_offset")})
         for k, x0 in enumerate(offsets):  # a Stage-2 group branches off its worker here
             ax.axvline(x0, color=line.get_color(), lw=0.8, ls="--")
             ax.annotate(

@@ -104,6 +104,7 @@ class Stage1Trainer:
         self.run_dir = Path(run_dir)
         self.resume = resume
         self._stop = False
+        self._signalled = False  # the stop came from SIGINT/SIGTERM/SIGHUP (not request_stop)
         self.model = None
         self.stack = None
         self.resumed_from: Path | None = None
@@ -360,7 +361,7 @@ class Stage1Trainer:
             if signum == signal.SIGINT:
                 raise KeyboardInterrupt
             return
-        self._stop = True
+        self._stop = self._signalled = True
         print(
             f"\nrmtl train: {signal.Signals(signum).name} received; saving a checkpoint",
             file=sys.stderr,
@@ -457,7 +458,11 @@ class Stage1Trainer:
             final = self.save_checkpoint()  # under the handlers: a repeated SIGTERM waits for it
         finally:
             for s, h in old.items():
-                signal.signal(s, h)
+                # Stopped by a job signal: the process is on its way out, and a repeated SIGTERM
+                # or SIGHUP (a supervisor's, a dying parent's) must not kill it before its summary
+                # and exit code 130; Ctrl-C gets its handler back.
+                keep_out = self._signalled and s != signal.SIGINT
+                signal.signal(s, signal.SIG_IGN if keep_out else h)
         self.plot()
         steps = self.model.num_timesteps - steps0
         return {
