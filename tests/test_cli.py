@@ -129,23 +129,23 @@ def test_missing_weights_offline_stops_training_in_one_line(monkeypatch, tmp_pat
 
 
 def test_every_option_with_a_default_says_it_in_its_help():
+    """Each option's rendered help entry shows its default value (argparse alone shows none),
+    and no "%%" is left unformatted."""
     import argparse
 
     from rmtl.cli import build_parser
 
-    parser = build_parser()
-    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)][0]
+    subs = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)][0]
     missing = []
     for name, sp in subs.choices.items():
-        text = sp.format_help()
-        assert "%%" not in text, name
+        assert "%%" not in sp.format_help(), name
         for a in sp._actions:
-            d = a.default
-            if a.help in (None, argparse.SUPPRESS) or isinstance(a, argparse._HelpAction):
+            if not a.option_strings or argparse.SUPPRESS in (a.help, a.default):
                 continue
-            if d is None or d is False or d is argparse.SUPPRESS or d == []:
-                continue
-            if "default" not in a.help:
-                missing.append((name, a.dest))
-    assert not missing
-    assert "(default: 1000)" in subs.choices["eval"].format_help()
+            if isinstance(a.default, (int, float, str)) and not isinstance(a.default, bool):
+                entry = " ".join(sp._get_formatter()._format_action(a).split())
+                if "default" not in entry or (str(a.default) not in entry and "default:" in entry):
+                    missing.append((name, a.option_strings[-1], a.default))
+    assert not missing, missing
+    entry = [a for a in subs.choices["eval"]._actions if "--episodes" in a.option_strings][0]
+    assert "(default: 1000)" in subs.choices["eval"]._get_formatter()._format_action(entry)

@@ -372,7 +372,11 @@ def test_the_curriculum_figure_names_only_the_runs_it_draws(tmp_path, monkeypatc
 def test_the_behaviour_legend_gives_roles_agreement_and_what_a_policy_sees():
     from rmtl.eval.compare import legend_label
 
-    base = {"label": "learned manager (paper/stage2_rmtl, manager-seed0) [PRIVILEGED reward]"}
+    base = {
+        "label": "learned manager (paper/stage2_rmtl, manager-seed0) [PRIVILEGED reward]",
+        "preset": "paper/stage2_rmtl",
+        "checkpoint": "/x/manager-seed0/checkpoints/step_000000160",
+    }
     r = {**base, "role": "learned manager", "agreement": 0.8951, "privileged_reward": True}
     assert legend_label(r) == (
         "learned manager (paper/stage2_rmtl, manager-seed0); agreement with the rule 0.895 "
@@ -382,6 +386,8 @@ def test_the_behaviour_legend_gives_roles_agreement_and_what_a_policy_sees():
     assert legend_label(rule) == "rule (same worker) (paper/stage2_rmtl, manager-seed0)"
     blind = {**rule, "sees_micro_task": False, "role": "non-hierarchical worker"}
     assert legend_label(blind).endswith("; sees no micro-task")
+    plain = {k: v for k, v in r.items() if k != "role"}  # plain rmtl compare: no roles
+    assert legend_label(plain).startswith("learned manager (paper/stage2_rmtl, manager-seed0);")
 
 
 def test_rmtl_score_marks_the_surrogate_privileged_and_a_single_prompt_background(tmp_path):

@@ -14,7 +14,7 @@ from rmtl.phases.rule import RuleSelector
 from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import run_training
 from rmtl.train.stage2 import stage2_config
-from tests.train.test_train import _set_budget, rows, tiny
+from tests.train.test_train import _resume, _set_budget, rows, tiny
 
 S2 = [
     "selector.bc_episodes=4",
@@ -222,6 +222,19 @@ def test_value_baseline_on_the_choice_dependent_return_warns(worker, tmp_path, c
         assert ("warning: selector.baseline=value with" in err) is warned, ret
 
 
+def _same_final_state(ca, cb) -> int:
+    """Two Stage-2 checkpoints hold the same worker, manager and manager RNG; their env step."""
+    ma, mb = ck.load_checkpoint_for_eval(ca)[1], ck.load_checkpoint_for_eval(cb)[1]
+    assert ma.num_timesteps == mb.num_timesteps
+    for pa, pb in zip(ma.policy.parameters(), mb.policy.parameters()):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+    sa, sb = ck.read_tree(ca, "selector"), ck.read_tree(cb, "selector")
+    for k in sa["net"]:
+        np.testing.assert_array_equal(np.asarray(sa["net"][k]), np.asarray(sb["net"][k]))
+    assert sa["rng"] == sb["rng"]
+    return int(ma.num_timesteps)
+
+
 @pytest.mark.parametrize("baseline", ["none", "value"])
 def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path, baseline):
     common = ["stage2.freeze_steps=80", "env.max_episode_steps=35", f"selector.baseline={baseline}"]
@@ -233,14 +246,7 @@ def test_stage2_resume_is_the_same_as_running_straight_through(worker, tmp_path,
     run_training(resume_dir=tmp_path / "b" / "s2")
     ca = ck.latest_checkpoint(tmp_path / "a" / "s2")
     cb = ck.latest_checkpoint(tmp_path / "b" / "s2")
-    ma, mb = ck.load_checkpoint_for_eval(ca)[1], ck.load_checkpoint_for_eval(cb)[1]
-    assert ma.num_timesteps == mb.num_timesteps == 240
-    for pa, pb in zip(ma.policy.parameters(), mb.policy.parameters()):
-        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
-    sa, sb = ck.read_tree(ca, "selector"), ck.read_tree(cb, "selector")
-    for k in sa["net"]:
-        np.testing.assert_array_equal(np.asarray(sa["net"][k]), np.asarray(sb["net"][k]))
-    assert sa["rng"] == sb["rng"]
+    assert _same_final_state(ca, cb) == 240
     ra, rb = (
         rows(tmp_path / "a" / "s2" / "metrics.jsonl"),
         rows(tmp_path / "b" / "s2" / "metrics.jsonl"),
@@ -572,19 +578,7 @@ def test_a_signal_to_the_whole_group_during_the_bc_warm_start_saves_and_resumes(
         time.sleep(0.2)
     assert not left, [Path(f"/proc/{q}/cmdline").read_bytes()[:200] for q in left]
     # resume with a warm start that ends: it is redone, then training runs to the budget
-    cfg_file = run / "config.yaml"
-    import yaml
-
-    cfg = yaml.safe_load(cfg_file.read_text())
-    cfg["selector"]["bc_episodes"] = 4
-    cfg_file.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    res = subprocess.run(
-        [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
+    res = _resume(run, edit=lambda cfg: cfg["selector"].update(bc_episodes=4))
     assert "BC warm start on" in res.stderr
     assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] >= 80
 
@@ -640,13 +634,7 @@ def test_a_warm_start_stopped_and_resumed_is_the_same_as_running_straight_throug
         ck.latest_checkpoint(tmp_path / "a" / "s2"),
         ck.latest_checkpoint(tmp_path / "b" / "s2"),
     )
-    ma, mb = ck.load_checkpoint_for_eval(ca)[1], ck.load_checkpoint_for_eval(cb)[1]
-    for pa, pb in zip(ma.policy.parameters(), mb.policy.parameters()):
-        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
-    sa, sb = ck.read_tree(ca, "selector"), ck.read_tree(cb, "selector")
-    for k in sa["net"]:
-        np.testing.assert_array_equal(np.asarray(sa["net"][k]), np.asarray(sb["net"][k]))
-    assert sa["rng"] == sb["rng"]
+    assert _same_final_state(ca, cb) == straight["env_steps"]
     ba, bb = ck.read_tree(ca, "stage2")["bc"], ck.read_tree(cb, "stage2")["bc"]
     np.testing.assert_array_equal(np.asarray(ba["labels"]), np.asarray(bb["labels"]))
     assert ba["accuracy"] == bb["accuracy"]

@@ -191,11 +191,15 @@ def _wait_for(pred, timeout=120):
     return False
 
 
-def _resume(run, total):
-    """Raise the saved budget to ``total`` and resume through the CLI in a new process."""
+def _resume(run, total=None, edit=None):
+    """Raise the saved budget to ``total`` (and apply ``edit(cfg)``) and resume through the CLI
+    in a new process."""
     p = run / "config.yaml"
     cfg = yaml.safe_load(p.read_text())
-    cfg["run"]["total_steps"] = total
+    if total is not None:
+        cfg["run"]["total_steps"] = total
+    if edit is not None:
+        edit(cfg)
     p.write_text(yaml.safe_dump(cfg, sort_keys=False))
     res = subprocess.run(
         [sys.executable, "-m", "rmtl.cli", "train", "--resume", str(run)],

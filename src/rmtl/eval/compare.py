@@ -164,9 +164,10 @@ def markdown(rows: list[dict]) -> str:
 def legend_label(r: dict) -> str:
     """The policy's role (rmtl reproduce names them) or its label, its agreement with the rule
     where the policy sees micro-tasks and a learned selector chose them, and the PRIVILEGED mark."""
-    text = r.get("role") or r["label"].split(" [PRIVILEGED")[0]
     if r.get("role"):
-        text += f" ({r['label'].split(' (', 1)[1].split(')')[0]})" if " (" in r["label"] else ""
+        text = f"{r['role']} ({r['preset']}, {Path(r['checkpoint']).parent.parent.name})"
+    else:
+        text = r["label"].removesuffix(" [PRIVILEGED reward]")
     ag = r.get("agreement")
     if not r.get("sees_micro_task", True):
         text += "; sees no micro-task"

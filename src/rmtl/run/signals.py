@@ -22,18 +22,14 @@ class SignalInterrupt(KeyboardInterrupt):
 
 
 @contextlib.contextmanager
-def signals_interrupt(what: str, exc_type: type[SignalInterrupt] = SignalInterrupt):
-    """Within the block, SIGINT/SIGTERM/SIGHUP raise ``exc_type("WHAT: SIGNAME received")``.
+def handlers(handler, signals=JOB_SIGNALS):
+    """Within the block, ``handler`` takes ``signals``; the previous handlers come back after it.
     Outside the main thread (a Ray worker thread, a notebook executor) handlers cannot be set:
     the block runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def stop(signum, frame):
-        raise exc_type(f"{what}: {signal.Signals(signum).name} received")
-
-    old = {s: signal.signal(s, stop) for s in JOB_SIGNALS}
+    old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:
@@ -41,15 +37,20 @@ def signals_interrupt(what: str, exc_type: type[SignalInterrupt] = SignalInterru
             signal.signal(s, h)
 
 
-@contextlib.contextmanager
+def signals_interrupt(what: str, exc_type: type[SignalInterrupt] = SignalInterrupt):
+    """Within the block, SIGINT/SIGTERM/SIGHUP raise ``exc_type("WHAT: SIGNAME received")``."""
+
+    def stop(signum, frame):
+        raise exc_type(f"{what}: {signal.Signals(signum).name} received")
+
+    return handlers(stop)
+
+
 def signals_as_ctrl_c():
     """Within the block, SIGTERM and SIGHUP do what SIGINT (Ctrl-C) does at that moment: for a
     driver whose Ctrl-C path already stops its work cleanly (Ray Tune installs its own SIGINT
     handler during ``fit``: stop the trials, let them save), the job's other signals take it too.
     Installed after ``ray.init``, whose own SIGTERM handler would exit without that path."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
 
     def forward(signum, frame):
         h = signal.getsignal(signal.SIGINT)
@@ -58,12 +59,7 @@ def signals_as_ctrl_c():
         else:
             raise SignalInterrupt(f"{signal.Signals(signum).name} received")
 
-    old = {s: signal.signal(s, forward) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    return handlers(forward, (signal.SIGTERM, signal.SIGHUP))
 
 
 @contextlib.contextmanager

@@ -41,6 +41,7 @@ from pathlib import Path
 import yaml
 
 from rmtl.errors import ConfigError, RmtlError
+from rmtl.run.signals import job_signals_blocked, signals_as_ctrl_c, unblock_job_signals
 from rmtl.sweep.spec import (
     SPEC_NAME,
     SweepSpec,
@@ -167,7 +168,7 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     # Ray's processes start with the job's signals blocked (run_sweep); the run must take them
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+    unblock_job_signals()  # (imported at the top: no import between fork and exec)
 
 
 def _rows_since(path: Path, offset: int) -> tuple[list[dict], int]:
@@ -487,7 +488,6 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
         from ray import tune
     except ImportError:
         raise RmtlError("rmtl sweep needs Ray: pip install 'rmtl[ray]'") from None
-    from rmtl.run.signals import job_signals_blocked, signals_as_ctrl_c
     from rmtl.vlm.shared import NAMESPACE, stop_shared_embedders
 
     started_here = not ray.is_initialized()

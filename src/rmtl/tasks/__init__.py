@@ -78,6 +78,7 @@ ENTRY_POINTS = "rmtl.tasks"
 the task without an environment variable (each entry point's module is imported; its import
 registers the task)."""
 _LOADED: dict[str, str] = {}  # task name -> where it came from (RMTL_TASKS=..., entry point ...)
+_IMPORTED: set[str] = set()  # the RMTL_TASKS entries and entry points imported (each once)
 
 
 class TaskModuleError(UnknownTaskError):
@@ -98,7 +99,7 @@ def _import_task_module(ref: str, origin: str) -> None:
             mod_name = f"rmtl_user_tasks_{path.stem}"
             spec = importlib.util.spec_from_file_location(mod_name, path)
             module = importlib.util.module_from_spec(spec)
-            sys.modules[mod_name] = module  # dataclasses and pickling look modules up by name
+            sys.modules[mod_name] = module  # dataclasses look a class's module up by name
             spec.loader.exec_module(module)
         else:
             importlib.import_module(ref)
@@ -127,9 +128,6 @@ def load_task_modules() -> None:
         if key not in _IMPORTED:
             _IMPORTED.add(key)
             _import_task_module(ep.value.split(":")[0], f"the {ENTRY_POINTS} {key}")
-
-
-_IMPORTED: set[str] = set()
 
 
 def portable(spec: TaskSpec):

@@ -14,7 +14,6 @@ command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.js
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
@@ -33,7 +32,7 @@ from rmtl.errors import FilesystemError, RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
-from rmtl.run.signals import JOB_SIGNALS, SignalInterrupt, signals_interrupt
+from rmtl.run.signals import SignalInterrupt, handlers, signals_interrupt
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -367,19 +366,10 @@ class Stage1Trainer:
             file=sys.stderr,
         )
 
-    @contextlib.contextmanager
     def signals_stop(self):
         """Within the block, SIGINT/SIGTERM/SIGHUP ask the run to stop (``self._stop``) and save
         a checkpoint, as they do in training; work in the block checks ``self._stop``."""
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-        old = {s: signal.signal(s, self._handle_signal) for s in JOB_SIGNALS}
-        try:
-            yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
+        return handlers(self._handle_signal)
 
     def request_stop(self) -> None:
         """Stop at the next env step, saving a checkpoint (what SIGINT/SIGTERM/SIGHUP do);
