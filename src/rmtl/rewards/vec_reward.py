@@ -58,6 +58,28 @@ from rmtl.rewards.shaping import RewardShaper
 from rmtl.rewards.terms import RewardTerm, StepBatch
 
 
+def shape_rewards(
+    shaper: RewardShaper | None,
+    raw: np.ndarray,
+    phases: np.ndarray,
+    success: np.ndarray,
+    success_bonus: float,
+) -> tuple[np.ndarray, list[dict] | None]:
+    """One step's float32 rewards of ``n`` envs: each env's raw score shaped under its
+    micro-task (or the raw score, without a shaper), plus the success bonus after shaping;
+    and the shaping's terms per env. ``rmtl train`` and :mod:`rmtl.reward`'s wrappers both
+    reward through here, so the same scores and micro-tasks give the same rewards, bit for bit."""
+    rewards = np.empty(len(raw), dtype=np.float32)
+    terms = None
+    if shaper is not None:
+        terms = [shaper.step(i, float(r), int(k)) for i, (r, k) in enumerate(zip(raw, phases))]
+        rewards[:] = [t["shaped"] for t in terms]
+    else:
+        rewards[:] = raw
+    rewards += success_bonus * np.asarray(success)
+    return rewards, terms
+
+
 @dataclass
 class _Step:
     """A stepped vec-env step whose reward is not final yet (what shaping needs of it)."""
@@ -297,18 +319,14 @@ class VecRewardWrapper(VecEnvWrapper):
         n = self.num_envs
         infos, success, acted_phase = step.infos, step.success, step.acted_phase
         raw = self._clean(np.asarray(raw, dtype=np.float64))
-        rewards = np.empty(n, dtype=np.float32)
         # The shaping's micro-task: the acted one, except for a single-prompt reward, which is
         # one prompt for one task (one calibration, no switches, no carry at the rule's switches).
         shape_phase = np.zeros_like(acted_phase) if self.single_prompt else acted_phase
-        if self.shaper is not None:
-            for i in range(n):
-                terms = self.shaper.step(i, float(raw[i]), int(shape_phase[i]))
-                rewards[i] = terms["shaped"]
-                infos[i]["rmtl/shaping"] = terms
-        else:
-            rewards[:] = raw
-        rewards += self.success_bonus * success
+        rewards, shaping_terms = shape_rewards(
+            self.shaper, raw, shape_phase, success, self.success_bonus
+        )
+        for i, terms in enumerate(shaping_terms or ()):
+            infos[i]["rmtl/shaping"] = terms
         rewards = self._guard_final(rewards)
         if self.rule_reward:  # the step's reward under the rule's micro-task (choice-invariant)
             all_phases = self._clean_all(np.asarray(extras.pop("all_phases"), dtype=np.float64))

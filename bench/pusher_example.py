@@ -1,0 +1,95 @@
+"""The Pusher-v5 example (docs/examples/pusher_sb3.py) trained and evaluated, one row per seed.
+
+    python bench/pusher_example.py --models surrogate,control --seeds 0,1 --steps 200000
+
+Success: the puck ends an episode within 0.1 m of the goal (it starts 0.19-0.35 m away). The
+surrogate rows are PRIVILEGED (the reward reads state); ``control`` is its zero-signal twin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "pusher_sb3.py"
+SUCCESS_M = 0.1
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("pusher_sb3", EXAMPLE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def evaluate(ppo, env, episodes: int, seed: int) -> dict:
+    final = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=10_000 + seed * 1000 + e)
+        done = False
+        while not done:
+            obs, _, term, trunc, _ = env.step(ppo.predict(obs, deterministic=True)[0])
+            done = term or trunc
+        final.append(float(np.linalg.norm(obs[17:20] - obs[20:23])))
+    final = np.array(final)
+    return {"success": float(np.mean(final < SUCCESS_M)), "final_distance": float(final.mean())}
+
+
+def main(argv=None) -> int:
+    import torch
+    from stable_baselines3 import PPO
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", default="surrogate,control")
+    ap.add_argument("--seeds", default="0,1")
+    ap.add_argument("--steps", type=int, default=200_000)
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--out", default=None, help="append one JSON line per row here")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    ex = load_example()
+    rows = []
+    for name in args.models.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            t0 = time.perf_counter()
+            env = ex.make_env(name, seed)
+            ppo = PPO("MlpPolicy", env, seed=seed, device="cpu")
+            before = evaluate(ppo, env, args.episodes, seed)
+            ppo.learn(args.steps)
+            row = {
+                "model": name,
+                "privileged": env.model.privileged,
+                "seed": seed,
+                "steps": args.steps,
+                "episodes": args.episodes,
+                "untrained": before,
+                **evaluate(ppo, env, args.episodes, seed),
+                "wall_s": round(time.perf_counter() - t0, 1),
+            }
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            if args.out:
+                with open(args.out, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+    print(
+        f"| model | seed | steps | success (final puck-goal < {SUCCESS_M} m) | "
+        "final distance (m) | untrained success |"
+    )
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        tag = " (PRIVILEGED)" if r["privileged"] else ""
+        print(
+            f"| {r['model']}{tag} | {r['seed']} | {r['steps']} | {r['success']:.2f} | "
+            f"{r['final_distance']:.3f} | {r['untrained']['success']:.2f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
