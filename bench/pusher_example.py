@@ -1,9 +1,10 @@
 """The Pusher-v5 example (docs/examples/pusher_sb3.py) trained and evaluated, one row per seed.
 
-    python bench/pusher_example.py --models surrogate,control --seeds 0,1 --steps 200000
+    python bench/pusher_example.py --models surrogate,control,env --seeds 0,1 --steps 150000
 
-Success: the puck ends an episode within 0.1 m of the goal (it starts 0.19-0.35 m away). The
-surrogate rows are PRIVILEGED (the reward reads state); ``control`` is its zero-signal twin.
+Pushed: the puck ends an episode within 0.1 m of the goal (it starts 0.19-0.35 m away); reached:
+the fingertip came within 0.1 m of the puck. The surrogate rows are PRIVILEGED (the reward reads
+state); ``control`` is its zero-signal twin; ``env`` is Pusher-v5's own reward (a reference).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "pusher_sb3.py"
 SUCCESS_M = 0.1
+REACH_M = 0.1  # the example's reach -> push switch
 
 
 def load_example():
@@ -29,16 +31,32 @@ def load_example():
 
 
 def evaluate(ppo, env, episodes: int, seed: int) -> dict:
-    final = []
+    final, reach = [], []
     for e in range(episodes):
         obs, _ = env.reset(seed=10_000 + seed * 1000 + e)
-        done = False
+        done, closest = False, np.inf
         while not done:
             obs, _, term, trunc, _ = env.step(ppo.predict(obs, deterministic=True)[0])
+            closest = min(closest, float(np.linalg.norm(obs[14:17] - obs[17:20])))
             done = term or trunc
         final.append(float(np.linalg.norm(obs[17:20] - obs[20:23])))
-    final = np.array(final)
-    return {"success": float(np.mean(final < SUCCESS_M)), "final_distance": float(final.mean())}
+        reach.append(closest)
+    final, reach = np.array(final), np.array(reach)
+    return {
+        "success": float(np.mean(final < SUCCESS_M)),
+        "final_distance": float(final.mean()),
+        "reached": float(np.mean(reach < REACH_M)),
+    }
+
+
+def make_env(ex, name: str, seed: int):
+    """The example's env, or ``env``: Pusher-v5 with its own reward (a state reference)."""
+    if name == "env":
+        import gymnasium as gym
+
+        return gym.make("Pusher-v5"), False
+    env = ex.make_env(name, seed)
+    return env, env.model.privileged
 
 
 def main(argv=None) -> int:
@@ -46,9 +64,9 @@ def main(argv=None) -> int:
     from stable_baselines3 import PPO
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", default="surrogate,control")
+    ap.add_argument("--models", default="surrogate,control,env")
     ap.add_argument("--seeds", default="0,1")
-    ap.add_argument("--steps", type=int, default=200_000)
+    ap.add_argument("--steps", type=int, default=150_000)
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--out", default=None, help="append one JSON line per row here")
     args = ap.parse_args(argv)

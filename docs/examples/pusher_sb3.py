@@ -1,6 +1,5 @@
-"""SB3 PPO on Gymnasium's Pusher-v5 rewarded by the micro-task VLM reward (reach, then push).
-Usage: python pusher_sb3.py MODEL STEPS SEED; MODEL: a student folder, an open_clip name, or
-surrogate / control (PRIVILEGED stand-in reading state, and its zero-signal twin)."""
+"""SB3 PPO on Pusher-v5 with the micro-task reward. python pusher_sb3.py MODEL STEPS SEED; MODEL:
+a student folder, an open_clip name, or surrogate / control (PRIVILEGED: reads state)."""
 
 import sys
 
@@ -25,13 +24,10 @@ def progress(s):  # PRIVILEGED: what the surrogate stands in with (distances fro
 
 
 def make_env(model_name, seed=0):
-    if model_name in ("surrogate", "control"):
-        knobs = {"signal": 0.0 if model_name == "control" else 0.02, "seed": seed}
-        model = RewardModel.from_pretrained(
-            "surrogate", prompts=PROMPTS, baseline=BASELINE, progress=progress, surrogate=knobs
-        )
-    else:
-        model = RewardModel.from_pretrained(model_name, prompts=PROMPTS, baseline=BASELINE)
+    stand_in = model_name in ("surrogate", "control")  # control: the zero-signal twin
+    knobs = {"signal": 0.0 if model_name == "control" else 0.06, "seed": seed}  # 0.06: easy
+    kw = dict(prompts=PROMPTS, baseline=BASELINE, progress=progress, surrogate=knobs)
+    model = RewardModel.from_pretrained("surrogate" if stand_in else model_name, **kw)
     size = 224 if model.from_states else model.input_size
     env = gym.make("Pusher-v5", render_mode="rgb_array", width=size, height=size)
     return MicroTaskReward(env, model, micro_task, shaping="banded")

@@ -143,6 +143,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--alphas", default=None, help="alphas of the sweep (default 0,0.1,...,1)")
     p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (0: none)")
+    p.add_argument(
+        "--recorded",
+        default=None,
+        metavar="DIR",
+        help="report on recorded episodes in DIR (NAME.npz, or NAME[.VIEW].mp4 + NAME.json; "
+        "docs/recorded_episodes.md) instead of simulating the task's; the config gives the "
+        "model, prompts and shaping",
+    )
+    p.add_argument(
+        "--save-episodes",
+        default=None,
+        metavar="DIR",
+        help="also write the simulated episodes (frames, micro-tasks, progress) to DIR in the "
+        "recorded format",
+    )
 
     p = sub.add_parser(
         "distill",

@@ -284,3 +284,13 @@ def test_bad_inputs_are_one_clear_error():
     vec.reset()
     with pytest.raises(ValueError, match="RenderInStep"):
         vec.step(np.zeros((1, 1)))
+
+
+def test_the_pusher_example_runs_as_written():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    example = Path(__file__).parents[2] / "docs" / "examples" / "pusher_sb3.py"
+    assert len(example.read_text().splitlines()) < 40
+    subprocess.run([sys.executable, str(example), "surrogate", "64", "0"], check=True, timeout=600)

@@ -39,6 +39,7 @@ class Episode:
     success: bool
     dense: np.ndarray  # (T,) the task's dense distance (lift: gripper-object distance)
     features: dict[str, np.ndarray]  # label -> (T,): what the state sweep bins by
+    frames: np.ndarray | None = None  # (T, V, H, W, 3), kept only to save the episode
 
     @property
     def active_progress(self) -> np.ndarray:
@@ -59,11 +60,15 @@ class Episode:
             False,
             self.dense[::-1].copy(),
             {k: v[::-1].copy() for k, v in self.features.items()},
+            None if self.frames is None else self.frames[::-1].copy(),
         )
 
 
-def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, progress_bar=True):
-    """Roll out ``n`` expert and ``n`` failed scripted episodes and embed them (once)."""
+def record_episodes(
+    cfg, reward_model, n: int, seed: int, difficulty: float, progress_bar=True, keep_frames=False
+):
+    """Roll out ``n`` expert and ``n`` failed scripted episodes and embed them (once); with
+    ``keep_frames`` each episode keeps its frames (to save it)."""
     from tqdm import tqdm
 
     from rmtl.envs.make import make_env
@@ -118,7 +123,8 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
                     break
             S = np.stack(states)
             P = np.asarray(phases, dtype=np.int64)
-            batch = StepBatch(S, P, np.stack(frames) if frames else None, rest, np.asarray(grasped))
+            F = np.stack(frames) if frames else None
+            batch = StepBatch(S, P, F, rest, np.asarray(grasped))
             _, prog = oracle_progress(batch, task)
             x = reward_model.embed_batch(batch).cpu().numpy()
             out.append(
@@ -132,6 +138,7 @@ def record_episodes(cfg, reward_model, n: int, seed: int, difficulty: float, pro
                     success,
                     np.asarray(task.dense(batch), dtype=np.float64),
                     dict(task.report_features(S, rest)),
+                    F if keep_frames else None,
                 )
             )
     finally:
@@ -610,10 +617,35 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     plt.close(fig)
     (out / "alpha_timeseries.json").write_text(json.dumps(data))
     files += ["alpha_timeseries.png", "alpha_timeseries.json"]
-    sweep: dict = {"features": {}, "alphas": [float(a) for a in alphas]}
-
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    _bands(ax, ep.phases, PHASE_COLOURS)
+    pv = rs.per_view(ep, single, cfg.scorer.alpha)
+    ax.plot(t, _rescale(pv.mean(1)), "k", lw=2, label=f"mean of {pv.shape[1]} views")
+    if "wide_view" in rs.views:
+        ax.plot(t, _rescale(pv[:, rs.views.index("wide_view")]), "C0", lw=1.3, label="wide_view")
+    if np.isfinite(ep.dense).all():  # recorded episodes may come without the dense reference
+        ax.plot(
+            t, _rescale(-ep.dense), "C2--", lw=1.3, label=f"{task.dense_text} (dense reference)"
+        )
+    ax.set_ylabel("rescaled to [0, 1]")
+    ax.set_xlabel("env step (background: active micro-task)")
+    legend_outside(ax, fontsize=8)
+    ax.set_title(f"{title}\nmulti-view vs single view, α={cfg.scorer.alpha}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "multiview_trace.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    files.append("multiview_trace.png")
     pool = [e for e in episodes if e.kind in ("expert", "failed")]
     labels = list(pool[0].features)
+    if labels:  # recorded episodes may come without state features
+        files += _state_sweep(cfg, rs, pool, labels, out, title, alphas, single, cmap)
+    return files
+
+
+def _state_sweep(cfg, rs, pool, labels, out, title, alphas, single, cmap) -> list[str]:
+    import matplotlib.pyplot as plt
+
+    sweep: dict = {"features": {}, "alphas": [float(a) for a in alphas]}
     feats = [np.concatenate([e.features[k] for e in pool]) for k in labels]
     fig, axes = plt.subplots(1, len(labels), figsize=(5 * len(labels), 4), squeeze=False)
     axes = axes[0]
@@ -644,24 +676,7 @@ def write_figures(cfg, rs: Rescorer, episodes, out: Path, title: str, alphas) ->
     fig.savefig(out / "alpha_state_sweep.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     (out / "alpha_state_sweep.json").write_text(json.dumps(sweep))
-    files += ["alpha_state_sweep.png", "alpha_state_sweep.json"]
-
-    fig, ax = plt.subplots(figsize=(9, 3.8))
-    _bands(ax, ep.phases, PHASE_COLOURS)
-    pv = rs.per_view(ep, single, cfg.scorer.alpha)
-    ax.plot(t, _rescale(pv.mean(1)), "k", lw=2, label=f"mean of {pv.shape[1]} views")
-    if "wide_view" in rs.views:
-        ax.plot(t, _rescale(pv[:, rs.views.index("wide_view")]), "C0", lw=1.3, label="wide_view")
-    ax.plot(t, _rescale(-ep.dense), "C2--", lw=1.3, label=f"{task.dense_text} (dense reference)")
-    ax.set_ylabel("rescaled to [0, 1]")
-    ax.set_xlabel("env step (background: active micro-task)")
-    legend_outside(ax, fontsize=8)
-    ax.set_title(f"{title}\nmulti-view vs single view, α={cfg.scorer.alpha}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "multiview_trace.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    files.append("multiview_trace.png")
-    return files
+    return ["alpha_state_sweep.png", "alpha_state_sweep.json"]
 
 
 def reward_report(
@@ -675,18 +690,50 @@ def reward_report(
     n_boot: int = 1000,
     progress_bar: bool = True,
     embedder=None,
+    recorded: Path | None = None,
+    save_episodes: Path | None = None,
 ) -> dict:
-    """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures."""
+    """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures.
+
+    With ``recorded`` the episodes are read from that folder instead of simulated
+    (:mod:`rmtl.eval.recorded`); ``save_episodes`` writes the simulated ones in that format."""
     from rmtl.run.build import make_embedder, make_reward_model
 
     t0 = time.perf_counter()
     if cfg.reward.mode != "vlm":
         raise RmtlError(f"the reward report scores a VLM reward; reward.mode is {cfg.reward.mode}")
+    if recorded is not None:
+        from rmtl.eval.recorded import load_recorded
+
+        views = load_recorded(recorded, len(cfg.scorer.prompts))[0]["views"]  # fail before loading
+        cfg = cfg.model_copy(update={"render": cfg.render.model_copy(update={"views": views})})
     chosen = pick_variants(variants_for(cfg, alphas), variant_names)
-    out.mkdir(parents=True, exist_ok=True)
     embedder = embedder or make_embedder(cfg)
     rm = make_reward_model(cfg, embedder)
-    eps = record_episodes(cfg, rm, episodes, seed, difficulty, progress_bar)
+    progress_source = "simulator (privileged progress of each micro-task)"
+    if recorded is not None:
+        from rmtl.eval.recorded import recorded_episodes
+
+        eps, facts = recorded_episodes(cfg, rm, recorded, progress_bar)
+        if not facts["labelled"] and len(cfg.scorer.prompts) > 1:
+            chosen = [v for v in chosen if v.single_prompt]  # no labels: one prompt only
+        progress_source = (
+            "given per frame"
+            if facts["progress_given"]
+            else "time t/T on successful episodes (OpenGVL's convention)"
+        )
+    else:
+        if save_episodes is not None and rm.from_states:
+            raise RmtlError(
+                "--save-episodes writes frames: the surrogate embeds simulator state and renders "
+                "none; use a model that reads pixels"
+            )
+        eps = record_episodes(
+            cfg, rm, episodes, seed, difficulty, progress_bar, keep_frames=save_episodes is not None
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    if save_episodes is not None:
+        _save_episodes(eps, save_episodes, list(cfg.render.views))
     t_rec = time.perf_counter() - t0
     rs = Rescorer(cfg, embedder)
     privileged = bool(getattr(embedder, "privileged", False)) or cfg.privileged
@@ -718,11 +765,13 @@ def reward_report(
         "label": label,
         "seed": seed,
         "difficulty": difficulty,
+        "recorded": None if recorded is None else str(recorded),
+        "progress": progress_source,
         "episodes": {
             **{k: len(v) for k, v in by_kind.items()},
             "steps": int(sum(len(e.phases) for e in eps)),
-            "expert_success": float(np.mean([e.success for e in by_kind["expert"]])),
-            "failed_success": float(np.mean([e.success for e in by_kind["failed"]])),
+            "expert_success": _mean_or_nan([e.success for e in by_kind["expert"]]),
+            "failed_success": _mean_or_nan([e.success for e in by_kind["failed"]]),
         },
         "views": view_metrics(cfg, rs, eps, n_boot, seed),
         "variants": variants,
@@ -735,6 +784,25 @@ def reward_report(
     (out / "report.json").write_text(json.dumps(report, indent=1))
     write_markdown(report, out / "report.md")
     return report
+
+
+def _save_episodes(eps: list[Episode], folder: Path, views: list[str]) -> None:
+    """Every episode (with its frames) in the recorded-episode format."""
+    from rmtl.eval.recorded import write_episode
+
+    for i, e in enumerate(eps):
+        write_episode(
+            Path(folder) / f"{i:03d}-{e.kind}-{e.seed}",
+            e.frames,
+            micro_task=e.phases,
+            progress=e.progress,
+            success=e.success,
+            views=views,
+            start=e.seed,
+            kind=e.kind,
+            dense=e.dense,
+            features=e.features,
+        )
 
 
 def report_command(args) -> int:
@@ -760,8 +828,23 @@ def report_command(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise RmtlError(f"--out {out}: exists and is not a folder")
+    recorded = Path(args.recorded) if args.recorded else None
+    save = Path(args.save_episodes) if args.save_episodes else None
+    if recorded is not None and save is not None:
+        raise RmtlError(
+            "--save-episodes writes simulated episodes; --recorded reads them: not both"
+        )
     rep = reward_report(
-        cfg, args.episodes, out, args.seed, args.difficulty, names, alphas, args.bootstrap
+        cfg,
+        args.episodes,
+        out,
+        args.seed,
+        args.difficulty,
+        names,
+        alphas,
+        args.bootstrap,
+        recorded=recorded,
+        save_episodes=save,
     )
     b = rep["variants"]["base"]
     vocs = ", ".join(f"{k} {_ci(v)}" for k, v in b["voc"].items() if k != "overall")
