@@ -142,3 +142,24 @@ def test_pixel_runs_table_reads_runs_beside_their_teachers(tmp_path):
         "seed 3, last shared step 200: student 0.10 vs teacher 0.80, ratio 0.125, gap 70 points"
         in out
     )
+
+
+def test_reward_api_bench_prints_its_ratio():
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "bench" / "reward_api.py"),
+            "--size",
+            "32",
+            "--steps",
+            "5",
+            "--blocks",
+            "1",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "ratio wrapper / bare:" in proc.stdout

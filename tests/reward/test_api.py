@@ -253,12 +253,20 @@ def test_surrogate_reward_model_embeds_states_and_is_privileged():
     assert abs(np.corrcoef(control.score(None, 0, states=s), s[:, 0])[0, 1]) < 0.4
 
 
-def test_from_pretrained_loads_an_open_clip_architecture_and_refuses_non_models(tmp_path):
+def test_from_pretrained_loads_an_open_clip_architecture_and_refuses_non_models(
+    tmp_path, monkeypatch
+):
+    import rmtl.vlm.embedder as embedder
+
+    monkeypatch.setattr(embedder, "_hub_reachable", lambda *a, **k: False)  # offline, as here
+    monkeypatch.setattr(embedder, "_cached_hub_file", lambda repo: None)
     m = RewardModel.from_pretrained(
         "PE-Core-T-16-384", pretrained=None, task="fetch_lift", image_size=32, device="cpu"
     )
     assert m.n_micro_tasks == 3 and "RANDOM" in m.label
     assert m.score(np.zeros((2, 2, 32, 32, 3), np.uint8), [0, 2]).shape == (2,)
+    with pytest.raises(WeightsError, match="pass pretrained=/path/to/weights"):  # offline here
+        RewardModel.from_pretrained("PE-Core-T-16-384", task="fetch_lift", device="cpu")
     with pytest.raises(WeightsError, match="not a model"):
         RewardModel.from_pretrained("no-such-model", prompts=["a"], baseline="b")
     with pytest.raises(WeightsError, match="not a distilled student"):
@@ -294,3 +302,23 @@ def test_the_pusher_example_runs_as_written():
     example = Path(__file__).parents[2] / "docs" / "examples" / "pusher_sb3.py"
     assert len(example.read_text().splitlines()) < 40
     subprocess.run([sys.executable, str(example), "surrogate", "64", "0"], check=True, timeout=600)
+
+
+def test_from_pretrained_reads_a_student_folder_with_its_own_prompts():
+    from pathlib import Path
+
+    from rmtl.vlm.student import StudentEmbedder
+
+    folder = Path(__file__).parents[2] / "docs" / "distill" / "students" / "lift-s64-past"
+    model = RewardModel.from_pretrained(folder, device="cpu")
+    assert model.n_micro_tasks == 3 and model.label.startswith("student")
+    assert model.privileged  # distilled from the PRIVILEGED surrogate: labelled so
+    from rmtl.tasks import get_task
+
+    task = get_task("fetch_lift")
+    assert model.prompts == list(task.prompts) and model.baseline == task.baseline_prompt
+    frames = np.random.default_rng(0).integers(0, 255, (3, 2, 64, 64, 3), dtype=np.uint8)
+    ref = VLMRewardModel(StudentEmbedder(folder, device="cpu"), model.prompts, model.baseline, 0.9)
+    np.testing.assert_array_equal(
+        model.score_views(frames, [0, 1, 2]), ref.score(frames, np.array([0, 1, 2]))
+    )

@@ -331,11 +331,15 @@ def _open_clip(name, pretrained, device, precision, image_size, seed):
 
     if pretrained == "default":
         pretrained = _default_tag(name)
-    with torch.random.fork_rng(devices=[]):  # random weights: drawn from seed, RNG untouched
-        torch.manual_seed(seed)
-        return OpenClipEmbedder(
-            name, pretrained, device=device, precision=precision, image_size=image_size
-        )
+    try:
+        with torch.random.fork_rng(devices=[]):  # random weights: drawn from seed, RNG untouched
+            torch.manual_seed(seed)
+            return OpenClipEmbedder(
+                name, pretrained, device=device, precision=precision, image_size=image_size
+            )
+    except WeightsError as exc:  # the loader speaks of config keys; this API has arguments
+        msg = str(exc).replace("set vlm.pretrained=", "pass pretrained=")
+        raise WeightsError(msg.replace("vlm.pretrained", "pretrained")) from None
 
 
 def _default_tag(name: str) -> str | None:
