@@ -76,13 +76,13 @@ def main(argv=None) -> int:
     for name in args.models.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
             t0 = time.perf_counter()
-            env = ex.make_env(name, seed)
+            env, privileged = make_env(ex, name, seed)
             ppo = PPO("MlpPolicy", env, seed=seed, device="cpu")
             before = evaluate(ppo, env, args.episodes, seed)
             ppo.learn(args.steps)
             row = {
                 "model": name,
-                "privileged": env.model.privileged,
+                "privileged": privileged,
                 "seed": seed,
                 "steps": args.steps,
                 "episodes": args.episodes,

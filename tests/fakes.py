@@ -6,6 +6,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from rmtl.tasks import get_task
+
+LIFT = get_task("fetch_lift")  # the task the fakes stand in for (constructors need a task)
+
 
 class FakeLiftEnv(gym.Env):
     """Same observation/info layout as FetchLiftEnv, trivial dynamics.

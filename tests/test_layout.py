@@ -80,3 +80,38 @@ def test_the_fact_scan_finds_facts():
     """The scan above can fail: it flags each kind of fact it looks for."""
     src = "x = s[..., 6:9]\ny = slice(0, 3)\nk = N_PHASES\ndef f(n_phases=3): ...\n"
     assert len(_task_facts(ast.parse(src))) == 4
+
+
+def _silent_task_defaults(tree: ast.AST) -> list[str]:
+    """``get_task()`` with no name: the default task where a caller forgot to pass one."""
+    return [
+        f"line {node.lineno}: get_task()"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        and getattr(node.func, "id", getattr(node.func, "attr", None)) == "get_task"
+        and not node.args
+        and not node.keywords
+    ]
+
+
+def test_no_constructor_falls_back_to_a_default_task():
+    """A selector, reward term or surrogate built without its task is an error, never a silent
+    ``fetch_lift`` (on pick-and-place that gave wrong numbers instead of an error)."""
+    bad = {}
+    for f in SRC.rglob("*.py"):
+        rel = f.relative_to(SRC)
+        if rel.parts[0] == "tasks":
+            continue
+        found = _silent_task_defaults(ast.parse(f.read_text()))
+        if found:
+            bad[str(rel)] = found
+    assert not bad, bad
+    assert len(_silent_task_defaults(ast.parse("t = get_task()\nu = tasks.get_task()\n"))) == 2
+    import pytest
+
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.rewards.terms import OracleTerm
+
+    for build in (lambda: RuleSelector(None), lambda: OracleTerm(None)):
+        with pytest.raises(TypeError, match="task"):
+            build()

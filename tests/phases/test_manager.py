@@ -23,7 +23,7 @@ from rmtl.phases.manager import (
 from rmtl.phases.rule import RuleSelector
 from rmtl.phases.vec_phase import VecPhaseWrapper
 from rmtl.tasks.fetch_lift import distance_phase as rule_phase
-from tests.fakes import FakeLiftEnv
+from tests.fakes import LIFT, FakeLiftEnv
 
 
 def test_loss_on_a_tiny_batch_by_hand():
@@ -53,7 +53,7 @@ def test_zscore_and_its_zero_std_case():
 
 
 def test_decisions_are_held_for_h_steps_and_renewed_at_episode_start():
-    m = ManagerSelector(hold=3, epsilon=0.0, seed=0)
+    m = ManagerSelector(LIFT, hold=3, epsilon=0.0, seed=0)
     m.reset(2)
     s = np.zeros((2, 25))
     decisions = []
@@ -68,7 +68,7 @@ def test_decisions_are_held_for_h_steps_and_renewed_at_episode_start():
 
 
 def test_held_choice_is_kept_between_decisions():
-    m = ManagerSelector(hold=3, epsilon=1.0, seed=1)  # uniform: choices change at decisions
+    m = ManagerSelector(LIFT, hold=3, epsilon=1.0, seed=1)  # uniform: choices change at decisions
     m.reset(64)
     s = np.random.default_rng(0).normal(size=(64, 25))
     a0 = m.select(s, np.ones(64, bool))
@@ -82,7 +82,7 @@ def test_held_choice_is_kept_between_decisions():
 
 def test_epsilon_greedy_frequency():
     # a manager certain of micro-task 0: only exploration picks 1 or 2 (each with eps / 3)
-    m = ManagerSelector(epsilon=0.2, hold=1, seed=3)
+    m = ManagerSelector(LIFT, epsilon=0.2, hold=1, seed=3)
     with torch.no_grad():
         last = m.net.net[-1]
         last.weight.zero_()
@@ -97,7 +97,7 @@ def test_epsilon_greedy_frequency():
 
 
 def test_logp_is_that_of_pi_m_for_the_executed_choice():
-    m = ManagerSelector(epsilon=0.5, hold=1, seed=4)
+    m = ManagerSelector(LIFT, epsilon=0.5, hold=1, seed=4)
     s = np.random.default_rng(1).normal(size=(200, 25))
     m.reset(200)
     a = m.select(s, np.ones(200, bool))
@@ -155,14 +155,14 @@ def test_bc_reaches_high_accuracy_on_rule_labels():
     rel = rng.uniform(-0.3, 0.3, size=(3000, 3)) * rng.uniform(0, 1, size=(3000, 1))
     s[:, 6:9] = rel
     y = rule_phase(np.linalg.norm(rel, axis=1))
-    m = ManagerSelector(seed=0)
+    m = ManagerSelector(LIFT, seed=0)
     m.set_normalizer(s.mean(0), s.var(0) + 1e-6)
     acc = behaviour_clone(m, s, y, updates=1500, batch_size=64, lr=1e-3, seed=0)
     assert acc >= 0.95
 
 
 def test_reinforce_step_moves_probability_toward_the_better_choice():
-    m = ManagerSelector(seed=0, epsilon=0.0)
+    m = ManagerSelector(LIFT, seed=0, epsilon=0.0)
     learner = ManagerLearner(m, lr=1e-2, entropy_coef=0.0, kl_coef=0.0)
     s = np.zeros(25)
     segs = [Segment(s, 2, 0, ret=1.0), Segment(s, 0, 0, ret=0.0)] * 8
@@ -189,7 +189,7 @@ class FixedValues:
 
 
 def test_the_value_baseline_advantage_is_the_zscore_of_return_minus_value():
-    m = ManagerSelector(seed=0)
+    m = ManagerSelector(LIFT, seed=0)
     rets, values, acts = [3.0, 1.0, 2.0], [2.5, 0.0, 2.0], [0, 1, 2]
     rng = np.random.default_rng(0)
     segs = [Segment(rng.normal(size=25), a, 0, ret=r) for a, r in zip(acts, rets)]
@@ -214,7 +214,7 @@ def test_the_value_baseline_learns_a_state_dependent_return():
     rng = np.random.default_rng(1)
     states = rng.normal(size=(256, 25))
     rets = 2.0 * states[:, 0] + 1.0  # the return is a function of the state alone
-    b = ValueBaseline(hidden=(32, 32), lr=1e-2, updates=20, seed=0)
+    b = ValueBaseline(hidden=(32, 32), lr=1e-2, updates=20, seed=0, obs_dim=LIFT.state_dim)
     x = torch.as_tensor(states, dtype=torch.float32)
     first = b.fit(x, rets)
     for _ in range(10):
@@ -232,8 +232,10 @@ def test_learner_with_a_baseline_round_trips_and_continues_identically():
     ]
 
     def make(seed):
-        m = ManagerSelector(seed=seed)
-        return ManagerLearner(m, 1e-2, 0.01, 0.3, ValueBaseline((16,), 1e-2, 3, seed=seed))
+        m = ManagerSelector(LIFT, seed=seed)
+        return ManagerLearner(
+            m, 1e-2, 0.01, 0.3, ValueBaseline((16,), 1e-2, 3, seed=seed, obs_dim=LIFT.state_dim)
+        )
 
     a = make(0)
     a.update(segs)
@@ -246,16 +248,16 @@ def test_learner_with_a_baseline_round_trips_and_continues_identically():
     for pa, pb in zip(a.baseline.net.parameters(), b.baseline.net.parameters()):
         torch.testing.assert_close(pa, pb, rtol=0, atol=0)
     with pytest.raises(RmtlError, match="no value baseline"):
-        make(0).load_state_dict(ManagerLearner(ManagerSelector(), 1e-2, 0.0, 0.0).state_dict())
+        make(0).load_state_dict(ManagerLearner(ManagerSelector(LIFT), 1e-2, 0.0, 0.0).state_dict())
 
 
 def test_manager_state_round_trip_continues_identically():
-    m = ManagerSelector(seed=5)
+    m = ManagerSelector(LIFT, seed=5)
     m.reset(4)
     s = np.random.default_rng(2).normal(size=(4, 25))
     m.select(s, np.ones(4, bool))
     saved, ep = m.state_dict(), m.get_episode_state()
-    m2 = ManagerSelector(seed=99)
+    m2 = ManagerSelector(LIFT, seed=99)
     m2.load_state_dict(saved)
     m2.set_episode_state(ep)
     for _ in range(6):
@@ -266,7 +268,7 @@ def test_manager_state_round_trip_continues_identically():
 
 def test_phase_wrapper_reports_the_acted_choice_and_holds_it_for_terminal_observations():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=4) for _ in range(2)])
-    m = ManagerSelector(hold=3, epsilon=1.0, seed=0)
+    m = ManagerSelector(LIFT, hold=3, epsilon=1.0, seed=0)
     w = VecPhaseWrapper(venv, m)
     obs = w.reset()
     for t in range(4):
@@ -279,4 +281,4 @@ def test_phase_wrapper_reports_the_acted_choice_and_holds_it_for_terminal_observ
     for info in infos:  # a stateful selector's terminal answer is its held choice
         assert info["terminal_observation"]["phase"].argmax() == info["rmtl/phase"]
     # the rule, stateless, answers for the terminal state itself
-    assert RuleSelector().peek(np.zeros((1, 25)), np.array([0])).tolist() == [2]
+    assert RuleSelector(LIFT).peek(np.zeros((1, 25)), np.array([0])).tolist() == [2]

@@ -16,7 +16,7 @@ from rmtl.reward import MicroTaskReward, RenderInStep, RewardModel, VecMicroTask
 from rmtl.rewards.terms import VLMTerm
 from rmtl.rewards.vec_reward import VecRewardWrapper
 from rmtl.vlm.reward_model import VLMRewardModel
-from tests.fakes import FakeEmbedder, FakeLiftEnv
+from tests.fakes import LIFT, FakeEmbedder, FakeLiftEnv
 
 PROMPTS = ["approach", "align", "grasp"]
 
@@ -45,7 +45,7 @@ def _rmtl_train_reward(n, mode):
     venv = DummyVecEnv([lambda: _fake_env() for _ in range(n)])
     rm = VLMRewardModel(FakeEmbedder(), PROMPTS, "baseline", 0.9)
     return VecRewardWrapper(
-        venv, VLMTerm(rm), RuleSelector(), ShapingConfig(mode=mode), 1.0, rest_height=0.0
+        venv, VLMTerm(rm), RuleSelector(LIFT), ShapingConfig(mode=mode), 1.0, rest_height=0.0
     )
 
 

@@ -14,6 +14,7 @@ from rmtl.phases.rule import RuleSelector
 from rmtl.run import checkpoint as ck
 from rmtl.train.stage1 import run_training
 from rmtl.train.stage2 import stage2_config
+from tests.fakes import LIFT
 from tests.train.test_train import _resume, _set_budget, rows, tiny
 
 S2 = [
@@ -269,7 +270,7 @@ class SpySelector(RuleSelector):
     """The rule, recording every batch it is asked about."""
 
     def __init__(self):
-        super().__init__()
+        super().__init__(LIFT)
         self.batches: list[int] = []
         self.choices: list[np.ndarray] = []
 
@@ -305,12 +306,12 @@ def test_eval_choices_match_the_selector_on_the_states_it_saw(worker):
     from rmtl.eval.evaluate import eval_stack
 
     cfg, model, obs_rms, _ = ck.load_checkpoint_for_eval(worker)
-    venv, phaser = eval_stack(cfg, RuleSelector(), obs_rms, 10.0, 0, 4, 1.0, 2, 0)
+    venv, phaser = eval_stack(cfg, RuleSelector(LIFT), obs_rms, 10.0, 0, 4, 1.0, 2, 0)
     try:
         obs = venv.reset()
         for _ in range(50):
             raw = phaser.venv.buf_obs["observation"].copy()
-            want = RuleSelector().select(raw, np.zeros(2, bool))
+            want = RuleSelector(LIFT).select(raw, np.zeros(2, bool))
             actions, _ = model.predict(obs, deterministic=True)
             obs, _, _, infos = venv.step(actions)
             assert [i["rmtl/phase"] for i in infos] == want.tolist()

@@ -7,6 +7,7 @@ import threading
 
 import numpy as np
 import pytest
+import torch
 
 ray = pytest.importorskip("ray")
 
@@ -38,11 +39,20 @@ def _frames(seed, n=4, v=6, s=32):
     return np.random.default_rng(seed).integers(0, 256, (n, v, s, s, 3), dtype=np.uint8)
 
 
-def test_scores_equal_in_process_bit_for_bit_under_concurrent_batching(cluster):
+def test_scores_equal_in_process_bit_for_bit_under_concurrent_batching(
+    cluster, monkeypatch, request
+):
+    # one torch thread on both sides: float sums differ in their last bits between thread
+    # counts (and MKL picks fewer threads on a busy machine), whichever process computes them
+    threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch.set_num_threads(1)
+    monkeypatch.setenv("MKL_DYNAMIC", "FALSE")
+    one = "vlm.ray.threads=1"
     local = make_reward_model(_cfg(), make_embedder(_cfg()))
-    client = make_embedder(_cfg("vlm.backend=ray", "vlm.ray.batch_wait_ms=50"))
+    client = make_embedder(_cfg("vlm.backend=ray", "vlm.ray.batch_wait_ms=50", one))
     assert isinstance(client, shared.RayEmbedder)
-    remote = make_reward_model(_cfg("vlm.backend=ray"), client)
+    remote = make_reward_model(_cfg("vlm.backend=ray", one), client)
     assert np.array_equal(local.scorer.targets.numpy(), remote.scorer.targets.numpy())
     phases = np.array([0, 1, 2, 1])
     frames = [_frames(i) for i in range(4)]

@@ -7,13 +7,14 @@ import torch
 from rmtl.config.schema import Config, SurrogateConfig
 from rmtl.vlm.reward_model import VLMRewardModel
 from rmtl.vlm.surrogate import SurrogateVLM
+from tests.fakes import LIFT
 
 SC = Config().scorer  # the default task's prompts
 VIEWS = ["wide_view", "front", "side"]
 
 
 def make(seed=0, **kw):
-    return SurrogateVLM(SurrogateConfig(**kw), SC, seed)
+    return SurrogateVLM(SurrogateConfig(**kw), SC, seed, LIFT)
 
 
 def states(n, seed=0):
@@ -136,7 +137,7 @@ def test_surrogate_needs_no_frames_but_can_render_for_timing():
         assert term.needs_frames is render and term.privileged
         nv = len(cfg.render.views)
         venv = DummyVecEnv([lambda nv=nv: FakeLiftEnv(horizon=4, n_views=nv)])
-        w = VecRewardWrapper(venv, term, RuleSelector(), cfg.shaping, rest_height=0.0)
+        w = VecRewardWrapper(venv, term, RuleSelector(LIFT), cfg.shaping, rest_height=0.0)
         w.reset()
         _, rew, _, infos = w.step(np.zeros((1, 4)))
         # scored from the state either way: frames (when rendered) are consumed, not embedded

@@ -91,7 +91,7 @@ class ManagerSelector:
     """The manager as a :class:`~rmtl.phases.base.Selector`.
 
     Args:
-        task: The task spec (K, the input size and the rule come from it; None: the default task).
+        task: The task spec (K, the input size and the rule come from it; required).
         hidden: Hidden widths.
         hold: H, env steps a decision is held.
         epsilon: epsilon-greedy probability while training.
@@ -103,7 +103,7 @@ class ManagerSelector:
 
     def __init__(
         self,
-        task=None,
+        task,
         hidden=(128, 128),
         hold: int = 3,
         epsilon: float = 0.2,
@@ -314,12 +314,9 @@ class ValueBaseline:
         lr: float = 3e-4,
         updates: int = 10,
         seed: int = 0,
-        obs_dim: int | None = None,
+        *,
+        obs_dim: int,
     ):
-        if obs_dim is None:  # the default task's state
-            from rmtl.tasks import get_task
-
-            obs_dim = get_task().state_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed + 1)  # not the manager's initial weights
             self.net = ManagerNet(obs_dim, 1, tuple(hidden))

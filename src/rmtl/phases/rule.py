@@ -10,16 +10,16 @@ class RuleSelector:
     :class:`~rmtl.phases.base.Selector` (stateless).
 
     Args:
-        task: The task spec (None: the default task).
+        task: The task spec (required: a missing task is an error, never a silent lift).
         bins: The rule's thresholds (None: the task's).
     """
 
     stateful = False
 
-    def __init__(self, task=None, bins: tuple[float, ...] | None = None):
-        from rmtl.tasks import get_task
-
-        self.task = task if task is not None else get_task()
+    def __init__(self, task, bins: tuple[float, ...] | None = None):
+        if task is None:
+            raise TypeError("RuleSelector needs its task spec (rmtl.tasks.get_task(name))")
+        self.task = task
         self.n_phases = self.task.n_phases
         self.bins = tuple(bins if bins is not None else self.task.rule_bins)
 

@@ -38,7 +38,7 @@ class VecPhaseWrapper(VecEnvWrapper):
         venv: Vec env of :class:`rmtl.envs.fetch.FetchTaskEnv` (dict observations).
         selector: Picks the active micro-task per env.
         rule_bins: The rule's thresholds, for ``info["rmtl/rule_phase"]`` (None: the task's).
-        task: The task spec (None: the selector's, else the default task).
+        task: The task spec (None: the selector's).
     """
 
     def __init__(self, venv: VecEnv, selector: Selector, rule_bins=None, task=None):

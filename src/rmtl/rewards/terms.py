@@ -53,10 +53,10 @@ class SparseTerm:
 
     needs_frames, shaped, privileged, score_all = False, False, False, False
 
-    def __init__(self, task=None):
-        from rmtl.tasks import get_task
-
-        self.task = task if task is not None else get_task()
+    def __init__(self, task):
+        if task is None:
+            raise TypeError(f"{type(self).__name__} needs its task spec")
+        self.task = task
 
     def __call__(self, batch: StepBatch):
         r = np.zeros(len(batch.states))
@@ -77,12 +77,9 @@ class DenseTerm(SparseTerm):
         return -d, extras
 
 
-def oracle_progress(batch: StepBatch, task=None) -> tuple[np.ndarray, np.ndarray]:
+def oracle_progress(batch: StepBatch, task) -> tuple[np.ndarray, np.ndarray]:
     """Per-env progress in [0, 1] within its active micro-task, and every micro-task's ``(n, K)``
     (the task's privileged progress)."""
-    from rmtl.tasks import get_task
-
-    task = task if task is not None else get_task()
     every = np.asarray(task.progress(batch))
     return every[np.arange(len(every)), batch.phases], every
 

@@ -56,7 +56,7 @@ class SurrogateVLM:
         cfg: Knobs.
         scorer: The scorer config, to know which prompt plays which role.
         seed: Seed (``cfg.seed`` wins if set).
-        task: The task spec (K and the privileged progress come from it; None: the default task).
+        task: The task spec (K and the privileged progress come from it).
     """
 
     privileged = True
@@ -65,11 +65,11 @@ class SurrogateVLM:
     device = torch.device("cpu")
     model_name = "surrogate"
 
-    def __init__(self, cfg: SurrogateConfig, scorer: ScorerConfig, seed: int, task=None):
-        from rmtl.tasks import get_task
-
+    def __init__(self, cfg: SurrogateConfig, scorer: ScorerConfig, seed: int, task):
+        if task is None:
+            raise TypeError("SurrogateVLM needs its task spec (K and the privileged progress)")
         self.cfg = cfg
-        self.task = task if task is not None else get_task()
+        self.task = task
         self.seed = int(cfg.seed if cfg.seed is not None else seed)
         self.n_phases = self.task.n_phases
         self.pretrained = None
