@@ -258,21 +258,7 @@ def recorded_episodes(cfg, reward_model, folder, progress_bar: bool = True):
             )
         )
     if not any(e.kind == "reversed" for e in out):  # the frames played backwards
-        out += [
-            Episode(
-                "reversed",
-                e.seed,
-                e.states,
-                e.phases[::-1].copy(),
-                e.progress[::-1].copy(),
-                e.embeddings[::-1].copy(),
-                False,
-                e.dense[::-1].copy(),
-                {k: v[::-1].copy() for k, v in e.features.items()},
-            )
-            for e in out
-            if e.kind == "expert"
-        ]
+        out += [e.reversed() for e in out if e.kind == "expert"]
     facts = {
         "views": raw[0]["views"],
         "labelled": not missing,

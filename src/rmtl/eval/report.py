@@ -45,16 +45,19 @@ class Episode:
     def active_progress(self) -> np.ndarray:
         return self.progress[np.arange(len(self.phases)), self.phases]
 
-    def reversed(self, selector) -> Episode:
+    def reversed(self, selector=None) -> Episode:
         """The same frames in reverse order; the rule re-picks the micro-task on each previous
-        (reversed) state, exactly as it would for an episode played backwards."""
+        (reversed) state, exactly as it would for an episode played backwards (without a
+        selector -- recorded episodes have no states -- each frame keeps its own label)."""
         states = self.states[::-1].copy()
         before = np.concatenate([states[:1], states[:-1]])
         return Episode(
             "reversed",
             self.seed,
             states,
-            selector.peek(before, np.zeros(len(before), dtype=np.int64)),
+            self.phases[::-1].copy()
+            if selector is None
+            else selector.peek(before, np.zeros(len(before), dtype=np.int64)),
             self.progress[::-1].copy(),
             self.embeddings[::-1].copy(),
             False,
