@@ -115,3 +115,68 @@ def test_no_constructor_falls_back_to_a_default_task():
     for build in (lambda: RuleSelector(None), lambda: OracleTerm(None)):
         with pytest.raises(TypeError, match="task"):
             build()
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module -> the rmtl modules it imports (lazy imports inside functions too)."""
+    mods = {}
+    for f in SRC.rglob("*.py"):
+        parts = ("rmtl", *f.relative_to(SRC).with_suffix("").parts)
+        mods[".".join(p for p in parts if p != "__init__")] = f
+    g: dict[str, set[str]] = {m: set() for m in mods}
+    for name, f in mods.items():
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module in mods:
+                g[name].add(node.module)
+                g[name] |= {f"{node.module}.{a.name}" for a in node.names} & set(mods)
+    return g
+
+
+def _cycles(g: dict[str, set[str]]) -> list[set[str]]:
+    """The import circles (strongly connected groups of two or more modules)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in g.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(comp)
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
+
+
+# the two circles the redesign issue is to break; no new one may join them
+KNOWN_CIRCLES = [
+    {"rmtl.train.stage1", "rmtl.train.stage2"},
+    {
+        "rmtl.eval.compare",
+        "rmtl.eval.figures",
+        "rmtl.sweep.report",
+        "rmtl.sweep.run",
+        "rmtl.sweep.stage2_compare",
+    },
+]
+
+
+def test_no_new_import_circle():
+    found = _cycles(_module_graph())
+    assert all(c in KNOWN_CIRCLES for c in found), [sorted(c) for c in found]
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]

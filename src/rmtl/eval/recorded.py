@@ -18,7 +18,8 @@ an optional ``NAME.json`` beside them). Fields (``docs/recorded_episodes.md``):
 ``dense``, ``feature.<label>``   ``(T,)`` optional per-step references for the figures
 
 :func:`write_episode` writes rmtl's simulated episodes in this format
-(``rmtl reward-report --save-episodes DIR``), so the round trip is tested.
+(``rmtl reward-report --save-episodes DIR``), so the round trip is tested. This module is the
+format only; :func:`rmtl.eval.report.recorded_episodes` turns a folder into the report's episodes.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from rmtl.errors import RmtlError
 
-__all__ = ["load_recorded", "recorded_episodes", "write_episode"]
+__all__ = ["load_recorded", "write_episode"]
 
 KINDS = ("expert", "failed", "reversed")
 
@@ -197,71 +198,3 @@ def load_recorded(folder, K: int) -> list[dict]:
     if not any(e["kind"] == "expert" for e in eps):
         raise RmtlError(f"--recorded {folder}: no successful episode (the VOC needs some)")
     return eps
-
-
-def recorded_episodes(cfg, reward_model, folder, progress_bar: bool = True):
-    """The report's :class:`~rmtl.eval.report.Episode` list from a folder (frames embedded once
-    with the config's model, progress and pairs as the format says), and what the folder held:
-    ``views``, ``labelled`` (every episode has micro-task labels), ``progress_given``."""
-    from tqdm import tqdm
-
-    from rmtl.eval.report import Episode
-    from rmtl.run.logs import bar_interval
-
-    K = len(cfg.scorer.prompts)
-    raw = load_recorded(folder, K)
-    single = cfg.scorer.mode == "single_prompt"
-    missing = [e["name"] for e in raw if "micro_task" not in e]
-    if missing and not single and K > 1:
-        raise RmtlError(
-            f"episode {missing[0]}: no micro_task labels; label every frame with its micro-task "
-            "or score one prompt (--set scorer.mode=single_prompt)"
-        )
-    if reward_model.from_states:
-        raise RmtlError(
-            "recorded episodes are frames: the surrogate embeds simulator state; give a model that "
-            "reads pixels (vlm.model / vlm.pretrained)"
-        )
-    rank = {"expert": 0, "failed": 0, "reversed": 0}
-    out = []
-    bar = tqdm(
-        raw,
-        desc="recorded",
-        unit="ep",
-        disable=not progress_bar,
-        leave=False,
-        mininterval=bar_interval(),
-    )
-    for e in bar:
-        T = e["T"]
-        phases = e.get("micro_task", np.zeros(T, dtype=np.int64))
-        if "progress" in e:
-            prog = e["progress"]
-        else:  # OpenGVL: time is progress on successful episodes
-            prog = np.repeat((np.arange(1, T + 1) / T)[:, None], K, axis=1)
-            if e["kind"] == "reversed":
-                prog = prog[::-1].copy()
-        seed = e["start"] if e["start"] is not None else rank[e["kind"]]
-        rank[e["kind"]] += 1
-        x = reward_model.embed_views(e["frames"]).cpu().numpy()
-        out.append(
-            Episode(
-                e["kind"],
-                seed,
-                np.zeros((T, 0)),
-                phases,
-                prog,
-                x,
-                e["success"],
-                e.get("dense", np.full(T, np.nan)),
-                e["features"],
-            )
-        )
-    if not any(e.kind == "reversed" for e in out):  # the frames played backwards
-        out += [e.reversed() for e in out if e.kind == "expert"]
-    facts = {
-        "views": raw[0]["views"],
-        "labelled": not missing,
-        "progress_given": all("progress" in e for e in raw if e["kind"] == "expert"),
-    }
-    return out, facts

@@ -150,6 +150,74 @@ def record_episodes(
     return out
 
 
+def recorded_episodes(cfg, reward_model, folder, progress_bar: bool = True):
+    """The report's :class:`~rmtl.eval.report.Episode` list from a folder (frames embedded once
+    with the config's model, progress and pairs as the format says), and what the folder held:
+    ``views``, ``labelled`` (every episode has micro-task labels), ``progress_given``."""
+    from tqdm import tqdm
+
+    from rmtl.eval.recorded import load_recorded
+    from rmtl.run.logs import bar_interval
+
+    K = len(cfg.scorer.prompts)
+    raw = load_recorded(folder, K)
+    single = cfg.scorer.mode == "single_prompt"
+    missing = [e["name"] for e in raw if "micro_task" not in e]
+    if missing and not single and K > 1:
+        raise RmtlError(
+            f"episode {missing[0]}: no micro_task labels; label every frame with its micro-task "
+            "or score one prompt (--set scorer.mode=single_prompt)"
+        )
+    if reward_model.from_states:
+        raise RmtlError(
+            "recorded episodes are frames: the surrogate embeds simulator state; give a model that "
+            "reads pixels (vlm.model / vlm.pretrained)"
+        )
+    rank = {"expert": 0, "failed": 0, "reversed": 0}
+    out = []
+    bar = tqdm(
+        raw,
+        desc="recorded",
+        unit="ep",
+        disable=not progress_bar,
+        leave=False,
+        mininterval=bar_interval(),
+    )
+    for e in bar:
+        T = e["T"]
+        phases = e.get("micro_task", np.zeros(T, dtype=np.int64))
+        if "progress" in e:
+            prog = e["progress"]
+        else:  # OpenGVL: time is progress on successful episodes
+            prog = np.repeat((np.arange(1, T + 1) / T)[:, None], K, axis=1)
+            if e["kind"] == "reversed":
+                prog = prog[::-1].copy()
+        seed = e["start"] if e["start"] is not None else rank[e["kind"]]
+        rank[e["kind"]] += 1
+        x = reward_model.embed_views(e["frames"]).cpu().numpy()
+        out.append(
+            Episode(
+                e["kind"],
+                seed,
+                np.zeros((T, 0)),
+                phases,
+                prog,
+                x,
+                e["success"],
+                e.get("dense", np.full(T, np.nan)),
+                e["features"],
+            )
+        )
+    if not any(e.kind == "reversed" for e in out):  # the frames played backwards
+        out += [e.reversed() for e in out if e.kind == "expert"]
+    facts = {
+        "views": raw[0]["views"],
+        "labelled": not missing,
+        "progress_given": all("progress" in e for e in raw if e["kind"] == "expert"),
+    }
+    return out, facts
+
+
 @dataclass(frozen=True)
 class Variant:
     name: str
@@ -715,8 +783,6 @@ def reward_report(
     rm = make_reward_model(cfg, embedder)
     progress_source = "simulator (privileged progress of each micro-task)"
     if recorded is not None:
-        from rmtl.eval.recorded import recorded_episodes
-
         eps, facts = recorded_episodes(cfg, rm, recorded, progress_bar)
         if not facts["labelled"] and len(cfg.scorer.prompts) > 1:
             chosen = [v for v in chosen if v.single_prompt]  # no labels: one prompt only
