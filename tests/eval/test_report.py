@@ -261,3 +261,43 @@ def test_the_header_counts_the_per_view_intervals_dropped_resamples_and_the_auro
     rep["views"]["per_view_voc"]["front"]["dropped"] = 0
     assert _dropped_text(rep).endswith("none undefined")
     assert _dropped_text({**rep, "bootstrap": 100}) == "100 resamples; none undefined"
+
+
+def test_a_banded_variant_shows_the_vlms_own_ranking_beside_it(surrogate_episodes, tmp_path):
+    """Under ``banded`` the report adds the same scores' rankings under ``calibrated`` (no
+    staircase): they are exactly the ``shaping=calibrated`` variant's."""
+    from rmtl.eval import report as rp
+
+    cfg, emb, eps = surrogate_episodes
+    banded = cfg.model_copy(update={"shaping": cfg.shaping.model_copy(update={"mode": "banded"})})
+    rs = rp.Rescorer(banded, emb)
+    variants = {v.name: v for v in rp.variants_for(banded)}
+    base = rp.evaluate_variant(banded, rs, eps, variants["base"], 50, 0)
+    calib = rp.evaluate_variant(banded, rs, eps, variants["shaping=calibrated"], 50, 0)
+    own = base["vlm_own"]
+    for key in ("pairwise_success_vs_failure", "pairwise_forward_vs_reversed"):
+        assert own[key] == calib[key]
+    assert own["voc_shaped"] == calib["voc_shaped"]["overall"]
+    assert "vlm_own" not in calib  # only the staircase gets the side-by-side
+    base.pop("_series")
+    report = {
+        "variants": {"base": base},
+        "views": {"per_view_voc": {}},
+        "figures": [],
+        "model": "m",
+        "label": "l",
+        "preset": "p",
+        "seed": 0,
+        "difficulty": 1.0,
+        "episodes": {
+            "expert": 2,
+            "failed": 2,
+            "reversed": 2,
+            "expert_success": 1.0,
+            "failed_success": 0.0,
+        },
+        "wall_s": 0.0,
+        "bootstrap": 50,
+    }
+    rp.write_markdown(report, tmp_path / "r.md")
+    assert "VLM's own" in (tmp_path / "r.md").read_text()

@@ -451,6 +451,22 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
             wins(fr, control), ones(len(fr)), n_boot, seed
         ),
     }
+    if var.shaping == "banded" and not var.single_prompt:
+        # banded hands the worker the rule's staircase: its rankings read the micro-task order
+        # as much as the VLM. The same scores shaped `calibrated` (the VLM's own scale, no
+        # bands) rank by the VLM alone: shown beside, so the staircase never passes for signal.
+        own_cfg = shaping_cfg.model_copy(update={"mode": "calibrated"})
+        own = _shape_all(own_cfg, shaped_k, episodes, raw, shaping_phases)
+        res["vlm_own"] = {
+            "shaping": "calibrated",
+            "voc_shaped": voc_block(own)["overall"],
+            "pairwise_success_vs_failure": q.bootstrap_ratio(
+                wins(pairs, own), ones(len(pairs)), n_boot, seed
+            ),
+            "pairwise_forward_vs_reversed": q.bootstrap_ratio(
+                wins(fr, own), ones(len(fr)), n_boot, seed
+            ),
+        }
     deltas = [q.switch_deltas(shaped[id(e)], e.phases) for e in expert]
     raw_deltas = [q.switch_deltas(raw[id(e)], e.phases) for e in expert]
     flat = np.concatenate(deltas) if deltas else np.zeros(0)
@@ -569,15 +585,22 @@ def write_markdown(report: dict, path: Path) -> None:
         "",
         f"{report['label']}",
         "",
-        f"Preset `{report['preset']}`; {report['episodes']['expert']} expert, "
+        (
+            f"Preset `{report['preset']}`; recorded episodes from `{report['recorded']}` "
+            f"(progress: {report['progress']}); "
+            if report.get("recorded")
+            else f"Preset `{report['preset']}`; "
+        )
+        + f"{report['episodes']['expert']} expert, "
         f"{report['episodes']['failed']} failed, {report['episodes']['reversed']} reversed episodes "
         f"(expert success {report['episodes']['expert_success']:.2f}, failed success "
-        f"{report['episodes']['failed_success']:.2f}); seed {report['seed']}, d = "
-        f"{report['difficulty']}; 95% expanded-BCa bootstrap intervals over episodes "
+        f"{report['episodes']['failed_success']:.2f}); "
+        + ("" if report.get("recorded") else f"seed {report['seed']}, d = {report['difficulty']}; ")
+        + f"95% expanded-BCa bootstrap intervals over episodes "
         f"({_dropped_text(report)}). Wall time {report['wall_s']:.1f} s.",
         "",
-        "VOC: Spearman of the active prompt's score with privileged progress while that micro-task"
-        " is active (per stretch, averaged). AUROC: prompt k scores its own micro-task's frames"
+        "VOC: Spearman of the active prompt's score with progress (simulated episodes: the"
+        " task's privileged progress) while that micro-task is active (per stretch, averaged). AUROC: prompt k scores its own micro-task's frames"
         " above the others'. Pairwise: share of paired episodes whose shaped return ranks right."
         " Control: success>failure with every score shuffled among the steps of its micro-task"
         " (no VLM signal left; what the episodes' structure alone earns). Switch Δ: change of the"
@@ -602,6 +625,22 @@ def write_markdown(report: dict, path: Path) -> None:
             f"{_ci(r['switch_change_shaped'])} | {r['clipped_fraction']:.3f} | "
             f"{rs['p5']:.4f}–{rs['p95']:.4f} |"
         )
+    own = {n: r["vlm_own"] for n, r in report["variants"].items() if r.get("vlm_own")}
+    if own:
+        lines += [
+            "",
+            "`banded` rows lay the micro-tasks out as a staircase in the rule's order, so their "
+            "rankings read that order as much as the VLM. The same scores under `calibrated` "
+            "shaping (the VLM's own scale, no bands) rank by the VLM alone:",
+            "",
+            "| variant | VLM's own: VOC shaped | success>failure | forward>reversed |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {n} | {_ci(o['voc_shaped'])} | {_ci(o['pairwise_success_vs_failure'])} | "
+            f"{_ci(o['pairwise_forward_vs_reversed'])} |"
+            for n, o in own.items()
+        ]
     vm = report["views"]
     by = vm.get("per_view_voc_by_micro_task") or {}
     mts = list(next(iter(by.values()))) if by else []
