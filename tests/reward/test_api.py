@@ -322,3 +322,22 @@ def test_from_pretrained_reads_a_student_folder_with_its_own_prompts():
     np.testing.assert_array_equal(
         model.score_views(frames, [0, 1, 2]), ref.score(frames, np.array([0, 1, 2]))
     )
+
+
+def test_the_vec_wrapper_gives_the_surrogate_the_terminal_state():
+    """A finished env's step is scored on its terminal observation, not the reset one."""
+
+    def progress(states):  # the fake env's step counter (state[24]) as progress
+        return np.repeat(np.clip(states[:, 24:25] / 3.0, 0, 1), 3, axis=1)
+
+    model = RewardModel.from_pretrained(
+        "surrogate", progress=progress, prompts=PROMPTS, surrogate={"noise": 0.0, "bias": 0.0}
+    )
+    vec = VecMicroTaskReward(
+        DummyVecEnv([lambda: _fake_env(horizon=3, success_at=None)]), model, 0, shaping=None
+    )
+    vec.reset()
+    raws = [vec.step(np.zeros((1, 4)))[3][0]["rmtl/raw_reward"] for _ in range(3)]
+    assert raws[0] < raws[1] < raws[2]  # the terminal step (t = 3) scores highest, not as t = 0
+    full = model.score(None, 0, states=np.array([[0.0] * 24 + [3.0]]))[0]
+    assert raws[2] == pytest.approx(full, abs=1e-6)
