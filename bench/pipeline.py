@@ -125,7 +125,7 @@ def pipeline(
 
     ``vlm``: overrides for a real VLM (``bench/gpu.py``) instead of the simulated one."""
     from rmtl.config.load import load_config
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
 
     name = f"lat{latency:g}-{'over' if overlap else 'sync'}-{time.time_ns()}"
     steps = args.rollouts * args.n_steps * args.envs

@@ -163,9 +163,8 @@ def _cycles(g: dict[str, set[str]]) -> list[set[str]]:
     return out
 
 
-# the two circles the redesign issue is to break; no new one may join them
+# the circle the redesign issue is still to break; no new one may join it
 KNOWN_CIRCLES = [
-    {"rmtl.train.stage1", "rmtl.train.stage2"},
     {
         "rmtl.eval.compare",
         "rmtl.eval.figures",

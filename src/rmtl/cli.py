@@ -476,7 +476,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return distill_command(args)
         if args.command == "train":
-            from rmtl.train.stage1 import train_command
+            from rmtl.train.run import train_command
 
             return train_command(args)
         if args.command == "eval":

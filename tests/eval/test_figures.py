@@ -157,7 +157,7 @@ def test_behaviour_bars_are_the_compare_rows(tmp_path):
 
 
 def test_policy_figures_on_a_trained_run(tmp_path):
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
     from tests.train.test_train import tiny
 
     run_training(tiny("surrogate", tmp_path, "eval.every_steps=0"), argv=["t"])

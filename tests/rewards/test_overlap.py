@@ -16,7 +16,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from rmtl.run import checkpoint as ck
 from rmtl.train.callbacks import TIMING_COLUMNS
-from rmtl.train.stage1 import Stage1Trainer, run_training
+from rmtl.train.run import run_training
+from rmtl.train.stage1 import Stage1Trainer
 from tests.train.test_train import _set_budget, rows, tiny
 
 # a VLM with a GPU's shape: 20 ms per 4 images, spent asleep (scores arrive steps late)

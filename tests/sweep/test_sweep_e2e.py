@@ -152,7 +152,7 @@ def test_a_relative_worker_path_means_where_the_sweep_was_started(tmp_path):
     from tests.train.test_stage2 import S2
     from tests.train.test_train import tiny
 
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
 
     run_training(tiny("oracle", tmp_path, "run.name=w", "eval.every_steps=0"), argv=["test"])
     sets = ", ".join(f"{o.split('=')[0]}: {o.split('=')[1]}" for o in S2)

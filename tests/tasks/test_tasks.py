@@ -32,7 +32,7 @@ PIN = Path(__file__).parents[1] / "data" / "pin_tiny_runs.json"
 def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_path):
     """tests/data/pin_tiny_runs.json was written by the same tiny runs at the commit before the
     task layer (every metrics row but its timings, every eval row)."""
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
 
     cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run"])
     run_training(cfg, argv=["test"])
@@ -349,7 +349,7 @@ def toy_task():
 def test_a_task_registered_in_a_test_file_trains_evaluates_and_reports(toy_task, tmp_path, capsys):
     """No edit of the package: the spec above is all the toy task is."""
     from rmtl.eval.report import reward_report
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
 
     over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=run"]
     for preset in ("oracle", "surrogate"):
@@ -392,7 +392,7 @@ def test_a_task_without_outcome_keys_trains_and_evaluates(tmp_path):
     lost the run."""
     import dataclasses
 
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
 
     spec = register(dataclasses.replace(_toy_task(), outcome_keys=()), replace=True)
     try:
@@ -408,6 +408,7 @@ def test_a_task_without_outcome_keys_trains_and_evaluates(tmp_path):
 def test_a_failing_periodic_evaluation_writes_a_checkpoint_first(tmp_path, monkeypatch):
     from rmtl.run import checkpoint as ck
     from rmtl.train import stage1
+    from rmtl.train.run import run_training
 
     def broken(self, step):
         raise ValueError("evaluation broke")
@@ -415,7 +416,7 @@ def test_a_failing_periodic_evaluation_writes_a_checkpoint_first(tmp_path, monke
     monkeypatch.setattr(stage1.Stage1Trainer, "evaluate", broken)
     cfg = load_config("oracle", [*TINY, f"run.out_dir={tmp_path}", "run.name=r"])
     with pytest.raises(RmtlError, match="periodic evaluation at env step") as e:
-        stage1.run_training(cfg, argv=["test"])
+        run_training(cfg, argv=["test"])
     assert len(str(e.value).splitlines()) == 1 and "--resume" in str(e.value)
     assert ck.latest_checkpoint(tmp_path / "r") is not None
     assert "evaluation broke" in (tmp_path / "r" / "errors.log").read_text()
@@ -442,7 +443,7 @@ def test_a_task_whose_state_dim_misfits_its_observation_is_one_line(tmp_path, ca
 def test_stage2_over_a_custom_task_takes_the_workers_task(toy_task, tmp_path):
     """It said "give a Stage-2 preset" without saying how: the default preset now takes the
     worker's task."""
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
     from tests.train.test_stage2 import S2
 
     over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=w", "eval.every_steps=0"]

@@ -143,7 +143,7 @@ def test_a_parked_run_warns_once_and_not_again_after_resume(tmp_path, monkeypatc
     from rmtl.config.load import load_config
     from rmtl.run.logs import ParkedWatch
     from rmtl.train import callbacks
-    from rmtl.train.stage1 import run_training
+    from rmtl.train.run import run_training
     from tests.train.test_train import TINY
 
     # every row with a finished episode is "parked" at these thresholds

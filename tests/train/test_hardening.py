@@ -16,7 +16,7 @@ from rmtl.cli import main as cli_main
 from rmtl.errors import RmtlError
 from rmtl.run import checkpoint as ck
 from rmtl.run.lock import RunLock
-from rmtl.train.stage1 import run_training
+from rmtl.train.run import run_training
 from tests.train.test_train import rows, tiny
 
 SRC = Path(__file__).resolve().parents[2] / "src" / "rmtl"
@@ -392,7 +392,7 @@ def test_filesystem_errors_anywhere_are_one_line_naming_the_path(tmp_path, monke
     def refuse(*a, **k):
         raise OSError(errno.EROFS, "Read-only file system", str(tmp_path / "runs" / "x.yaml"))
 
-    monkeypatch.setattr("rmtl.train.stage1.write_run_files", refuse)
+    monkeypatch.setattr("rmtl.train.run.write_run_files", refuse)
     rc = cli_main(["train", "oracle", "--set", f"run.out_dir={tmp_path / 'runs'}"])
     line = _one_line(capsys)
     assert rc == 1 and "x.yaml" in line and "read-only" in line.lower()
@@ -413,7 +413,7 @@ def test_a_read_only_out_dir_or_run_dir_is_one_line_and_creates_nothing(
     assert str(ro) in _one_line(capsys) and not any(ro.iterdir())
     run = copy_run(trained, tmp_path / "run")
     monkeypatch.setattr(
-        "rmtl.train.stage1.os.access", lambda p, m: False if Path(p) == run else real(p, m)
+        "rmtl.train.run.os.access", lambda p, m: False if Path(p) == run else real(p, m)
     )
     assert cli_main(["train", "--resume", str(run)]) == 1
     line = _one_line(capsys)
@@ -467,7 +467,7 @@ def test_a_stage2_run_killed_during_bc_resumes_from_scratch(tmp_path, capsys):
     )
     s2 = tmp_path / "s2"
     s2.mkdir()
-    from rmtl.train.stage1 import write_run_files
+    from rmtl.train.run import write_run_files
 
     write_run_files(cfg, s2, ["test"])  # what a run killed during its BC warm start leaves
     (s2 / "stage2_bc.json").write_text("{}")

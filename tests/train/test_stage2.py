@@ -12,7 +12,7 @@ import torch
 from rmtl.cli import main as cli_main
 from rmtl.phases.rule import RuleSelector
 from rmtl.run import checkpoint as ck
-from rmtl.train.stage1 import run_training
+from rmtl.train.run import run_training
 from rmtl.train.stage2 import stage2_config
 from tests.fakes import LIFT
 from tests.train.test_train import _resume, _set_budget, rows, tiny

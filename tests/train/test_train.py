@@ -19,7 +19,8 @@ import yaml
 from rmtl.cli import main as cli_main
 from rmtl.config.load import load_config
 from rmtl.run import checkpoint as ck
-from rmtl.train.stage1 import Stage1Trainer, run_training
+from rmtl.train.run import run_training
+from rmtl.train.stage1 import Stage1Trainer
 
 TINY = [
     "env.n_envs=2",
@@ -400,7 +401,7 @@ def test_a_run_driven_from_another_thread_trains_and_stops_with_a_checkpoint(tmp
     can be installed; the run still trains, and request_stop() ends it with a checkpoint."""
     import threading
 
-    from rmtl.train.stage1 import new_run_dir
+    from rmtl.train.run import new_run_dir
 
     cfg = tiny("oracle", tmp_path, "run.total_steps=100000", "run.checkpoint_every=0")
     trainer = Stage1Trainer(cfg, new_run_dir(cfg)[0])

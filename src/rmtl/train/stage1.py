@@ -15,10 +15,8 @@ command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.js
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -26,13 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
 from rmtl.config.schema import Config
-from rmtl.errors import FilesystemError, RmtlError, ScorerError
+from rmtl.errors import RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
-from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import read_jsonl
-from rmtl.run.signals import SignalInterrupt, handlers, signals_interrupt
+from rmtl.run.signals import handlers
 from rmtl.train.callbacks import (
     CurriculumCallback,
     MetricsCallback,
@@ -45,34 +41,6 @@ from rmtl.train.callbacks import (
 
 def _say(msg: str) -> None:
     print(f"rmtl: {msg}", file=sys.stderr)
-
-
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def new_run_dir(cfg: Config) -> tuple[Path, list[Path]]:
-    """The new run's directory, created, and the folders that were made for it (outermost
-    first: removed again if the run fails before it starts)."""
-    tag = ("-DISTILLED" if cfg.distilled else "") + ("-PRIVILEGED" if cfg.privileged else "")
-    name = cfg.run.name or (f"{cfg.preset.replace('/', '-')}{tag}-{time.strftime('%Y%m%d-%H%M%S')}")
-    d = Path(cfg.run.out_dir).expanduser() / name
-    if d.exists() and any(d.iterdir()):
-        raise RmtlError(
-            f"run directory {d} exists and is not empty; pick another run.name or --resume it"
-        )
-    check_can_create(d, "run directory")
-    return d, make_dirs(d)
 
 
 # What a run writes while it trains: removed when a run that never checkpointed starts afresh.
@@ -498,149 +466,3 @@ def clear_run_logs(run_dir: Path, names=RUN_LOGS) -> None:
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
-
-
-def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
-    from rmtl import __version__
-
-    (run_dir / "config.yaml").write_text(dump_config(cfg))
-    meta = {
-        "rmtl_version": __version__,
-        "git_commit": git_commit(),
-        "command": " ".join(argv),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "python": sys.version.split()[0],
-    }
-    (run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
-
-
-class SetupInterrupted(SignalInterrupt):
-    """A job signal while a run is being set up (before its first env step): nothing to save."""
-
-
-def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv=None) -> dict:
-    """Train (or resume) one run and return a summary dict."""
-    if resume_dir is not None:
-        resume_dir = Path(resume_dir)
-        if not (resume_dir / "config.yaml").is_file():
-            raise RmtlError(f"--resume {resume_dir}: not a run directory (no config.yaml)")
-        cfg = config_from_dict(read_yaml_with_extends(resume_dir / "config.yaml"))
-        run_dir = resume_dir
-        created: list[Path] = []
-        if not os.access(run_dir, os.W_OK | os.X_OK):
-            raise FilesystemError(
-                f"--resume {run_dir}: the run directory is read-only; copy it somewhere writable "
-                f"(cp -r {run_dir} NEW_DIR) and resume the copy"
-            )
-    else:
-        run_dir, created = new_run_dir(cfg)
-    from rmtl.run.lock import RunLock
-
-    lock = RunLock(run_dir).acquire()  # a second train/--resume of this dir stops here
-    if resume_dir is None:
-        write_run_files(cfg, run_dir, argv or sys.argv)
-    trainer_cls = Stage1Trainer
-    if cfg.selector.kind == "manager":
-        from rmtl.train.stage2 import Stage2Trainer
-
-        trainer_cls = Stage2Trainer
-    trainer = trainer_cls(cfg, run_dir, resume=resume_dir is not None)
-    try:
-        try:
-            with signals_interrupt("rmtl train", SetupInterrupted):
-                trainer.setup()
-        except BaseException as exc:
-            if resume_dir is None:  # nothing ran: do not leave an empty run directory behind
-                shutil.rmtree(run_dir, ignore_errors=True)
-                remove_created(created)
-            if isinstance(exc, SetupInterrupted):
-                kept = (
-                    f"{run_dir} is as it was: rmtl train --resume {run_dir}"
-                    if resume_dir is not None
-                    else "its folder is removed: run the same command again"
-                )
-                raise SetupInterrupted(
-                    f"{exc} before the first env step (building the envs, loading the worker): "
-                    f"nothing was trained, so nothing is saved; {kept}"
-                ) from None
-            raise
-        if cfg.privileged:  # after setup: a failed setup stays a one-line error
-            print(
-                f"note: preset {cfg.preset} is PRIVILEGED (its reward reads simulator state); its "
-                "numbers measure the machinery, not a VLM method",
-                file=sys.stderr,
-            )
-        if trainer.resumed_from is not None:
-            print(
-                f"resuming {run_dir} from {trainer.resumed_from.name} "
-                f"(env step {trainer.model.num_timesteps}, curriculum stage "
-                f"{trainer.curriculum.stage_index + 1})"
-            )
-        return trainer.train()
-    finally:
-        trainer.close()
-        lock.release()
-
-
-def train_command(args) -> int:
-    worker = getattr(args, "worker", None)
-    if args.resume:
-        if args.overrides or args.config != "smoke" or worker:
-            raise RmtlError(
-                "--resume continues a run with its saved config; drop CONFIG, --set and --worker"
-            )
-        summary = run_training(resume_dir=Path(args.resume))
-    elif worker:
-        from rmtl.train.stage2 import stage2_config
-
-        preset = "stage2" if args.config == "smoke" else args.config
-        cfg, wckpt = stage2_config(preset, worker, args.overrides)
-        print(f"Stage 2 ({cfg.preset}) over the worker {wckpt}")
-        summary = run_training(cfg, argv=sys.argv)
-    else:
-        cfg = load_config(args.config, args.overrides)
-        if cfg.selector.kind == "manager":
-            raise RmtlError(
-                f"{args.config}: a Stage-2 preset; give the Stage-1 worker with --worker RUN_DIR"
-            )
-        if cfg.needs_vlm and cfg.vlm.is_simulated:
-            print(
-                "note: vlm.model is simulated: a timing stand-in (sleeps a GPU's latency, "
-                "embeds pixel subsamples); the reward is meaningless",
-                file=sys.stderr,
-            )
-        elif cfg.distilled:
-            from rmtl.vlm.student_folder import student_facts
-
-            facts = student_facts(cfg.vlm.pretrained)
-            print(
-                f"note: the reward's VLM is a student DISTILLED from {facts.teacher}"
-                + (
-                    " (a PRIVILEGED teacher: what it knows came from simulator state)"
-                    if facts.teacher_privileged
-                    else ""
-                )
-                + f"; it reads pixels only ({facts.architecture} at {facts.resolution} px)",
-                file=sys.stderr,
-            )
-        elif cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
-            print(
-                "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
-                "(fine for a smoke test; the paper run is `rmtl train paper/stage1_rmtl`)",
-                file=sys.stderr,
-            )
-        summary = run_training(cfg, argv=sys.argv)
-    run_dir = Path(summary["run_dir"])
-    ev = summary["last_eval"]
-    state = "interrupted at" if summary["interrupted"] else "finished at"
-    print(f"run {state} {summary['env_steps']} env steps ({summary['steps_per_s']:.1f} steps/s)")
-    if ev:
-        print(
-            f"eval success at d={ev['difficulty']}: {ev['success_rate']:.3f} over {ev['episodes']} episodes"
-        )
-    print(f"  logs:        {run_dir / 'metrics.csv'}  (TensorBoard: {run_dir / 'tb'})")
-    print(f"  checkpoint:  {summary['checkpoint']}")
-    if (run_dir / "success_curve.png").exists():
-        print(f"  plot:        {run_dir / 'success_curve.png'}")
-    print(f"  evaluate:    rmtl eval {run_dir} --episodes 1000")
-    return 130 if summary["interrupted"] else 0
