@@ -163,19 +163,7 @@ def _cycles(g: dict[str, set[str]]) -> list[set[str]]:
     return out
 
 
-# the circle the redesign issue is still to break; no new one may join it
-KNOWN_CIRCLES = [
-    {
-        "rmtl.eval.compare",
-        "rmtl.eval.figures",
-        "rmtl.sweep.report",
-        "rmtl.sweep.run",
-        "rmtl.sweep.stage2_compare",
-    },
-]
-
-
-def test_no_new_import_circle():
+def test_no_import_circle():
     found = _cycles(_module_graph())
-    assert all(c in KNOWN_CIRCLES for c in found), [sorted(c) for c in found]
+    assert not found, [sorted(c) for c in found]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]

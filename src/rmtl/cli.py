@@ -484,6 +484,10 @@ def main(argv: list[str] | None = None) -> int:
 
             return eval_command(args)
         if args.command == "compare":
+            if args.sweep is not None:  # Stage 2 over a sweep's trials: the sweep room's
+                from rmtl.sweep.stage2_compare import compare_sweep_command
+
+                return compare_sweep_command(args)
             from rmtl.eval.compare import compare_command
 
             return compare_command(args)

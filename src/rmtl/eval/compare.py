@@ -226,7 +226,8 @@ def plot(rows: list[dict], out: Path) -> Path:
     return out
 
 
-def compare_command(args) -> int:
+def check_args(args) -> Path:
+    """``rmtl compare``'s shared checks (RUNs or ``--sweep``); returns the output folder."""
     if args.episodes < 1:
         raise RmtlError("--episodes must be >= 1")
     if args.n_envs < 1:
@@ -236,17 +237,13 @@ def compare_command(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise RmtlError(f"--out {out}: exists and is not a folder")
-    if args.sweep is not None:
-        if args.runs:
-            raise RmtlError("--sweep compares a sweep's trials: give no RUNs with it")
-        from rmtl.sweep.stage2_compare import compare_sweep
+    return out
 
-        md = compare_sweep(
-            Path(args.sweep), out, args.episodes, args.seed, args.difficulty, args.n_envs
-        )
-        print(md, end="")
-        print(f"wrote {out / 'stage2_seeds.md'}, {out / 'stage2_seeds.json'}")
-        return 0
+
+def compare_command(args) -> int:
+    """``rmtl compare RUN ...`` (``--sweep`` is :func:`rmtl.sweep.stage2_compare.compare_sweep_command`,
+    dispatched by the command line: this room does not import the sweep's)."""
+    out = check_args(args)
     if not args.runs:
         raise RmtlError("give the RUNs to compare (or --sweep SWEEP_DIR)")
     rows = compare(

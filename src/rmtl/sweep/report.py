@@ -30,8 +30,8 @@ from rmtl.run.logs import (
     parked_stretch,
     read_jsonl,
 )
-from rmtl.sweep.run import read_state, trial_status
 from rmtl.sweep.spec import Trial
+from rmtl.sweep.state import read_state, trial_status
 
 # t(0.975, df) for df = 1..30 (two-sided 95%); beyond, the anchor at or below df (t falls with
 # df, so the interval is never narrower than the exact one).

@@ -52,6 +52,7 @@ from rmtl.sweep.spec import (
     parse_sweep,
     sweep_dir_of,
 )
+from rmtl.sweep.state import is_locked, read_state, trial_status, write_state
 
 PROGRESS_EVERY_S = 30.0
 _KEEP_CHILDREN = {
@@ -62,56 +63,6 @@ _KEEP_CHILDREN = {
 
 def _say(msg: str) -> None:
     print(f"rmtl sweep: {msg}", file=sys.stderr, flush=True)
-
-
-# -- bookkeeping --------------------------------------------------------------------------------
-def state_path(sweep_dir: Path, name: str) -> Path:
-    return Path(sweep_dir) / "state" / f"{name}.json"
-
-
-def read_state(sweep_dir: Path, name: str) -> dict:
-    with contextlib.suppress(ValueError, OSError):
-        return json.loads(state_path(sweep_dir, name).read_text())
-    return {"status": "new", "attempts": []}
-
-
-def write_state(sweep_dir: Path, name: str, data: dict) -> None:
-    path = state_path(sweep_dir, name)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
-def trial_status(sweep_dir: Path, trial: Trial) -> str:
-    """``done`` (trained and evaluated), ``partial`` (has a checkpoint) or ``new``."""
-    if read_state(sweep_dir, trial.name).get("status") == "done":
-        return "done"
-    ckdir = trial.run_dir(sweep_dir) / "checkpoints"
-    if ckdir.is_dir() and any(p.name.startswith("step_") for p in ckdir.iterdir()):
-        return "partial"
-    return "new"
-
-
-def is_locked(run_dir: Path) -> bool:
-    """Whether an rmtl process holds the run directory's lock."""
-    import fcntl
-
-    from rmtl.run.lock import LOCK_NAME
-
-    path = Path(run_dir) / LOCK_NAME
-    if not path.exists():
-        return False
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return False
-    finally:
-        os.close(fd)
 
 
 def prepare(
