@@ -548,18 +548,23 @@ def test_a_signal_to_the_whole_group_during_the_bc_warm_start_saves_and_resumes(
     ]
     cmd = [sys.executable, "-m", "rmtl.cli", "train", "stage2", "--worker", str(worker)]
     cmd += sum((["--set", o] for o in over), [])
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    deadline = time.monotonic() + 180
-    # the training env workers are up (forkserver + 2 + its tracker); the worker loads in about
-    # a second after them, then the warm start collects (it would for hours): signal well inside
-    while len(_children(proc.pid)) < 4 and time.monotonic() < deadline and proc.poll() is None:
+    errfile = tmp_path / "stderr.txt"
+    with open(errfile, "w") as errf:
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=errf, text=True, start_new_session=True
+        )
+    deadline = time.monotonic() + 300
+    # the warm start says when it starts collecting (it would for hours): signal inside it, on
+    # a loaded machine too (a fixed wait after the env workers came up was not always enough)
+    marker = "BC warm start: collecting"
+    while marker not in errfile.read_text() and time.monotonic() < deadline:
+        assert proc.poll() is None, errfile.read_text()[-2000:]
         time.sleep(0.2)
-    assert proc.poll() is None and len(_children(proc.pid)) >= 4
-    time.sleep(10.0)
+    assert marker in errfile.read_text()
+    time.sleep(2.0)
     os.killpg(proc.pid, getattr(signal, sig))
-    out, err = proc.communicate(timeout=120)
+    out, _ = proc.communicate(timeout=120)
+    err = errfile.read_text()
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
     assert f"{sig} received; saving a checkpoint" in err and "stopped in the BC warm start" in err

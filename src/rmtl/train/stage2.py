@@ -411,8 +411,24 @@ class Stage2Trainer(Stage1Trainer):
             record=0,
             d_range=self.curriculum.d_range,
         )
+        from tqdm import tqdm
+
+        from rmtl.run.logs import bar_interval
+
         states, labels, finished, successes = [], [], 0, 0
         rng0 = ck.rng_state()  # a stop here resumes from this state (the warm start redone)
+        print(
+            f"rmtl train: BC warm start: collecting {m.bc_episodes} rule-guided episodes",
+            file=sys.stderr,
+            flush=True,
+        )
+        bar = tqdm(
+            total=m.bc_episodes,
+            desc="BC episodes",
+            unit="ep",
+            leave=False,
+            mininterval=bar_interval(),
+        )
         try:
             obs = venv.reset()
             while finished < m.bc_episodes or len(states) < m.bc_min_segments:
@@ -427,9 +443,11 @@ class Stage2Trainer(Stage1Trainer):
                     if dones[j]:
                         finished += 1
                         successes += bool(info.get("rmtl/success", False))
+                        bar.update(1)
                 if phaser.venv.next_ep > 100 * max(m.bc_episodes, 1):
                     break  # a worker that never finishes episodes: stop collecting
         finally:
+            bar.close()
             venv.close()
         if self._stop:
             ck.set_rng_state(rng0)
