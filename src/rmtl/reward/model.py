@@ -165,7 +165,8 @@ class RewardModel:
             meta = read_student_config(name)
             roles = dict(zip(meta.get("prompt_roles", []), meta["prompts"]))
             if prompts is None:
-                prompts = [roles[r] for r in sorted(roles) if r.startswith("target")]
+                targets = [r for r in roles if r.startswith("target")]
+                prompts = [roles[r] for r in sorted(targets, key=lambda r: int(r[6:]))]
             baseline = baseline if baseline is not None else roles.get("baseline")
             from rmtl.vlm.student import StudentEmbedder
 
