@@ -44,8 +44,8 @@ def test_scores_equal_in_process_bit_for_bit_under_concurrent_batching(
 ):
     # one torch thread on both sides: float sums differ in their last bits between thread
     # counts (and MKL picks fewer threads on a busy machine), whichever process computes them
-    threads = torch.get_num_threads()
-    request.addfinalizer(lambda: torch.set_num_threads(threads))
+    torch_threads = torch.get_num_threads()
+    request.addfinalizer(lambda: torch.set_num_threads(torch_threads))
     torch.set_num_threads(1)
     monkeypatch.setenv("MKL_DYNAMIC", "FALSE")
     one = "vlm.ray.threads=1"
