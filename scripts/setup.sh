@@ -7,7 +7,7 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
-if ! .venv/bin/python -c "import rmtl, torch, mujoco, open_clip, stable_baselines3, ray.tune" 2>/dev/null \
+if ! .venv/bin/python -c "import rmtl, torch, mujoco, open_clip, stable_baselines3, sb3_contrib, ray.tune" 2>/dev/null \
    || [ pyproject.toml -nt .venv/.rmtl-installed ]; then
   .venv/bin/pip install --quiet --upgrade pip
   .venv/bin/pip install --quiet "torch==2.14.1" "torchvision==0.29.1"

@@ -184,29 +184,39 @@ class _Line(gym.Env):
         return np.full((4, 4, 3), int(round((self.x + 1) / 2 * 255)), np.uint8)
 
 
-def test_sb3_ppo_learns_from_the_wrapped_reward():
-    from stable_baselines3 import PPO
+def _mean_final_x(env, model):
+    xs = []
+    for s in range(5):
+        obs, _ = env.reset(seed=s)
+        for _ in range(20):
+            obs, *_ = env.step(model.predict(obs, deterministic=True)[0])
+        xs.append(float(obs[0]))
+    return float(np.mean(xs))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_sb3_learns_from_the_wrapped_reward(algo):
+    """The toy both workers of rmtl must learn: PPO (the paper's) and SAC (the off-policy one)."""
+    from stable_baselines3 import PPO, SAC
 
     torch.manual_seed(0)
     env = MicroTaskReward(
         _Line(), RewardModel(_ToyEmbedder(), ["move right"], "a scene"), shaping=None
     )
-
-    def mean_final_x(model):
-        xs = []
-        for s in range(5):
-            obs, _ = env.reset(seed=s)
-            for _ in range(20):
-                obs, *_ = env.step(model.predict(obs, deterministic=True)[0])
-            xs.append(float(obs[0]))
-        return float(np.mean(xs))
-
-    ppo = PPO(
-        "MlpPolicy", env, n_steps=256, batch_size=64, learning_rate=3e-3, seed=0, device="cpu"
-    )
-    before = mean_final_x(ppo)
-    ppo.learn(3072)
-    after = mean_final_x(ppo)
+    if algo == "ppo":
+        model = PPO(
+            "MlpPolicy", env, n_steps=256, batch_size=64, learning_rate=3e-3, seed=0, device="cpu"
+        )
+        steps = 3072
+    else:
+        model = SAC(
+            "MlpPolicy", env, learning_starts=100, batch_size=64, learning_rate=3e-3, seed=0,
+            policy_kwargs={"net_arch": [32, 32]}, device="cpu",
+        )  # fmt: skip
+        steps = 1000
+    before = _mean_final_x(env, model)
+    model.learn(steps)
+    after = _mean_final_x(env, model)
     assert after > 0.8 and after > before + 0.3, (before, after)
 
 

@@ -539,6 +539,58 @@ class PPOConfig(_Section):
     """Torch device of the policy (the MLP is small: CPU is usually fastest)."""
 
 
+class WorkerConfig(_Section):
+    """The Stage-1 worker's learning algorithm (docs/method.md, "Workers")."""
+
+    algo: Literal["ppo", "sac", "tqc"] = "ppo"
+    """``ppo`` (the paper's worker, keys under ``ppo``); ``sac`` (Stable-Baselines3's SAC) or
+    ``tqc`` (sb3-contrib's TQC), off-policy learners whose replay buffer reuses every scored
+    transition many times (keys under ``offpolicy``). The env stack -- micro-task one-hot, reward,
+    shaping, curriculum, selector -- is the same for all three."""
+
+
+# PPOConfig keys every worker reads (the others are PPO's alone).
+SHARED_PPO_KEYS = ("normalize_obs", "device")
+
+
+class OffPolicyConfig(_Section):
+    """Stable-Baselines3 SAC / sb3-contrib TQC (``worker.algo: sac | tqc``). Defaults after the
+    RL Zoo's Fetch recipe (lr 1e-3, gamma 0.95, tau 0.05, three hidden layers), without hindsight
+    relabelling: a VLM's reward cannot be recomputed for a goal the frames never showed."""
+
+    learning_rate: float = Field(1e-3, gt=0)
+    """Adam step size of actor, critics and the entropy coefficient."""
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    """``linear`` anneals the learning rate to 0 over the run."""
+    buffer_size: int = Field(1_000_000, ge=1)
+    """Replay capacity in transitions (over all envs); saved in every checkpoint."""
+    learning_starts: int = Field(1_000, ge=0)
+    """Env steps (all envs) collected before the first gradient step."""
+    batch_size: int = Field(256, ge=1)
+    """Transitions per gradient step."""
+    tau: float = Field(0.05, gt=0, le=1)
+    """Polyak rate of the target critics."""
+    gamma: float = Field(0.95, gt=0, le=1)
+    """Discount."""
+    train_freq: int = Field(1, ge=1)
+    """Steps of every env between updates (one update: ``gradient_steps`` gradient steps)."""
+    gradient_steps: int = Field(-1, ge=-1)
+    """Gradient steps per update; -1: as many as transitions collected since the last one (one
+    per transition, the RL Zoo's ratio)."""
+    ent_coef: float | Literal["auto"] = "auto"
+    """Entropy coefficient, or ``auto`` (learned towards the target entropy -dim(action))."""
+    net_arch: list[int] = Field(default_factory=lambda: [256, 256, 256])
+    """Hidden sizes of the actor and of every critic."""
+    n_critics: int = Field(2, ge=1)
+    """Critic networks (SAC: clipped double Q; TQC: quantile critics)."""
+    n_quantiles: int = Field(25, ge=1)
+    """TQC: quantiles per critic."""
+    top_quantiles_to_drop_per_net: int = Field(2, ge=0)
+    """TQC: the highest quantiles of each critic left out of the target (overestimation)."""
+    log_every: int = Field(640, ge=1)
+    """Env steps between metrics rows (PPO writes one per rollout: 40 x 16 = 640)."""
+
+
 class DistillConfig(_Section):
     """``rmtl distill``: a small student image encoder trained on a teacher VLM's embeddings of
     rendered frames (docs/distill.md). The teacher is this config's VLM."""
@@ -736,7 +788,9 @@ class Config(_Section):
     curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
     selector: SelectorConfig = Field(default_factory=RuleSelectorConfig)
     stage2: Stage2Config = Field(default_factory=Stage2Config)
+    worker: WorkerConfig = Field(default_factory=WorkerConfig)
     ppo: PPOConfig = Field(default_factory=PPOConfig)
+    offpolicy: OffPolicyConfig = Field(default_factory=OffPolicyConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)
     run: RunConfig = Field(default_factory=RunConfig)
     distill: DistillConfig = Field(default_factory=DistillConfig)
@@ -801,18 +855,25 @@ class Config(_Section):
                 f"render.views: unknown camera(s) {unknown}; there are {len(known)} cameras: "
                 f"{sorted(known)} (add more under render.extra_cameras)"
             )
+        self._check_worker_keys()
         pg = self.shaping.potential_gamma
-        if pg is not None and pg != self.ppo.gamma:
+        if pg is not None and pg != self.gamma:
             raise ValueError(
-                f"shaping.potential_gamma: {pg} differs from ppo.gamma {self.ppo.gamma}; "
-                "potential-based shaping leaves the task's optimum unchanged only with the "
-                "discount PPO uses"
+                f"shaping.potential_gamma: {pg} differs from {self.worker_section}.gamma "
+                f"{self.gamma}; potential-based shaping leaves the task's optimum unchanged only "
+                "with the discount the worker uses"
             )
         K = task.n_phases
         if len(self.scorer.prompts) != K:
             raise ValueError(
                 f"scorer.prompts: task {task.name} has {K} micro-tasks "
                 f"({', '.join(task.phase_names)}); give {K} prompts, got {len(self.scorer.prompts)}"
+            )
+        if self.selector.kind == "manager" and not self.on_policy:
+            raise ValueError(
+                f"worker.algo: {self.worker.algo}; the learned manager (Stage 2) trains from PPO's "
+                "rollouts and has no off-policy path yet: use worker.algo=ppo with "
+                "selector.kind=manager"
             )
         if self.selector.kind == "manager" and not self.env.phases:
             raise ValueError(
@@ -837,7 +898,7 @@ class Config(_Section):
                 "privileged: the surrogate VLM reads simulator state; set privileged: true "
                 "(the surrogate preset does) so every table and plot labels it"
             )
-        if self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
+        if self.on_policy and self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
             raise ValueError(
                 "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "
                 f"{self.ppo.n_steps * self.env.n_envs})"
@@ -874,6 +935,47 @@ class Config(_Section):
                     f"curriculum.stages[{i}].threshold: only the last stage may be ungated (null)"
                 )
         return self
+
+    @property
+    def on_policy(self) -> bool:
+        """The worker is PPO (``worker.algo: ppo``)."""
+        return self.worker.algo == "ppo"
+
+    @property
+    def worker_section(self) -> str:
+        """The config section of the worker's hyperparameters: ``ppo`` or ``offpolicy``."""
+        return "ppo" if self.on_policy else "offpolicy"
+
+    @property
+    def steps_per_update(self) -> int:
+        """Env steps (all envs) between two updates of the worker: where periodic checkpoints
+        land after the step they are due."""
+        per_env = self.ppo.n_steps if self.on_policy else self.offpolicy.train_freq
+        return per_env * self.env.n_envs
+
+    @property
+    def gamma(self) -> float:
+        """The worker's discount."""
+        return self.ppo.gamma if self.on_policy else self.offpolicy.gamma
+
+    def _check_worker_keys(self) -> None:
+        """A key of the other algorithm's section, set away from its default, is a mistake (it
+        would be silently ignored): one line naming it."""
+        if self.on_policy:
+            other, section, own = self.offpolicy, OffPolicyConfig(), "sac/tqc"
+            skip: tuple[str, ...] = ()
+        else:
+            other, section, own = self.ppo, PPOConfig(), "ppo"
+            skip = SHARED_PPO_KEYS
+        for key in type(other).model_fields:
+            if key in skip or getattr(other, key) == getattr(section, key):
+                continue
+            name = "offpolicy" if self.on_policy else "ppo"
+            raise ValueError(
+                f"{name}.{key}: a {own} key, set to {getattr(other, key)!r} while worker.algo is "
+                f"{self.worker.algo}; set the {self.worker_section} section's keys instead (or "
+                f"worker.algo={'sac' if self.on_policy else 'ppo'})"
+            )
 
     def _check_student(self, task) -> None:
         from rmtl.vlm.student_folder import missing_prompts, student_facts

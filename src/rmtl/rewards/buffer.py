@@ -1,4 +1,4 @@
-"""PPO's rollout buffer when the VLM scores in the background (``vlm.overlap: true``).
+"""The workers' buffers when the VLM scores in the background (``vlm.overlap: true``).
 
 With overlapped scoring, :class:`~rmtl.rewards.vec_reward.VecRewardWrapper` returns placeholder
 rewards of 0 at step time; SB3 adds its truncation bootstrap ``gamma * V(terminal_obs)`` to them
@@ -6,12 +6,19 @@ and stores them. Before returns and advantages are computed, this buffer drains 
 adds each step's final reward to what it stored: ``float32(reward) + float32(0 + bootstrap)`` is
 the same IEEE float32 sum as the synchronous path's ``reward + bootstrap`` (addition commutes;
 adding 0 is exact), so the buffer ends bit-identical to a synchronous rollout's.
+
+An off-policy worker (SAC/TQC) reads its replay buffer before every update, not once per rollout:
+:class:`DeferredReplayBuffer` makes every stored reward final before each ``sample`` -- a
+transition is never drawn for a gradient step while its reward is a placeholder. Off-policy SB3
+adds no bootstrap to the stored reward (timeouts are a separate column), so the final reward
+replaces the placeholder 0 (the same float32 as the synchronous path's). The scorer still runs
+beside the envs within the ``offpolicy.train_freq`` steps between updates.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from stable_baselines3.common.buffers import DictRolloutBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, DictRolloutBuffer
 
 
 class DeferredRewardBuffer(DictRolloutBuffer):
@@ -47,11 +54,45 @@ class DeferredRewardBuffer(DictRolloutBuffer):
         super().compute_returns_and_advantage(last_values, dones)
 
 
+class DeferredReplayBuffer(DictReplayBuffer):
+    """A :class:`DictReplayBuffer` whose pending rewards are made final before every sample.
+
+    ``source`` (the reward wrapper) is set after the model builds the buffer: :func:`attach`.
+    """
+
+    source = None
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending: list[tuple[int, int]] = []  # (buffer row, step id) not yet final
+
+    def add(self, *args, **kwargs) -> None:
+        if self.source is not None and self.source.overlapped:
+            self._pending.append((self.pos, self.source.step_id))
+        super().add(*args, **kwargs)
+
+    def finalize_rewards(self) -> None:
+        """Write the final reward of every pending row (each once)."""
+        if self.source is None or not self._pending:
+            return
+        rows = np.array([r for r, _ in self._pending], dtype=np.int64)
+        final = self.source.final_rewards([s for _, s in self._pending]).astype(np.float32)
+        self.rewards[rows] = final
+        self._pending.clear()
+
+    def sample(self, *args, **kwargs):
+        self.finalize_rewards()
+        return super().sample(*args, **kwargs)
+
+
 def attach(model, reward_wrapper) -> None:
-    """Point ``model``'s rollout buffer (a :class:`DeferredRewardBuffer`) at the reward wrapper."""
-    buf = model.rollout_buffer
-    if not isinstance(buf, DeferredRewardBuffer):
+    """Point ``model``'s rollout or replay buffer (a deferred one) at the reward wrapper."""
+    buf = getattr(model, "rollout_buffer", None)
+    if buf is None:
+        buf = getattr(model, "replay_buffer", None)
+    if not isinstance(buf, (DeferredRewardBuffer, DeferredReplayBuffer)):
         raise TypeError(
-            "overlapped scoring needs PPO built with rollout_buffer_class=DeferredRewardBuffer"
+            "overlapped scoring needs the worker built with a deferred buffer "
+            "(DeferredRewardBuffer for PPO, DeferredReplayBuffer off-policy)"
         )
     buf.source = reward_wrapper

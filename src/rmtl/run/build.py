@@ -210,11 +210,25 @@ def build_env_stack(
     return EnvStack(venv=venv, reward=reward, normalize=norm, monitor=monitor)
 
 
+def lr_schedule(lr: float, schedule: str):
+    """SB3's ``learning_rate`` argument: the rate, or its linear anneal to 0 over the run."""
+    if schedule == "linear":
+        return lambda progress: lr * progress
+    return lr
+
+
 def ppo_schedules(cfg: Config) -> dict:
-    lr = cfg.ppo.learning_rate
-    if cfg.ppo.lr_schedule == "linear":
-        return {"learning_rate": lambda progress: lr * progress}
-    return {"learning_rate": lr}
+    return {"learning_rate": lr_schedule(cfg.ppo.learning_rate, cfg.ppo.lr_schedule)}
+
+
+def make_model(cfg: Config, venv, device: str | None = None, reward=None, eval_shell=False):
+    """The run's worker (``worker.algo``): PPO, SAC or TQC, from its config. ``eval_shell``: a
+    model only to act with (an off-policy one gets a one-row replay buffer)."""
+    if cfg.on_policy:
+        return make_ppo(cfg, venv, device=device, reward=reward)
+    return make_offpolicy(
+        cfg, venv, device=device, reward=reward, buffer_size=1 if eval_shell else None
+    )
 
 
 def make_ppo(cfg: Config, venv, device: str | None = None, reward=None):
@@ -249,6 +263,57 @@ def make_ppo(cfg: Config, venv, device: str | None = None, reward=None):
         **ppo_schedules(cfg),
     )
     if deferred:
+        attach(model, reward)
+    return model
+
+
+def make_offpolicy(cfg: Config, venv, device: str | None = None, reward=None, buffer_size=None):
+    """The run's SAC (Stable-Baselines3) or TQC (sb3-contrib) from ``offpolicy``.
+
+    The replay buffer is always :class:`~rmtl.rewards.buffer.DeferredReplayBuffer` (a plain
+    ``DictReplayBuffer`` unless the reward scores in the background); ``buffer_size`` overrides
+    the config's (evaluation shells need none)."""
+    from stable_baselines3 import SAC
+
+    from rmtl.rewards.buffer import DeferredReplayBuffer, attach
+
+    o = cfg.offpolicy
+    kwargs: dict = {}
+    policy_kwargs: dict = {"net_arch": list(o.net_arch), "n_critics": o.n_critics}
+    if cfg.worker.algo == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError:  # pragma: no cover - a dependency of rmtl
+            from rmtl.errors import RmtlError
+
+            raise RmtlError(
+                "worker.algo: tqc needs sb3-contrib (pip install sb3-contrib)"
+            ) from None
+        algo = TQC
+        policy_kwargs["n_quantiles"] = o.n_quantiles
+        kwargs["top_quantiles_to_drop_per_net"] = o.top_quantiles_to_drop_per_net
+    else:
+        algo = SAC
+    model = algo(
+        "MultiInputPolicy",
+        venv,
+        learning_rate=lr_schedule(o.learning_rate, o.lr_schedule),
+        buffer_size=o.buffer_size if buffer_size is None else buffer_size,
+        learning_starts=o.learning_starts,
+        batch_size=o.batch_size,
+        tau=o.tau,
+        gamma=o.gamma,
+        train_freq=(o.train_freq, "step"),
+        gradient_steps=o.gradient_steps,
+        ent_coef=o.ent_coef,
+        replay_buffer_class=DeferredReplayBuffer,
+        policy_kwargs=policy_kwargs,
+        seed=cfg.run.seed,
+        device=device or cfg.ppo.device,
+        verbose=0,
+        **kwargs,
+    )
+    if reward is not None and reward.overlapped:
         attach(model, reward)
     return model
 

@@ -3,8 +3,13 @@
 ``RUN_DIR/checkpoints/step_000012345/``:
 
 * ``policy.pt`` -- policy/value parameters and the Adam state, tensors only (loaded with
-  ``torch.load(weights_only=True)``); the PPO object is rebuilt from the run's config;
-* ``ppo.json`` -- PPO's counters (``num_timesteps``, updates, episode statistics);
+  ``torch.load(weights_only=True)``); the worker object is rebuilt from the run's config. An
+  off-policy worker (SAC/TQC) adds its actor's, critics' and entropy coefficient's optimisers and
+  its learned log entropy coefficient (SB3's own list, ``_get_torch_save_params``);
+* ``ppo.json`` -- the worker's counters (``num_timesteps``, updates, episode statistics);
+* ``replay.json`` + ``replay.npz`` -- an off-policy worker's replay buffer: its filled rows of
+  observations, next observations, actions, final rewards, dones and timeouts, and its write
+  position (0.57 kB per transition on the Fetch tasks, whose observations are float64: 1M transitions are 0.57 GB per checkpoint);
 * ``vecnormalize.npz`` -- the observation normaliser's running statistics (also used by eval);
 * ``state.json`` -- curriculum state, reward-wrapper counters and shaping calibration, selector
   state, trainer counters;
@@ -215,6 +220,63 @@ def latest_checkpoint(run_dir: Path, warn: Callable[[str], None] | None = None) 
 
 
 # -- writing ----------------------------------------------------------------------------------------
+def _attr(obj, dotted: str):
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def model_tensors(model) -> dict:
+    """The worker's tensors: ``policy`` and (PPO) ``optimizer``, as checkpoints always held; an
+    off-policy worker's further optimisers (``optimizers``) and variables (``variables``), from
+    SB3's own list of what its ``save`` keeps."""
+    names, variables = model._get_torch_save_params()
+    out: dict = {"policy": model.policy.state_dict()}
+    optimizers = {n: _attr(model, n).state_dict() for n in names if n != "policy"}
+    if set(optimizers) == {"policy.optimizer"}:  # PPO: the layout of every earlier checkpoint
+        out["optimizer"] = optimizers["policy.optimizer"]
+    else:
+        out["optimizers"] = optimizers
+        out["variables"] = {n: _attr(model, n).detach().clone() for n in variables}
+    return out
+
+
+def replay_state(buf) -> dict:
+    """An SB3 (dict) replay buffer's filled rows and position, as arrays (no pickle)."""
+    if hasattr(buf, "finalize_rewards"):
+        buf.finalize_rewards()  # overlapped scoring: no placeholder reward is saved
+    n = buf.buffer_size if buf.full else buf.pos
+    return {
+        "pos": int(buf.pos),
+        "full": bool(buf.full),
+        "buffer_size": int(buf.buffer_size),
+        "n_envs": int(buf.n_envs),
+        "observations": {k: v[:n] for k, v in buf.observations.items()},
+        "next_observations": {k: v[:n] for k, v in buf.next_observations.items()},
+        "actions": buf.actions[:n],
+        "rewards": buf.rewards[:n],
+        "dones": buf.dones[:n],
+        "timeouts": buf.timeouts[:n],
+    }
+
+
+def load_replay(buf, state: dict, ckpt: Path) -> None:
+    """Fill a freshly built replay buffer from :func:`replay_state`'s tree."""
+    if (int(state["buffer_size"]), int(state["n_envs"])) != (buf.buffer_size, buf.n_envs):
+        raise RmtlError(
+            f"{ckpt}: its replay buffer holds {state['buffer_size']} rows x {state['n_envs']} "
+            f"envs, this run's is {buf.buffer_size} x {buf.n_envs} (offpolicy.buffer_size or "
+            "env.n_envs changed since): resume with the run's saved config"
+        )
+    n = int(state["rewards"].shape[0])
+    for name in ("observations", "next_observations"):
+        for k, v in state[name].items():
+            getattr(buf, name)[k][:n] = v
+    for name in ("actions", "rewards", "dones", "timeouts"):
+        getattr(buf, name)[:n] = state[name]
+    buf.pos, buf.full = int(state["pos"]), bool(state["full"])
+
+
 def ppo_counters(model) -> dict:
     return {
         "num_timesteps": int(model.num_timesteps),
@@ -247,16 +309,13 @@ def save_checkpoint(
     try:
         tmp.mkdir()
         with open(tmp / "policy.pt", "wb") as f:
-            torch.save(
-                {
-                    "policy": model.policy.state_dict(),
-                    "optimizer": model.policy.optimizer.state_dict(),
-                },
-                f,
-            )
+            torch.save(model_tensors(model), f)
             f.flush()
             os.fsync(f.fileno())
         _write_file(tmp / "ppo.json", json.dumps(to_data(ppo_counters(model), {})).encode())
+        replay = getattr(model, "replay_buffer", None)
+        if replay is not None:
+            _write_tree(tmp, "replay", replay_state(replay))
         if normalize is not None:
             stats = {
                 f"{k}.{a}": np.asarray(getattr(rms, a), dtype=np.float64)
@@ -272,7 +331,7 @@ def save_checkpoint(
         if episodes is not None:
             _write_tree(tmp, "episodes", episodes)
         for name, tree in (trees or {}).items():
-            if name in ("rng", "episodes", "state", "ppo", "manifest"):
+            if name in ("rng", "episodes", "state", "ppo", "manifest", "replay"):
                 raise ValueError(f"checkpoint tree name {name!r} is taken")
             _write_tree(tmp, name, tree)
         _write_file(tmp / "state.json", json.dumps(state, indent=1).encode())
@@ -441,13 +500,25 @@ def load_obs_rms(ckpt: Path):
     return out, float(data["clip_obs"])
 
 
-def restore_model(model, ckpt: Path) -> None:
-    """Load a checkpoint's weights, optimiser state and counters into a freshly built PPO."""
+def restore_model(model, ckpt: Path, replay: bool = True) -> None:
+    """Load a checkpoint's weights, optimiser state and counters into a freshly built worker
+    (and, off-policy with ``replay``, its replay buffer)."""
     from collections import deque
 
     blob = read_policy(ckpt)
     model.policy.load_state_dict(blob["policy"])
-    model.policy.optimizer.load_state_dict(blob["optimizer"])
+    if "optimizer" in blob:
+        model.policy.optimizer.load_state_dict(blob["optimizer"])
+    else:
+        for name, sd in blob.get("optimizers", {}).items():
+            _attr(model, name).load_state_dict(sd)
+        with torch.no_grad():
+            for name, t in blob.get("variables", {}).items():
+                _attr(model, name).copy_(t)
+    if replay and getattr(model, "replay_buffer", None) is not None:
+        if not (Path(ckpt) / "replay.json").is_file():
+            raise RmtlError(f"{ckpt}: an off-policy worker's checkpoint without its replay buffer")
+        load_replay(model.replay_buffer, _read_tree(Path(ckpt), "replay"), ckpt)
     c = read_ppo_counters(ckpt)
     for key in ("num_timesteps", "n_updates", "episode_num"):
         v = c.get(key)
@@ -518,7 +589,7 @@ def at_step(target: str | Path) -> Path:
     if not (run / "config.yaml").is_file():
         raise RmtlError(f"{target}: @STEP needs a run directory ({run} has no config.yaml)")
     cfg = config_from_dict(read_yaml_with_extends(run / "config.yaml"))
-    return checkpoint_at(run, step, slack=cfg.ppo.n_steps * cfg.env.n_envs)
+    return checkpoint_at(run, step, slack=cfg.steps_per_update)
 
 
 def step_of(ckpt: Path) -> int | None:
@@ -553,7 +624,7 @@ def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
 def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = None):
     """Config, PPO model, normaliser statistics and checkpoint path of a run or checkpoint."""
     from rmtl.config.load import config_from_dict, read_yaml_with_extends
-    from rmtl.run.build import make_ppo, spaces_env
+    from rmtl.run.build import make_model, spaces_env
 
     target = Path(target)
     for _attempt in range(_READ_ATTEMPTS):
@@ -565,8 +636,8 @@ def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = 
         try:
             with warnings.catch_warnings():  # a 1-env shell: SB3's batch-size advice is moot
                 warnings.filterwarnings("ignore", message=".*mini-batch size.*")
-                model = make_ppo(cfg, venv, device="cpu")
-            restore_model(model, ckpt)
+                model = make_model(cfg, venv, device="cpu", eval_shell=True)
+            restore_model(model, ckpt, replay=False)
             obs_rms, _clip = load_obs_rms(ckpt)
         except FileNotFoundError:  # replaced under us (the same step written again)
             if ckpt == target:

@@ -94,9 +94,13 @@ TIMING_COLUMNS = frozenset(
 UPDATE_KEYS = ("approx_kl", "clip_fraction", "entropy_loss", "value_loss", "learning_rate")
 """The last PPO update's figures in each metrics row."""
 
+OFFPOLICY_UPDATE_KEYS = ("actor_loss", "critic_loss", "ent_coef", "ent_coef_loss", "learning_rate")
+"""The last SAC/TQC update's figures in each metrics row."""
+
 
 class MetricsCallback(BaseCallback):
-    """One row per PPO rollout to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
+    """One row per PPO rollout (off-policy: per ``row_every`` env steps, a whole number of
+    updates) to ``metrics.jsonl``/``metrics.csv`` and TensorBoard.
 
     Where the time goes: ``rollout_s`` (env stepping incl. rendering, plus reward), of which
     ``reward_s`` is the learner-side reward (VLM) time (with ``vlm.overlap``, on the scorer
@@ -113,8 +117,15 @@ class MetricsCallback(BaseCallback):
         curriculum_cb: CurriculumCallback,
         run_state,
         extra=None,
+        update_keys: tuple[str, ...] = UPDATE_KEYS,
+        row_every: int = 0,
     ):
         super().__init__()
+        self.update_keys = update_keys
+        self.row_every = row_every  # 0: a row per rollout (PPO)
+        self._window_done = True
+        self._update_acc = 0.0
+        self._last_update: dict = {}
         self.extra = extra  # () -> dict of further columns (Stage 2's manager statistics)
         self.run_dir = Path(run_dir)
         self.reward = reward_wrapper
@@ -129,7 +140,7 @@ class MetricsCallback(BaseCallback):
         self._prev_update: dict = {}
         for row in read_jsonl(self.run_dir / "metrics.jsonl"):  # a resumed run's earlier rows
             self.parked.observe(row)
-            self._prev_update = {k: row.get(k) for k in UPDATE_KEYS}
+            self._prev_update = {k: row.get(k) for k in update_keys}
         self._reset_window()
 
     def _render_seconds(self) -> float:
@@ -149,7 +160,17 @@ class MetricsCallback(BaseCallback):
     def _on_rollout_start(self) -> None:
         now = time.perf_counter()
         if hasattr(self, "_t_update"):
-            self._update_s = now - self._t_update
+            self._update_acc += now - self._t_update  # the update(s) since the last rollout
+            del self._t_update
+        # the update just made (SB3 may dump -- and clear -- its logger before the row is due)
+        last = self.model.logger.name_to_value
+        for k in self.update_keys:
+            if f"train/{k}" in last:
+                self._last_update[k] = last[f"train/{k}"]
+        if not self._window_done:  # off-policy: this row's window goes on
+            return
+        self._update_s, self._update_acc = self._update_acc, 0.0
+        self._window_done = False
         self._reset_window()
         self._steps0 = self.num_timesteps
 
@@ -180,6 +201,13 @@ class MetricsCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         now = time.perf_counter()
         steps = self.num_timesteps - (self._steps0 or 0)
+        if self.row_every and steps < self.row_every:
+            self._t_update = time.perf_counter()
+            return
+        self._window_done = True
+        # the row covers every step up to now (PPO's buffer drained the scorer before this; an
+        # off-policy row ends between updates, with scores maybe still in flight)
+        self.reward.drain()
         rollout_s = now - self._t_rollout
         phases = self.reward.phase_counts - self._phase0
         share = phases / max(phases.sum(), 1)
@@ -213,7 +241,10 @@ class MetricsCallback(BaseCallback):
             "forward_switches": len(fwd),
             "switch_raw_delta": float(np.mean([s[2] for s in fwd])) if fwd else None,
             "switch_reward_delta": float(np.mean([s[3] for s in fwd])) if fwd else None,
-            **{k: last.get(f"train/{k}", self._prev_update.get(k)) for k in UPDATE_KEYS},
+            **{
+                k: last.get(f"train/{k}", self._last_update.get(k, self._prev_update.get(k)))
+                for k in self.update_keys
+            },
         }
         calib = getattr(self.reward.shaper, "calibration", None)
         if calib is not None:  # per-micro-task bounds and offsets of the calibrated shaping
@@ -231,6 +262,8 @@ class MetricsCallback(BaseCallback):
         for k, v in row.items():
             if isinstance(v, (int, float)) and k != "env_steps":
                 self.logger.record(f"rmtl/{k}", v)
+        if self.row_every:  # off-policy: SB3 dumps on episode counts; a row's figures go now
+            self.logger.dump(self.num_timesteps)
         self._t_update = time.perf_counter()
         self.last_row = row
 

@@ -88,7 +88,7 @@ class Stage1Trainer:
             build_env_stack,
             check_gl,
             make_embedder,
-            make_ppo,
+            make_model,
             make_reward_model,
             make_term,
             render_resolution,
@@ -114,6 +114,13 @@ class Stage1Trainer:
             self.resume = False
             clear_run_logs(self.run_dir, self.RUN_LOGS)
         state = ck.read_state(ckpt) if ckpt else {}
+        saved_algo = state.get("worker_algo", "ppo") if ckpt else cfg.worker.algo
+        if saved_algo != cfg.worker.algo:
+            raise RmtlError(
+                f"--resume {self.run_dir}: its checkpoint {ckpt.name} holds a {saved_algo} "
+                f"worker, its config.yaml now says worker.algo: {cfg.worker.algo}; a worker "
+                "cannot change algorithm mid-run: put it back, or start a new run"
+            )
         self.run_state = RunState(**state.get("run_state", {}))
         self.curriculum = Curriculum(
             cfg.curriculum_stages(), cfg.curriculum.window, cfg.curriculum.enabled
@@ -146,7 +153,7 @@ class Stage1Trainer:
             self.stack.normalize.obs_rms = obs_rms
         sync_envs(self.stack.venv, self.curriculum)
 
-        self.model = make_ppo(cfg, self.stack.venv, reward=self.stack.reward)
+        self.model = make_model(cfg, self.stack.venv, reward=self.stack.reward)
         if ckpt:
             self.stack.reward.load_state_dict(state["reward"])
             saved = ck.read_tree(ckpt, "selector")
@@ -211,6 +218,7 @@ class Stage1Trainer:
             "curriculum": self.curriculum.state_dict(),
             "reward": self.stack.reward.state_dict(),
             "config_preset": self.cfg.preset,
+            "worker_algo": self.cfg.worker.algo,
         }
 
     def save_checkpoint(self, step: int | None = None) -> Path:
@@ -354,6 +362,8 @@ class Stage1Trainer:
         cfg = self.cfg
         if self.resumed_from is not None:
             self.truncate_logs_after(int(self.model.num_timesteps))
+        from rmtl.train.callbacks import OFFPOLICY_UPDATE_KEYS, UPDATE_KEYS
+
         cur_cb = CurriculumCallback(self.curriculum, self.run_state, on_advance=self._on_advance)
         metrics_cb = MetricsCallback(
             self.run_dir,
@@ -361,6 +371,8 @@ class Stage1Trainer:
             cur_cb,
             self.run_state,
             extra=lambda: self.metrics_extra,
+            update_keys=UPDATE_KEYS if cfg.on_policy else OFFPOLICY_UPDATE_KEYS,
+            row_every=0 if cfg.on_policy else cfg.offpolicy.log_every,
         )
         callbacks = [
             *self.stage_callbacks(),
@@ -392,7 +404,14 @@ class Stage1Trainer:
         try:
             try:
                 if remaining > 0 and not self._stop:  # (stopped in setup: Stage 2's warm start)
-                    self.model.learn(remaining, callback=callbacks, reset_num_timesteps=False)
+                    self.model.learn(
+                        remaining,
+                        callback=callbacks,
+                        reset_num_timesteps=False,
+                        # off-policy: SB3 would dump its logger every few episodes; the metrics
+                        # rows dump it instead (PPO keeps its dump per rollout)
+                        **({} if cfg.on_policy else {"log_interval": None}),
+                    )
             except ScorerError as exc:
                 import traceback
 

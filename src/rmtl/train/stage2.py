@@ -98,6 +98,12 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     wcfg = config_from_dict(wdata)
     if wcfg.selector.kind != "rule":
         raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
+    if not wcfg.on_policy:
+        raise RmtlError(
+            f"--worker {worker}: a {wcfg.worker.algo} worker; Stage 2 trains its manager from "
+            "PPO's rollouts (segments per rollout, the frozen actor's critic updates) and has no "
+            "off-policy path yet: give a PPO (worker.algo=ppo) worker"
+        )
     if not wcfg.env.phases:
         raise RmtlError(
             f"--worker {worker}: this worker has no phase one-hot input (env.phases=false), "

@@ -1,0 +1,213 @@
+"""The off-policy worker (``worker.algo: sac | tqc``): the same env stack as PPO's, a replay buffer
+in every checkpoint, exact resume (also after SIGKILL), overlapped scoring bit-identical to the
+synchronous path, and its refusals."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from rmtl.cli import main as cli_main
+from rmtl.config.load import load_config
+from rmtl.errors import ConfigError
+from rmtl.run import checkpoint as ck
+from rmtl.train.callbacks import TIMING_COLUMNS
+from rmtl.train.run import run_training
+from tests.train.test_train import _resume, _set_budget, _wait_for, rows
+
+TINY_OFF = [
+    "env.n_envs=2",
+    "env.vec_env=dummy",
+    "env.max_episode_steps=35",  # episodes straddle the checkpoint
+    "offpolicy.net_arch=[32,32]",
+    "offpolicy.batch_size=32",
+    "offpolicy.learning_starts=40",
+    "offpolicy.buffer_size=2000",
+    "offpolicy.log_every=40",
+    "run.checkpoint_every=0",
+    "run.progress=false",
+    "run.tensorboard=false",
+    "eval.every_steps=0",
+]
+
+
+def tiny_off(preset, out, *extra):
+    return load_config(preset, [*TINY_OFF, f"run.out_dir={out}", "run.name=run", *extra])
+
+
+def _weights(run):
+    """Every tensor of the checkpoint's worker (actor, critics, targets, optimisers, log alpha)
+    and its replay buffer."""
+    ckpt = ck.latest_checkpoint(run)
+    return ck.read_policy(ckpt), ck._read_tree(ckpt, "replay")
+
+
+def _assert_same(x, y, path="x"):
+    if isinstance(x, dict):
+        assert x.keys() == y.keys(), path
+        for k in x:
+            _assert_same(x[k], y[k], f"{path}.{k}")
+    elif isinstance(x, (list, tuple)):
+        assert len(x) == len(y), path
+        for i, (u, v) in enumerate(zip(x, y)):
+            _assert_same(u, v, f"{path}.{i}")
+    elif isinstance(x, torch.Tensor):
+        torch.testing.assert_close(x, y, rtol=0, atol=0, msg=path)
+    else:
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=path)
+
+
+def _metrics(run):
+    return [
+        {k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows(run / "metrics.jsonl")
+    ]
+
+
+@pytest.mark.parametrize("algo", ["sac", "tqc"])
+def test_resume_with_the_replay_buffer_is_the_same_as_training_straight_through(algo, tmp_path):
+    common = [f"worker.algo={algo}"]
+    run_training(tiny_off("sac/oracle", tmp_path / "a", *common, "run.total_steps=240"), argv=["t"])
+    run_training(tiny_off("sac/oracle", tmp_path / "b", *common, "run.total_steps=160"), argv=["t"])
+    b = tmp_path / "b" / "run"
+    ckpt = ck.latest_checkpoint(b)
+    replay = ck._read_tree(ckpt, "replay")
+    assert replay["rewards"].shape == (80, 2) and replay["pos"] == 80  # 160 transitions, 2 envs
+    assert any(s["steps"] > 0 for s in ck.read_episodes(ckpt)["reward"]["envs"])  # mid-episode
+    _set_budget(b, 240)
+    run_training(resume_dir=b)
+    a = tmp_path / "a" / "run"
+    _assert_same(_weights(a), _weights(b))
+    assert _metrics(a) == _metrics(b)
+    blob = ck.read_policy(ck.latest_checkpoint(a))
+    assert {"actor.optimizer", "critic.optimizer", "ent_coef_optimizer"} <= set(blob["optimizers"])
+    assert "log_ent_coef" in blob["variables"]
+
+
+def test_sigkill_then_resume_continues_bit_identically(tmp_path):
+    over = [*TINY_OFF, "run.checkpoint_every=160", "run.total_steps=100000"]
+    straight = tiny_off(
+        "sac/oracle", tmp_path / "a", "run.checkpoint_every=160", "run.total_steps=320"
+    )
+    run_training(straight, argv=["t"])
+    cmd = [sys.executable, "-m", "rmtl.cli", "train", "sac/oracle"]
+    for o in [*over, f"run.out_dir={tmp_path / 'b'}", "run.name=run"]:
+        cmd += ["--set", o]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    run = tmp_path / "b" / "run"
+
+    def past_first_checkpoint():
+        m = run / "metrics.jsonl"
+        return ck.list_checkpoints(run) and m.exists() and rows(m)[-1]["env_steps"] > 200
+
+    try:
+        assert _wait_for(past_first_checkpoint, timeout=240)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] == 160
+    _resume(run, 320)
+    _assert_same(_weights(tmp_path / "a" / "run"), _weights(run))
+    assert _metrics(tmp_path / "a" / "run") == _metrics(run)
+
+
+def test_overlapped_scoring_off_policy_is_bit_identical(tmp_path, monkeypatch):
+    """The surrogate's scores on the background thread: no transition is sampled while its
+    reward is a placeholder, and the run is the synchronous one, bit for bit."""
+    from rmtl.rewards.buffer import DeferredReplayBuffer
+
+    made_final = []
+    finalize = DeferredReplayBuffer.finalize_rewards
+
+    def counting(self):
+        made_final.append(len(self._pending))
+        finalize(self)
+
+    monkeypatch.setattr(DeferredReplayBuffer, "finalize_rewards", counting)
+    common = ["run.total_steps=200", "run.checkpoint_every=0"]
+    run_training(
+        tiny_off("sac/surrogate", tmp_path / "s", *common, "vlm.overlap=false"), argv=["t"]
+    )
+    run_training(tiny_off("sac/surrogate", tmp_path / "o", *common, "vlm.overlap=true"), argv=["t"])
+    s, o = tmp_path / "s" / "run", tmp_path / "o" / "run"
+    _assert_same(_weights(s), _weights(o))
+    assert _metrics(s) == _metrics(o)
+    assert (
+        sum(made_final) == 100
+    )  # every transition of the overlapped run had its reward made final
+
+
+def test_the_deferred_replay_buffer_finalizes_before_every_sample():
+    from gymnasium import spaces
+
+    from rmtl.rewards.buffer import DeferredReplayBuffer
+
+    class Source:
+        overlapped, step_id, asked = True, 0, []
+
+        def final_rewards(self, ids):
+            self.asked.append(list(ids))
+            return np.array([[10.0 * i, 10.0 * i + 1] for i in ids])
+
+    obs = spaces.Dict({"o": spaces.Box(-1, 1, (2,))})
+    buf = DeferredReplayBuffer(16, obs, spaces.Box(-1, 1, (1,)), n_envs=2)
+    buf.source = src = Source()
+    for step in (1, 2, 3):
+        src.step_id = step
+        o = {"o": np.zeros((2, 2), np.float32)}
+        buf.add(o, o, np.zeros((2, 1)), np.zeros(2), np.zeros(2), [{}, {}])
+    buf.sample(4)
+    assert src.asked == [[1, 2, 3]]
+    np.testing.assert_array_equal(buf.rewards[:3], [[10, 11], [20, 21], [30, 31]])
+    buf.sample(4)
+    assert src.asked == [[1, 2, 3]]  # nothing pending: not asked again
+
+
+def test_offpolicy_presets_load_and_eval_reads_the_worker(tmp_path, capsys):
+    for preset in ("sac/oracle", "sac/surrogate", "sac/zero_signal", "sac/pick_place/oracle"):
+        cfg = load_config(preset)
+        assert cfg.worker.algo == "sac" and cfg.privileged
+    assert load_config("sac/surrogate").shaping.mode == "banded"
+    run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=120"), argv=["t"])
+    assert cli_main(["eval", str(tmp_path / "run"), "--episodes", "2"]) == 0
+    assert "PRIVILEGED" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        (["worker.algo=ddpg"], "worker.algo"),
+        (["ppo.n_epochs=3"], r"ppo\.n_epochs: a ppo key.*worker.algo is sac"),
+        (["worker.algo=ppo", "offpolicy.tau=0.1"], r"offpolicy\.tau: a sac/tqc key"),
+        (["selector.kind=manager"], "manager"),
+    ],
+)
+def test_bad_worker_settings_are_one_line(over, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config("sac/oracle", over)
+
+
+def test_cli_bad_worker_key_is_exit_2_with_one_line(capsys):
+    assert cli_main(["config", "sac/oracle", "--set", "ppo.clip_range=0.3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "ppo.clip_range" in err and "sac" in err
+
+
+def test_resume_under_another_algorithm_and_stage2_over_sac_are_refused(tmp_path, capsys):
+    run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=80"), argv=["t"])
+    run = tmp_path / "run"
+    assert cli_main(["train", "stage2", "--worker", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "a sac worker" in err and "PPO" in err
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["worker"]["algo"] = "tqc"  # edited by hand: --resume takes no --set
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert cli_main(["train", "--resume", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds a sac worker" in err[0] and "worker.algo: tqc" in err[0]
