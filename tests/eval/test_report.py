@@ -63,7 +63,8 @@ def test_variants_are_one_factor_changes():
     names = [v.name for v in variants_for(load_config("surrogate"))]
     assert names[:3] == ["base", "single_prompt", "wide_view"]
     assert "alpha=0" in names and "alpha=1" in names and "alpha=0.5" in names
-    assert {"shaping=banded", "shaping=literal", "shaping=none"} <= set(names)
+    assert {"shaping=calibrated", "shaping=literal", "shaping=none"} <= set(names)
+    assert "shaping=banded" not in names  # the base's own shaping (the default) is no variant
 
 
 def test_cli_report_on_the_surrogate(tmp_path, capsys):

@@ -34,7 +34,9 @@ def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_p
     task layer (every metrics row but its timings, every eval row)."""
     from rmtl.train.run import run_training
 
-    cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run"])
+    # pinned under `calibrated`, the default then (`banded` is the default since)
+    shaping = ["shaping.mode=calibrated"] if preset == "surrogate" else []
+    cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run", *shaping])
     run_training(cfg, argv=["test"])
     # one pin per CPU seen: on a second CPU the first rows differ by 1e-9 and the surrogate
     # run's trajectory forks at one rule switch (tests/data/pin_tiny_runs_cpu2.json, _note)

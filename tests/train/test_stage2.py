@@ -196,7 +196,8 @@ def test_a_staircase_reward_under_the_papers_return_warns_of_the_hazard(worker, 
 
     # (a Stage-2 run's reward is its worker's: set here as a worker's run would)
     assert "oracle" in choice_dependent_reward(load_config("stage2/oracle", ["reward.mode=oracle"]))
-    assert choice_dependent_reward(load_config("stage2/surrogate")) is None  # calibrated
+    calibrated = load_config("stage2/surrogate", ["shaping.mode=calibrated"])
+    assert choice_dependent_reward(calibrated) is None
     assert choice_dependent_reward(load_config("stage2/oracle", ["reward.mode=dense"])) is None
     banded = load_config("stage2/surrogate", ["shaping.mode=banded"])
     assert choice_dependent_reward(banded) == "shaping.mode=banded"
@@ -207,6 +208,24 @@ def test_a_staircase_reward_under_the_papers_return_warns_of_the_hazard(worker, 
         run_training(cfg, argv=["test"])
         err = capsys.readouterr().err
         assert ("pays a later micro-task more" in err) is warned, ret
+
+
+def test_stage2_over_a_staircase_worker_defaults_to_the_choice_invariant_return(
+    worker, tmp_path, capsys
+):
+    """The worker (an oracle run) pays later micro-tasks more: the return and baseline that
+    neutralise the hazard are the default, said in one line; each stays one --set away."""
+    cfg, _ = stage2_config("stage2", worker, [])
+    assert (cfg.selector.segment_return, cfg.selector.baseline) == ("rule_reward", "value")
+    run_training(s2(worker, tmp_path, "run.total_steps=80"), argv=["test"])
+    err = capsys.readouterr().err
+    assert "Stage 2 uses selector.segment_return=rule_reward with selector.baseline=value" in err
+    cfg, _ = stage2_config("paper/stage2_rmtl", worker, ["selector.segment_return=reward"])
+    assert (cfg.selector.segment_return, cfg.selector.baseline) == ("reward", "value")
+    paper = ["selector.segment_return=reward", "selector.baseline=none"]
+    cfg, _ = stage2_config("paper/stage2_rmtl", worker, paper)
+    assert (cfg.selector.segment_return, cfg.selector.baseline) == ("reward", "none")
+    assert "Stage 2 uses" not in capsys.readouterr().err
 
 
 def test_value_baseline_on_the_choice_dependent_return_warns(worker, tmp_path, capsys):

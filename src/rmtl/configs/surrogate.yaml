@@ -1,4 +1,4 @@
-# PRIVILEGED surrogate VLM: everything as the paper's Stage-1 run (6 views, alpha 0.9, calibrated
+# PRIVILEGED surrogate VLM: everything as the paper's Stage-1 run (6 views, alpha 0.9, banded
 # shaping, curriculum, rule, PPO, 16 envs) except the VLM, whose embeddings are computed from
 # simulator state with CLIP-like geometry (docs/method.md, "Surrogate VLM"). No weights, no
 # rendering: as fast as the oracle on the CPU. It measures whether scorer + shaping + PPO turn a

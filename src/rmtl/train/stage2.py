@@ -136,6 +136,14 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     data.setdefault("selector", {"kind": "manager"})
     data.setdefault("stage2", {})
     data["stage2"]["worker"] = str(Path(ckpt).resolve())
+    staircase = choice_dependent_reward(wcfg)
+    named = {o.split("=", 1)[0].strip() for o in overrides}
+    neutral = {"segment_return": "rule_reward", "baseline": "value"}
+    neutral = {k: v for k, v in neutral.items() if f"selector.{k}" not in named}
+    if staircase and neutral:
+        # the default over a staircase worker: the return and baseline that neutralise its hazard
+        # (said once the worker has loaded: warn_of_choice_dependent_returns)
+        data["selector"] = {**data["selector"], **neutral}
     data = apply_overrides(data, overrides)
     cfg = config_from_dict(data)
     if cfg.selector.kind != "manager":
@@ -347,6 +355,16 @@ class Stage2Trainer(Stage1Trainer):
         Stage 2: the hazard)."""
         m = self.cfg.selector
         if m.segment_return != "reward":
+            staircase = choice_dependent_reward(self.cfg)
+            if staircase and not getattr(self, "_said_return", False):
+                self._said_return = True
+                print(
+                    f"rmtl: the worker's reward is a staircase in micro-task order ({staircase}): "
+                    f"Stage 2 uses selector.segment_return={m.segment_return} with "
+                    f"selector.baseline={m.baseline} (over such a worker the default; --set "
+                    "selector.segment_return=reward selector.baseline=none is the paper's recipe)",
+                    file=sys.stderr,
+                )
             return
         if m.baseline == "value":
             print(

@@ -1,5 +1,5 @@
 # The paper's Stage-1 run (Table "Stage-1 training setup"): PE-Core-bigG-14-448, 6 views, alpha 0.9,
-# calibrated shaping (docs/method.md), reverse curriculum, distance rule, SB3 PPO, 16 envs.
+# banded shaping (docs/method.md), reverse curriculum, distance rule, SB3 PPO, 16 envs.
 # Needs the real weights (fetched from the model hub on first use, or vlm.pretrained=/path) and a GPU.
 # The task's facts -- micro-task prompts, the rule's bins, the curriculum stages, the 40-step
 # horizon, the six views -- come from the task spec (`rmtl tasks fetch_lift`); `rmtl config
@@ -22,13 +22,16 @@ scorer:
   mode: micro_task
   alpha: 0.9
 shaping:
-  # calibrated: the first formula (`literal`, per-episode bounds from 0.45/0.70) outputs 0 on
-  # every step at real score scales (unit embeddings at alpha 0.9 score ~0.94-0.98); calibrated
-  # bounds carry the score's variation whatever its scale (docs/method.md, "Reward shaping").
-  # `banded` learned more on the surrogate at every signal strength (3 seeds per cell, pooled
-  # 0.915 vs 0.643 at VOC 0.54, 0.652 vs 0.292 at 0.19) but through the rule's staircase, not the
-  # VLM; the default keeps the reward the VLM's (docs/results.md, "Which shaping is the default").
-  mode: calibrated
+  # banded (the default, chosen by data): fixed bands in micro-task order -- the rule's staircase
+  # -- plus the VLM's calibrated progress within each band. It departs from the paper's literal
+  # formula (`literal`, per-episode bounds from 0.45/0.70), which outputs 0 on every step at real
+  # score scales (unit embeddings at alpha 0.9 score ~0.94-0.98) and so carries no signal. Over
+  # three training seeds per cell `banded` learned more than `calibrated` (continuity at switches,
+  # the reward the VLM's alone) at every signal strength -- pooled 0.915 vs 0.643 at VOC 0.54,
+  # 0.652 vs 0.292 at 0.19, 0.308 vs 0.003 at 0.11 -- with both zero-signal controls at 0.00, and
+  # only `banded` learned pick-and-place. `--set shaping.mode=calibrated` is the VLM-only reward
+  # (docs/method.md, "Reward shaping"); the reward report shows the VLM's own ranking beside it.
+  mode: banded
   init_lo: 0.45
   init_hi: 0.70
   rate: 0.01

@@ -15,12 +15,12 @@ set:
 resources: {cpu: 1}
 eval: {episodes: 200, difficulty: 1.0, seed: 0, n_envs: 8}
 trials:
-  - {name: very_hard-calibrated, preset: surrogate/very_hard}
+  - {name: very_hard-calibrated, preset: surrogate/very_hard, set: {shaping.mode: calibrated}}
   - {name: very_hard-banded, preset: surrogate/very_hard, set: {shaping.mode: banded}}
-  - {name: hard-calibrated, preset: surrogate/hard}
+  - {name: hard-calibrated, preset: surrogate/hard, set: {shaping.mode: calibrated}}
   - {name: hard-banded, preset: surrogate/hard, set: {shaping.mode: banded}}
-  - {name: zero_signal-calibrated, preset: surrogate/zero_signal}
+  - {name: zero_signal-calibrated, preset: surrogate/zero_signal, set: {shaping.mode: calibrated}}
   - {name: zero_signal-banded, preset: surrogate/zero_signal, set: {shaping.mode: banded}}
-  - {name: default-calibrated, preset: surrogate}
+  - {name: default-calibrated, preset: surrogate, set: {shaping.mode: calibrated}}
   - {name: default-banded, preset: surrogate, set: {shaping.mode: banded}}
   - {name: oracle, preset: oracle}
