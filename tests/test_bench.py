@@ -163,3 +163,28 @@ def test_reward_api_bench_prints_its_ratio():
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "ratio wrapper / bare:" in proc.stdout
+
+
+def test_offpolicy_table_counts_steps_to_each_level_and_the_ratio(tmp_path):
+    def run(d, algo, evals, time_s):
+        d.mkdir()
+        (d / "config.yaml").write_text(
+            f"worker: {{algo: {algo}}}\nrun: {{seed: 0}}\nrender: {{views: [a, b, c, d, e, f]}}\n"
+        )
+        (d / "eval.jsonl").write_text(
+            "".join(json.dumps({"env_steps": s, "success_rate": v}) + "\n" for s, v in evals)
+        )
+        (d / "metrics.jsonl").write_text(json.dumps({"env_steps": 200_000, "time_s": time_s}))
+
+    run(tmp_path / "ppo", "ppo", [(100_000, 0.5), (200_000, 0.92)], 500.0)
+    run(tmp_path / "sac", "sac", [(10_000, 0.6), (20_000, 0.96)], 4000.0)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "offpolicy_table.py"),
+         "--group", f"PPO={tmp_path / 'ppo'}", "--group", f"SAC={tmp_path / 'sac'}"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "| PPO | 0 | ppo | 100k | 200k | never | 0.92 | 0.92 (200k) | 250 s | 1,200,000 |" in out
+    assert "| SAC | 0 | sac | 10k | 20k | 20k | 0.96 | 0.96 (20k) | 2000 s | 120,000 |" in out
+    assert "ratio (median env steps to 90%, PPO / SAC): 10.00" in out
