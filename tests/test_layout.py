@@ -167,3 +167,22 @@ def test_no_import_circle():
     found = _cycles(_module_graph())
     assert not found, [sorted(c) for c in found]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
+
+
+def test_commands_sit_on_top_and_domain_modules_define_none():
+    """``rmtl.commands`` (parse, call, print) is the top room: only ``rmtl.cli`` imports it, and
+    no domain module defines a ``*_command`` function or builds a subcommand's parser."""
+    for f in SRC.rglob("*.py"):
+        rel = f.relative_to(SRC)
+        tree = ast.parse(f.read_text())
+        if rel.parts[0] not in ("commands", "cli.py"):
+            mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+            assert not any(m.startswith("rmtl.commands") for m in mods), rel
+            defs = [n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)]
+            assert not [d for d in defs if d.endswith("_command")], (rel, defs)
+            assert "add_parser(" not in f.read_text(), rel
+    from rmtl.commands import COMMANDS, command
+
+    for name in COMMANDS:
+        mod = command(name)
+        assert callable(mod.add_parser) and callable(mod.run), name

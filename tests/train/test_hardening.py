@@ -557,12 +557,12 @@ def test_eval_retries_when_the_checkpoint_vanishes_and_never_calls_it_a_refusal(
     real = ck.restore_model
     calls = []
 
-    def vanishing(model, ckpt):
+    def vanishing(model, ckpt, **kw):
         calls.append(ckpt.name)
         if len(calls) == 1:  # rotated away while being read
             ck.release_reads()
             shutil.rmtree(ckpt)
-        return real(model, ckpt)
+        return real(model, ckpt, **kw)
 
     monkeypatch.setattr(ck, "restore_model", vanishing)
     try:

@@ -9,8 +9,6 @@ config. ``DIR`` becomes the student folder (``vlm.pretrained=DIR`` loads it) and
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 from pathlib import Path
 
@@ -258,78 +256,3 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     }
     save_student(out, model, meta)
     return read_student_config(out)
-
-
-def distill_command(args) -> int:
-    from rmtl.config.load import load_config
-    from rmtl.run.fs import check_can_create
-
-    out = Path(args.out).expanduser()
-    if args.resume:
-        saved = out / CONFIG_COPY
-        if not saved.is_file():
-            raise RmtlError(f"--resume: {out} holds no distillation ({CONFIG_COPY} missing)")
-        refresh_keys = [o for o in args.overrides if o.split("=", 1)[0] in REFRESH_KEYS]
-        cfg = load_config(saved, refresh_keys if args.policy else [])
-        ignored = [o for o in args.overrides if not (args.policy and o in refresh_keys)]
-        if ignored:
-            print(
-                f"note: --resume uses the config saved in {saved}; ignored: "
-                + " ".join(f"--set {o}" for o in ignored)
-                + (f" (with --policy only {', '.join(REFRESH_KEYS)} apply)" if args.policy else ""),
-                file=sys.stderr,
-            )
-    else:
-        cfg = load_config(args.teacher, args.overrides)
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise RmtlError(f"--out: {out} exists and is not empty; choose another or --resume it")
-        check_teacher(cfg)
-        check_can_create(out, "--out")
-    if args.policy:
-        if not args.resume:
-            raise RmtlError(
-                "--policy refreshes an existing student: rmtl distill --out DIR --resume "
-                "--policy RUN"
-            )
-        meta = refresh(cfg, out, args.policy, progress_bar=not args.no_progress)
-        r = meta["refresh"]
-        b, a = r["held_out_error"]["before"], r["held_out_error"]["after"]
-        print(f"student in {out} refreshed on {r['data']['rollouts']} rollouts of {args.policy}")
-        print(
-            "  held-out error on the policy's rollouts (standardised cosine RMSE): "
-            f"{b['policy_rollouts']['rmse_std']:.3f} before, {a['policy_rollouts']['rmse_std']:.3f} "
-            f"after; on the base rollouts {b['base_rollouts']['rmse_std']:.3f} -> "
-            f"{a['base_rollouts']['rmse_std']:.3f}; teacher images {r['data']['teacher_images']}"
-        )
-        print(f"  the student before the refresh: {out / 'before-refresh'}")
-        return 0
-    created = not out.exists()
-    try:
-        meta = distill(cfg, out, resume=args.resume, progress_bar=not args.no_progress)
-    except RmtlError:
-        if created and out.exists() and not any((out / "data").glob("shard-*.npz")):
-            import shutil
-
-            shutil.rmtree(out, ignore_errors=True)  # nothing collected: leave nothing behind
-        raise
-    v = meta["training"]["validation"] or {}
-    t = meta["teacher"]
-    tag = " (DISTILLED from a PRIVILEGED teacher)" if t["privileged"] else " (DISTILLED)"
-    print(f"student written to {out}{tag}")
-    print(
-        f"  {meta['architecture']} at {meta['resolution']} px, {meta['parameters'] / 1e6:.2f}M "
-        f"parameters, {meta['flops_per_image'] / 1e9:.3f} GFLOP per image"
-    )
-    d = meta["data"]
-    print(
-        f"  data: {d['rollouts']} rollouts, {d['frames']} frames, teacher images "
-        f"{d['teacher_images']} (collected in {meta['wall_s']['collect']} s)"
-    )
-    if v:
-        views = ", ".join(f"{k} {x:.3f}" for k, x in v["per_view_rmse_std"].items())
-        print(
-            f"  held-out error (standardised cosine RMSE): {v['rmse_std']:.3f}; per view: {views}"
-        )
-    print(f"  use it: rmtl train paper/stage1_rmtl --set vlm.pretrained={out}")
-    (out / RUN_INFO).write_text(json.dumps({"argv": sys.argv, "teacher": args.teacher}) + "\n")
-    return 0

@@ -16,7 +16,6 @@ of different tasks (or horizons) are refused: they cannot share paired seeds.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -238,27 +237,3 @@ def check_args(args) -> Path:
     if out.exists() and not out.is_dir():
         raise RmtlError(f"--out {out}: exists and is not a folder")
     return out
-
-
-def compare_command(args) -> int:
-    """``rmtl compare RUN ...`` (``--sweep`` is :func:`rmtl.sweep.stage2_compare.compare_sweep_command`,
-    dispatched by the command line: this room does not import the sweep's)."""
-    out = check_args(args)
-    if not args.runs:
-        raise RmtlError("give the RUNs to compare (or --sweep SWEEP_DIR)")
-    rows = compare(
-        args.runs,
-        args.episodes,
-        args.seed,
-        args.difficulty,
-        args.n_envs,
-        warn=lambda m: print(f"rmtl compare: {m}", file=sys.stderr),
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "compare.json").write_text(json.dumps(rows, indent=1))
-    md = markdown(rows)
-    (out / "compare.md").write_text(md)
-    plot(rows, out / "compare.png")
-    print(md, end="")
-    print(f"wrote {out / 'compare.json'}, {out / 'compare.md'}, {out / 'compare.png'}")
-    return 0

@@ -8,12 +8,9 @@ normalised with the *checkpoint's* VecNormalize statistics, frozen.
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 from copy import deepcopy
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -301,66 +298,3 @@ def pick_selector(cfg, ckpt, which: str):
     if which == "manager" and cfg.selector.kind != "manager":
         raise RmtlError(f"--selector manager: {ckpt} is a {cfg.selector.kind}-selector run")
     return load_selector(cfg, ckpt)
-
-
-def eval_command(args) -> int:
-    from rmtl.run.checkpoint import at_step, load_checkpoint_for_eval
-
-    if args.episodes < 1:
-        raise RmtlError("--episodes must be >= 1")
-    if not 0.0 <= args.difficulty <= 1.0:
-        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
-    if args.n_envs < 1:
-        raise RmtlError(f"--n-envs must be at least 1, got {args.n_envs}")
-    if args.json_out:  # fail now, not after the whole evaluation ran
-        if Path(args.json_out).expanduser().is_dir():
-            raise RmtlError(f"--json {args.json_out}: a folder; give a file name (e.g. eval.json)")
-        parent = Path(args.json_out).expanduser().resolve().parent
-        if not parent.is_dir():
-            raise RmtlError(f"--json {args.json_out}: folder {parent} does not exist")
-    if args.video is not None and args.video < 0:
-        raise RmtlError(f"--video must be >= 0 (episodes to record), got {args.video}")
-    # RUN@STEP (e.g. RUN@560k): the run's checkpoint at that env step, as compare and --worker take
-    cfg, model, obs_rms, ckpt = load_checkpoint_for_eval(
-        at_step(args.target), warn=lambda m: print(f"rmtl eval: {m}", file=sys.stderr)
-    )
-    selector = pick_selector(cfg, ckpt, args.selector)
-    result, frames = evaluate(
-        model,
-        cfg,
-        obs_rms,
-        episodes=args.episodes,
-        seed=args.seed,
-        difficulty=args.difficulty,
-        n_envs=args.n_envs,
-        deterministic=args.deterministic,
-        record_frames=args.video,
-        progress=True,
-        selector=selector,
-    )
-    d = result.to_dict()
-    d["checkpoint"] = str(ckpt)
-    d["privileged_reward"] = cfg.privileged
-    lo, hi = result.ci95
-    label = " [PRIVILEGED reward]" if cfg.privileged else ""
-    print(f"checkpoint {ckpt}{label}")
-    print(
-        f"success {result.success_rate:.3f} (95% CI {lo:.3f}-{hi:.3f}) over {result.episodes} "
-        f"paired-seed episodes (seeds {args.seed}..{args.seed + result.episodes - 1}, d={args.difficulty})"
-    )
-    print(
-        "  ".join(f"{k} {v:.3f}" for k, v in result.outcome_rates.items())
-        + f"  mean steps to success {result.mean_steps_to_success}"
-    )
-    if getattr(selector, "stateful", False):
-        print(f"selector {result.selector}: agreement with the rule {result.agreement:.3f}")
-    if args.json_out:
-        Path(args.json_out).write_text(json.dumps(d, indent=2))
-        print(f"wrote {args.json_out}")
-    if args.video and frames:
-        import imageio.v2 as imageio
-
-        out = Path(args.json_out or "eval").with_suffix(".gif")
-        imageio.mimwrite(out, frames, duration=0.08, loop=0)
-        print(f"wrote {out}")
-    return 0

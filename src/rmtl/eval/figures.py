@@ -706,20 +706,3 @@ def make_figures(
         lines += ["", "Not made: " + "; ".join(missing) + "."]
     (out / "figures.md").write_text("\n".join(lines) + "\n")
     return [f for f, _ in made]
-
-
-def figures_command(args) -> int:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise RmtlError(f"--out {out}: exists and is not a folder")
-    if args.story_episodes < 1:
-        raise RmtlError("--story-episodes must be >= 1")
-    files = make_figures(
-        [Path(p) for p in args.paths],
-        out,
-        story=Path(args.story) if args.story else None,
-        story_episodes=args.story_episodes,
-        seed=args.seed,
-    )
-    print(f"wrote {len(files)} files into {out} (list: {out / 'figures.md'})")
-    return 0

@@ -537,7 +537,7 @@ def view_metrics(cfg, rs: Rescorer, episodes, n_boot, seed) -> dict:
 
 
 # -- output ---------------------------------------------------------------------------------------
-def _ci(d) -> str:
+def format_ci(d) -> str:
     if not d or d.get("mean") is None:
         return "—"
     if d.get("lo") is None:
@@ -617,12 +617,12 @@ def write_markdown(report: dict, path: Path) -> None:
         rs = r["raw_score"]
         lines.append(
             f"| {name} | "
-            + " | ".join(_ci(r["voc"][n]) for n in names)
-            + f" | {_ci(r['voc_shaped']['overall'])} | {'—' if au is None else f'{au:.2f}'} | "
-            f"{_ci(r['pairwise_success_vs_failure'])} | "
-            f"{_ci(r.get('control', {}).get('pairwise_success_vs_failure'))} | "
-            f"{_ci(r['pairwise_forward_vs_reversed'])} | "
-            f"{_ci(r['switch_change_shaped'])} | {r['clipped_fraction']:.3f} | "
+            + " | ".join(format_ci(r["voc"][n]) for n in names)
+            + f" | {format_ci(r['voc_shaped']['overall'])} | {'—' if au is None else f'{au:.2f}'} | "
+            f"{format_ci(r['pairwise_success_vs_failure'])} | "
+            f"{format_ci(r.get('control', {}).get('pairwise_success_vs_failure'))} | "
+            f"{format_ci(r['pairwise_forward_vs_reversed'])} | "
+            f"{format_ci(r['switch_change_shaped'])} | {r['clipped_fraction']:.3f} | "
             f"{rs['p5']:.4f}–{rs['p95']:.4f} |"
         )
     own = {n: r["vlm_own"] for n, r in report["variants"].items() if r.get("vlm_own")}
@@ -637,8 +637,8 @@ def write_markdown(report: dict, path: Path) -> None:
             "|---|---|---|---|",
         ]
         lines += [
-            f"| {n} | {_ci(o['voc_shaped'])} | {_ci(o['pairwise_success_vs_failure'])} | "
-            f"{_ci(o['pairwise_forward_vs_reversed'])} |"
+            f"| {n} | {format_ci(o['voc_shaped'])} | {format_ci(o['pairwise_success_vs_failure'])} | "
+            f"{format_ci(o['pairwise_forward_vs_reversed'])} |"
             for n, o in own.items()
         ]
     vm = report["views"]
@@ -652,11 +652,13 @@ def write_markdown(report: dict, path: Path) -> None:
         "|---|---|" + "---|" * len(mts),
     ]
     lines += [
-        f"| {v} | {_ci(d)} | " + " | ".join(_ci(by.get(v, {}).get(m)) for m in mts) + " |"
+        f"| {v} | {format_ci(d)} | "
+        + " | ".join(format_ci(by.get(v, {}).get(m)) for m in mts)
+        + " |"
         for v, d in vm["per_view_voc"].items()
     ]
     if vm.get("inter_view_correlation"):
-        lines += ["", f"Mean inter-view correlation: {_ci(vm['inter_view_correlation'])}."]
+        lines += ["", f"Mean inter-view correlation: {format_ci(vm['inter_view_correlation'])}."]
     lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in report["figures"]), ""]
     path.write_text("\n".join(lines))
 
@@ -911,60 +913,3 @@ def _save_episodes(eps: list[Episode], folder: Path, views: list[str]) -> None:
             dense=e.dense,
             features=e.features,
         )
-
-
-def report_command(args) -> int:
-    from rmtl.config.load import load_config
-
-    if args.episodes < 1:
-        raise RmtlError(f"--episodes must be at least 1, got {args.episodes}")
-    if not 0.0 <= args.difficulty <= 1.0:
-        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
-    try:
-        alphas = tuple(float(a) for a in args.alphas.split(",")) if args.alphas else ALPHAS
-    except ValueError:
-        raise RmtlError(f"--alphas {args.alphas!r}: expected comma-separated numbers") from None
-    bad = [a for a in alphas if not 0.0 <= a <= 1.0]
-    if bad:
-        raise RmtlError(f"--alphas: alpha must be in [0, 1], got {bad}")
-    if args.bootstrap < 0:
-        raise RmtlError("--bootstrap must be >= 0")
-    cfg = load_config(args.config, args.overrides)
-    names = [n.strip() for n in args.variants.split(",") if n.strip()] if args.variants else None
-    if names:  # fail before any rollout
-        pick_variants(variants_for(cfg, alphas), names)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise RmtlError(f"--out {out}: exists and is not a folder")
-    recorded = Path(args.recorded) if args.recorded else None
-    save = Path(args.save_episodes) if args.save_episodes else None
-    if recorded is not None and save is not None:
-        raise RmtlError(
-            "--save-episodes writes simulated episodes; --recorded reads them: not both"
-        )
-    rep = reward_report(
-        cfg,
-        args.episodes,
-        out,
-        args.seed,
-        args.difficulty,
-        names,
-        alphas,
-        args.bootstrap,
-        recorded=recorded,
-        save_episodes=save,
-    )
-    b = rep["variants"]["base"]
-    vocs = ", ".join(f"{k} {_ci(v)}" for k, v in b["voc"].items() if k != "overall")
-    print(f"{rep['label']}")
-    print(f"base variant VOC: {vocs}; shaped VOC {_ci(b['voc_shaped']['overall'])}")
-    print(
-        f"clipped fraction {b['clipped_fraction']:.3f}; switch Δ shaped "
-        f"{_ci(b['switch_change_shaped'])}; success>failure {_ci(b['pairwise_success_vs_failure'])}"
-        f" (scores shuffled within micro-tasks: {_ci(b['control']['pairwise_success_vs_failure'])})"
-    )
-    print(
-        f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(rep['figures'])} figures "
-        f"({rep['wall_s']:.1f} s)"
-    )
-    return 0

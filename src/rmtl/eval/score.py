@@ -7,7 +7,6 @@ the plotted scores, shaping terms and micro-task switches are exactly what PPO w
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -141,36 +140,3 @@ def plot_scored_episode(series: dict, out: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
-
-
-def score_command(args) -> int:
-    from rmtl.config.load import load_config
-
-    cfg = load_config(args.config, args.overrides)
-    if not 0.0 <= args.difficulty <= 1.0:
-        raise RmtlError(f"--difficulty must be in [0, 1], got {args.difficulty}")
-    out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise RmtlError(f"--out {out}: the plot is written as .png")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    series = run_scored_episode(cfg, args.seed, args.difficulty)
-    if cfg.vlm.is_surrogate:
-        weights = "PRIVILEGED: embeddings from simulator state, not a VLM"
-    elif cfg.vlm.pretrained is None:
-        weights = "RANDOM WEIGHTS: curves are meaningless"
-    else:
-        weights = f"weights: {cfg.vlm.pretrained}"
-        if cfg.privileged:  # a student DISTILLED from a PRIVILEGED teacher
-            weights += "; a student DISTILLED from a PRIVILEGED teacher"
-    title = (
-        f"{cfg.vlm.model} ({weights})\nscorer={cfg.scorer.mode}, alpha={cfg.scorer.alpha}, "
-        f"{len(cfg.render.views)} views; {cfg.task} scripted expert, seed {args.seed}, "
-        f"d={args.difficulty}"
-    )
-    series["single_prompt"] = cfg.scorer.mode == "single_prompt"
-    series["title"] = title
-    plot_scored_episode(series, out, title)
-    out.with_suffix(".json").write_text(json.dumps(series))
-    ok = any(series["success"])
-    print(f"wrote {out} and {out.with_suffix('.json')} ({len(series['raw'])} steps, success={ok})")
-    return 0

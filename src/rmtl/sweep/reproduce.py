@@ -64,7 +64,7 @@ REWARDS = {
     "oracle": ["privileged=true", "reward.mode=oracle", "env.vec_env=dummy"],
 }
 PLAN_NAME = "plan.json"
-_DEFAULTS = {"reward": "vlm", "seeds": 3}  # the CLI's: a resume that names neither changed none
+DEFAULTS = {"reward": "vlm", "seeds": 3}  # the CLI's: a resume that names neither changed none
 
 
 def _say(msg: str) -> None:
@@ -488,7 +488,7 @@ def validate_plan(plan: dict) -> None:
             load_config(ph["preset"], ph["set"])
 
 
-def _read_plan(out: Path) -> dict:
+def read_plan(out: Path) -> dict:
     try:
         plan = json.loads((out / PLAN_NAME).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -501,73 +501,10 @@ def _read_plan(out: Path) -> dict:
     return plan
 
 
-def _gpus_reachable(args) -> bool:
+def gpus_reachable(args) -> bool:
     """A GPU this job can schedule on: here, or on the cluster it joins (Ray's count there)."""
     if args.address or os.environ.get("RAY_ADDRESS"):
         return True  # the cluster's GPUs are Ray's to count; its trials wait for them
     import torch
 
     return torch.cuda.is_available()
-
-
-def reproduce_command(args) -> int:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise RmtlError(f"--out {out}: a file is in the way; the job needs a folder")
-    if args.resume:
-        if not (out / PLAN_NAME).is_file():
-            raise RmtlError(f"--resume: {out} has no {PLAN_NAME}; start it without --resume")
-        plan = _read_plan(out)
-        changed = [
-            f"--{k} {getattr(args, k)} (the plan has {plan.get(k)})"
-            for k in ("reward", "seeds")
-            if getattr(args, k) != plan.get(k) and getattr(args, k) != _DEFAULTS[k]
-        ]
-        if changed:
-            print(
-                f"note: --resume continues the plan in {out / PLAN_NAME}; ignored: "
-                + ", ".join(changed),
-                file=sys.stderr,
-            )
-    else:
-        left = {p.name for p in out.iterdir()} if out.is_dir() else set()
-        if left - {PLAN_NAME}:  # a dry run's plan alone may be replaced
-            raise RmtlError(
-                f"{out} exists and is not empty: continue it with --resume, or pick another --out"
-            )
-        steps = args.steps
-        plan = make_plan(
-            args.reward,
-            args.seeds,
-            steps,
-            args.stage2_steps if args.stage2_steps is not None else max(steps // 3, 1),
-            args.episodes,
-            out,
-            overrides=args.overrides,
-            report_episodes=args.report_episodes,
-            eval_episodes=args.eval_episodes,
-            stage2_overrides=args.stage2_overrides,
-            max_concurrent=args.max_concurrent,
-            gpu_per_run=args.gpu_per_run,
-        )
-    if not args.resume:
-        validate_plan(plan)
-    if not args.dry_run:
-        from rmtl.vlm.shared import check_ray_address
-
-        check_ray_address(args.address)  # before anything is written
-        gpu = plan.get("sweeps", {}).get("stage1", {}).get("resources", {}).get("gpu", 0)
-        if gpu and not _gpus_reachable(args):
-            raise RmtlError(
-                f"--reward vlm: no GPU here (torch.cuda.is_available() is False) and no "
-                f"--address: every run asks Ray for {gpu} of a GPU and would wait "
-                "forever; run it where the GPUs are, join a GPU cluster with --address, or "
-                "score on the CPU (slow) with --gpu-per-run 0 --set vlm.device=cpu"
-            )
-    print(describe(plan))
-    if args.dry_run:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / PLAN_NAME).write_text(json.dumps(plan, indent=1))
-        print(f"(dry run: nothing ran; the plan is in {out / PLAN_NAME})")
-        return 0
-    return reproduce(plan, out, address=args.address)

@@ -512,28 +512,3 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
                 stop_shared_embedders()
             ray.shutdown()
     return interrupted
-
-
-def sweep_command(args) -> int:
-    if args.report:
-        if args.resume:
-            raise ConfigError("--report reads a sweep directory; drop --resume")
-        target = Path(args.target)
-        if not (target / SPEC_NAME).is_file():
-            raise RmtlError(f"--report: {target} is not a sweep directory (no {SPEC_NAME})")
-        from rmtl.sweep.report import write_report
-
-        paths = write_report(target)
-        print(paths["markdown_text"], end="")
-        print(f"report: {paths['md']}  figure: {paths['png']}")
-        return 0
-    if args.out is not None and Path(args.target).is_dir():
-        raise ConfigError("--out names where a new sweep goes; a sweep directory stays where it is")
-    return run_sweep(
-        args.target,
-        address=args.address,
-        resume=args.resume,
-        out=args.out,
-        max_concurrent=args.max_concurrent,
-        only=args.only,
-    )

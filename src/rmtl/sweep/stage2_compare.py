@@ -268,19 +268,3 @@ def compare_sweep(
     slim = [{k: v for k, v in r.items() if k != "rows"} for r in records]
     (out / "stage2_seeds.json").write_text(json.dumps({"groups": table, "trials": slim}, indent=1))
     return md
-
-
-def compare_sweep_command(args) -> int:
-    """``rmtl compare --sweep SWEEP_DIR``: Stage 2 over every trial of a sweep."""
-    from rmtl.errors import RmtlError
-    from rmtl.eval.compare import check_args
-
-    out = check_args(args)
-    if args.runs:
-        raise RmtlError("--sweep compares a sweep's trials: give no RUNs with it")
-    md = compare_sweep(
-        Path(args.sweep), out, args.episodes, args.seed, args.difficulty, args.n_envs
-    )
-    print(md, end="")
-    print(f"wrote {out / 'stage2_seeds.md'}, {out / 'stage2_seeds.json'}")
-    return 0

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from rmtl.config.load import config_from_dict, dump_config, load_config, read_yaml_with_extends
+from rmtl.config.load import config_from_dict, dump_config, read_yaml_with_extends
 from rmtl.config.schema import Config
 from rmtl.errors import FilesystemError, RmtlError
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
@@ -129,67 +129,3 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
     finally:
         trainer.close()
         lock.release()
-
-
-def train_command(args) -> int:
-    worker = getattr(args, "worker", None)
-    if args.resume:
-        if args.overrides or args.config != "smoke" or worker:
-            raise RmtlError(
-                "--resume continues a run with its saved config; drop CONFIG, --set and --worker"
-            )
-        summary = run_training(resume_dir=Path(args.resume))
-    elif worker:
-        from rmtl.train.stage2 import stage2_config
-
-        preset = "stage2" if args.config == "smoke" else args.config
-        cfg, wckpt = stage2_config(preset, worker, args.overrides)
-        print(f"Stage 2 ({cfg.preset}) over the worker {wckpt}")
-        summary = run_training(cfg, argv=sys.argv)
-    else:
-        cfg = load_config(args.config, args.overrides)
-        if cfg.selector.kind == "manager":
-            raise RmtlError(
-                f"{args.config}: a Stage-2 preset; give the Stage-1 worker with --worker RUN_DIR"
-            )
-        if cfg.needs_vlm and cfg.vlm.is_simulated:
-            print(
-                "note: vlm.model is simulated: a timing stand-in (sleeps a GPU's latency, "
-                "embeds pixel subsamples); the reward is meaningless",
-                file=sys.stderr,
-            )
-        elif cfg.distilled:
-            from rmtl.vlm.student_folder import student_facts
-
-            facts = student_facts(cfg.vlm.pretrained)
-            print(
-                f"note: the reward's VLM is a student DISTILLED from {facts.teacher}"
-                + (
-                    " (a PRIVILEGED teacher: what it knows came from simulator state)"
-                    if facts.teacher_privileged
-                    else ""
-                )
-                + f"; it reads pixels only ({facts.architecture} at {facts.resolution} px)",
-                file=sys.stderr,
-            )
-        elif cfg.needs_vlm and cfg.vlm.pretrained is None and not cfg.privileged:
-            print(
-                "note: vlm.pretrained is null: RANDOM VLM weights, the reward is meaningless "
-                "(fine for a smoke test; the paper run is `rmtl train paper/stage1_rmtl`)",
-                file=sys.stderr,
-            )
-        summary = run_training(cfg, argv=sys.argv)
-    run_dir = Path(summary["run_dir"])
-    ev = summary["last_eval"]
-    state = "interrupted at" if summary["interrupted"] else "finished at"
-    print(f"run {state} {summary['env_steps']} env steps ({summary['steps_per_s']:.1f} steps/s)")
-    if ev:
-        print(
-            f"eval success at d={ev['difficulty']}: {ev['success_rate']:.3f} over {ev['episodes']} episodes"
-        )
-    print(f"  logs:        {run_dir / 'metrics.csv'}  (TensorBoard: {run_dir / 'tb'})")
-    print(f"  checkpoint:  {summary['checkpoint']}")
-    if (run_dir / "success_curve.png").exists():
-        print(f"  plot:        {run_dir / 'success_curve.png'}")
-    print(f"  evaluate:    rmtl eval {run_dir} --episodes 1000")
-    return 130 if summary["interrupted"] else 0
