@@ -102,3 +102,19 @@ def test_rejects_bad_inputs():
     s = scorer_2d(0.9)
     with pytest.raises(IndexError):
         s(torch.tensor([[1.0, 0.0]]), torch.tensor([1]))
+
+
+def test_every_embedder_declares_its_protocol():
+    from rmtl.vlm.embedder import OpenClipEmbedder
+    from rmtl.vlm.protocols import Embedder, ImageEmbedder, StateEmbedder
+    from rmtl.vlm.shared import RayEmbedder
+    from rmtl.vlm.simulated import SimulatedEmbedder
+    from rmtl.vlm.student import StudentEmbedder
+    from rmtl.vlm.surrogate import SurrogateVLM
+
+    # declared (explicit bases), not only duck-typed
+    for cls in (OpenClipEmbedder, SimulatedEmbedder, StudentEmbedder, RayEmbedder):
+        assert ImageEmbedder in cls.__mro__ and StateEmbedder not in cls.__mro__, cls
+    assert StateEmbedder in SurrogateVLM.__mro__ and Embedder in SurrogateVLM.__mro__
+    sim = SimulatedEmbedder(0.0, 4, 16, 8, seed=0)
+    assert isinstance(sim, ImageEmbedder) and not isinstance(sim, StateEmbedder)

@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from rmtl.errors import WeightsError
+from rmtl.vlm.protocols import ImageEmbedder
 
 HF_HUB_PREFIX = "hf-hub:"
 _WEIGHT_NAMES = ("open_clip_model.safetensors", "open_clip_pytorch_model.bin")
@@ -275,7 +276,7 @@ def load_open_clip(
     return model, tokenizer, pp
 
 
-class OpenClipEmbedder:
+class OpenClipEmbedder(ImageEmbedder):
     """Frozen image/text encoder with torch-side preprocessing.
 
     Args:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from rmtl.vlm.protocols import ImageEmbedder, StateEmbedder
 from rmtl.vlm.scorer import ProjectionScorer
 
 
@@ -15,8 +16,9 @@ class VLMRewardModel:
     model in chunks of ``batch_size`` (paper: 64).
 
     Args:
-        embedder: An :class:`rmtl.vlm.embedder.OpenClipEmbedder` (or anything with
-            ``embed_text``/``embed_images``/``device``).
+        embedder: An :class:`~rmtl.vlm.protocols.ImageEmbedder` (an open_clip model, a
+            distilled student, ...) or a :class:`~rmtl.vlm.protocols.StateEmbedder` (the
+            PRIVILEGED surrogate).
         targets: One prompt per micro-task (or one global prompt).
         baseline: The baseline prompt.
         alpha: Projection mix.
@@ -28,7 +30,7 @@ class VLMRewardModel:
 
     def __init__(
         self,
-        embedder,
+        embedder: ImageEmbedder | StateEmbedder,
         targets: list[str],
         baseline: str,
         alpha: float,
@@ -41,6 +43,8 @@ class VLMRewardModel:
         self.batch_size = int(batch_size)
         self.views = list(views) if views is not None else None
         # The privileged surrogate embeds simulator state, not frames.
+        # The privileged surrogate embeds simulator state, not frames (a StateEmbedder; duck-typed,
+        # so a user's embedder need not subclass the protocols)
         self.from_states = hasattr(embedder, "embed_states")
         texts = [*targets, baseline] + ([negative_prompt] if negative_prompt else [])
         emb = embedder.embed_text(texts)

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from rmtl.errors import ClusterError, RmtlError, WeightsError
+from rmtl.vlm.protocols import ImageEmbedder
 
 NAMESPACE = "rmtl"
 NAME_PREFIX = "rmtl-vlm-"
@@ -255,7 +256,7 @@ def get_shared_embedder(vlm, seed: int):
     )
 
 
-class RayEmbedder:
+class RayEmbedder(ImageEmbedder):
     """The run's side: the embedder interface of :class:`~rmtl.vlm.embedder.OpenClipEmbedder`
     (``embed_text``, ``embed_images``, ``device``, ``input_size``, ``random_weights``), answered by
     the shared actor.

@@ -19,8 +19,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from rmtl.vlm.protocols import ImageEmbedder
 
-class SimulatedEmbedder:
+
+class SimulatedEmbedder(ImageEmbedder):
     """The embedder interface of :class:`~rmtl.vlm.embedder.OpenClipEmbedder`, simulated.
 
     Args:

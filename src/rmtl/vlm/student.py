@@ -33,6 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from rmtl.errors import WeightsError
+from rmtl.vlm.protocols import ImageEmbedder
 from rmtl.vlm.student_folder import (
     CONFIG_NAME,
     FORMAT,
@@ -193,7 +194,7 @@ def teacher_label(meta: dict) -> str:
     return f"DISTILLED from {t.get('model')} ({t.get('pretrained')})"
 
 
-class StudentEmbedder:
+class StudentEmbedder(ImageEmbedder):
     """Embedder interface (``embed_text``, ``embed_images``, ``device``, ``input_size``) over a
     student folder. Text embeddings are the teacher's, looked up by prompt; a prompt the folder
     does not hold is a one-line error naming it.

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from rmtl.config.schema import ScorerConfig, SurrogateConfig
+from rmtl.vlm.protocols import StateEmbedder
 
 PRIVILEGED_LABEL = "surrogate VLM (PRIVILEGED: embeddings from simulator state)"
 _OTHER_TO_BASELINE_COS = 0.5
@@ -49,7 +50,7 @@ def _seed_words(*parts) -> list[int]:
     return out
 
 
-class SurrogateVLM:
+class SurrogateVLM(StateEmbedder):
     """Embedder-compatible stand-in (``embed_text``, ``embed_states``, ``device``, ``input_size``).
 
     Args:
