@@ -40,6 +40,8 @@ SUCCESS_BONUS = 1.0
 _PARK = np.array([3.0, 3.0, 0.5, 1.0, 0.0, 0.0, 0.0])
 _PLACE_STEPS = 12  # env steps (x n_substeps sim steps) for the mocap to settle the arm
 
+PHASE_KEY = "phase"  # the active micro-task one-hot rmtl adds to the env's observation
+
 
 def check_state_size(task, spaces) -> None:
     """The task's ``state_dim`` must be what its ``state_keys`` hold (the manager's input, the
@@ -219,7 +221,7 @@ class FetchTaskEnv(gym.Env):
         self.action_space = self._base.action_space
         spaces = dict(self._base.observation_space.spaces)
         if phases:
-            spaces["phase"] = gym.spaces.Box(0.0, 1.0, (self.n_phases,), dtype=np.float64)
+            spaces[PHASE_KEY] = gym.spaces.Box(0.0, 1.0, (self.n_phases,), dtype=np.float64)
         self.observation_space = gym.spaces.Dict(spaces)
         check_state_size(task, spaces)
         self._phase = 0
@@ -333,7 +335,7 @@ class FetchTaskEnv(gym.Env):
         if self.phases:
             onehot = np.zeros(self.n_phases)
             onehot[self._phase] = 1.0
-            obs["phase"] = onehot
+            obs[PHASE_KEY] = onehot
         return obs
 
     def _grasped(self) -> bool:

@@ -202,7 +202,10 @@ def build_env_stack(
     venv = monitor = RewardMonitor(reward, info_keywords=("rmtl/success",))
     norm = None
     if cfg.ppo.normalize_obs:
-        keys = ["observation", "achieved_goal", "desired_goal"]
+        from rmtl.envs.fetch import PHASE_KEY
+
+        # every entry the task's env observes; not the micro-task one-hot rmtl adds (0/1 already)
+        keys = [k for k in base.observation_space.spaces if k != PHASE_KEY]
         norm = VecNormalize(
             venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=keys
         )
