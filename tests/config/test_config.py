@@ -219,3 +219,15 @@ def test_an_empty_mujoco_gl_is_egl():
         env={"MUJOCO_GL": "", "PATH": "/usr/bin:/bin"},
     )
     assert r.stdout.strip() == "egl", r.stderr
+
+
+def test_banded_is_the_default_shaping_of_the_stage1_presets_and_calibrated_one_set_away():
+    for preset in (
+        "paper/stage1_rmtl",
+        "surrogate",
+        "smoke",
+        "pick_place/stage1_rmtl",
+        "push/surrogate",
+    ):
+        assert load_config(preset).shaping.mode == "banded", preset
+    assert load_config("surrogate", ["shaping.mode=calibrated"]).shaping.mode == "calibrated"
