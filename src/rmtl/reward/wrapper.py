@@ -29,7 +29,7 @@ import numpy as np
 from rmtl.config.schema import ShapingConfig
 from rmtl.reward.model import RewardModel
 from rmtl.rewards.shaping import RewardShaper
-from rmtl.rewards.vec_reward import shape_rewards
+from rmtl.rewards.vec_reward import clean_scores, guard_rewards, shape_rewards
 
 __all__ = ["MicroTaskReward", "RenderInStep", "VecMicroTaskReward", "rule"]
 
@@ -139,16 +139,13 @@ class _Core:
     def reward(self, frames, phases, states, success) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         per_view = self.model.score_views(frames, phases, states)
         raw = per_view.mean(axis=1)
-        bad = ~np.isfinite(raw)
-        if bad.any():  # a non-finite score never reaches the agent (as in rmtl train)
-            self.nonfinite_count += int(bad.sum())
-            warnings.warn(
-                f"{int(bad.sum())} non-finite VLM score(s) replaced", RuntimeWarning, stacklevel=3
-            )
-            raw = np.where(bad, np.where(np.isfinite(self.last_finite), self.last_finite, 0.5), raw)
+        raw, bad = clean_scores(raw, self.last_finite)  # (as in rmtl train)
+        if bad:
+            self.nonfinite_count += bad
+            warnings.warn(f"{bad} non-finite VLM score(s) replaced", RuntimeWarning, stacklevel=3)
         self.last_finite = raw.copy()
         rewards, _ = shape_rewards(self.shaper, raw, phases, success, self.success_bonus)
-        return np.where(np.isfinite(rewards), rewards, 0.0).astype(np.float32), raw, per_view
+        return guard_rewards(rewards)[0], raw, per_view
 
     def episode_end(self, i: int) -> None:
         if self.shaper is not None:

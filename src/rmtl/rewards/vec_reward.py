@@ -80,6 +80,24 @@ def shape_rewards(
     return rewards, terms
 
 
+def clean_scores(raw: np.ndarray, last_finite: np.ndarray) -> tuple[np.ndarray, int]:
+    """Non-finite scores replaced by each env's last finite one (0.5 before any): the scores
+    and how many were replaced. A non-finite score never reaches the learner."""
+    bad = ~np.isfinite(raw)
+    if bad.any():
+        raw = np.where(bad, np.where(np.isfinite(last_finite), last_finite, 0.5), raw)
+    return raw, int(bad.sum())
+
+
+def guard_rewards(rewards: np.ndarray) -> tuple[np.ndarray, int]:
+    """Non-finite final rewards (from any term: shaping, bonus) set to 0: the float32 rewards and
+    how many were set."""
+    bad = ~np.isfinite(rewards)
+    if bad.any():
+        rewards = np.where(bad, 0.0, rewards).astype(np.float32)
+    return rewards, int(bad.sum())
+
+
 @dataclass
 class _Step:
     """A stepped vec-env step whose reward is not final yet (what shaping needs of it)."""
@@ -206,30 +224,25 @@ class VecRewardWrapper(VecEnvWrapper):
 
     def _clean(self, raw: np.ndarray) -> np.ndarray:
         """Non-finite scores never reach PPO: replace with the env's last finite one (or 0.5)."""
-        bad = ~np.isfinite(raw)
-        if bad.any():
-            self.nonfinite_count += int(bad.sum())
+        raw, bad = clean_scores(raw, self._last_finite)
+        if bad:
+            self.nonfinite_count += bad
             warnings.warn(
-                f"{int(bad.sum())} non-finite reward(s) replaced ({self.nonfinite_count} so far)",
+                f"{bad} non-finite reward(s) replaced ({self.nonfinite_count} so far)",
                 RuntimeWarning,
                 stacklevel=3,
             )
-            fallback = np.where(np.isfinite(self._last_finite), self._last_finite, 0.5)
-            raw = np.where(bad, fallback, raw)
-        self._last_finite = np.where(np.isfinite(raw), raw, self._last_finite)
+        self._last_finite = raw.copy()
         return raw
 
     def _guard_final(self, rewards: np.ndarray) -> np.ndarray:
         """Nothing non-finite reaches PPO from any term (shaping, bonus): such a reward becomes 0."""
-        bad = ~np.isfinite(rewards)
-        if bad.any():
-            self.nonfinite_count += int(bad.sum())
+        rewards, bad = guard_rewards(rewards)
+        if bad:
+            self.nonfinite_count += bad
             warnings.warn(
-                f"{int(bad.sum())} non-finite shaped reward(s) set to 0",
-                RuntimeWarning,
-                stacklevel=3,
+                f"{bad} non-finite shaped reward(s) set to 0", RuntimeWarning, stacklevel=3
             )
-            rewards = np.where(bad, 0.0, rewards).astype(np.float32)
         return rewards
 
     # -- one step: gather at step time, score (now or in the background), finish in step order --
