@@ -211,3 +211,24 @@ def test_resume_under_another_algorithm_and_stage2_over_sac_are_refused(tmp_path
     assert cli_main(["train", "--resume", str(run)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "holds a sac worker" in err[0] and "worker.algo: tqc" in err[0]
+
+
+def test_the_replay_buffer_holds_each_step_s_shaped_reward_as_given(tmp_path, monkeypatch):
+    """The documented choice: a transition keeps the reward shaped when its step was taken (with
+    that moment's calibration and the episode's history), never re-shaped at sampling."""
+    from rmtl.rewards.vec_reward import VecRewardWrapper
+
+    given = []
+    finish = VecRewardWrapper._finish
+
+    def recording(self, step, raw, extras):
+        out = finish(self, step, raw, extras)
+        given.append(np.array(out, dtype=np.float32))
+        return out
+
+    monkeypatch.setattr(VecRewardWrapper, "_finish", recording)
+    cfg = tiny_off("sac/surrogate", tmp_path, "run.total_steps=120", "shaping.mode=calibrated")
+    run_training(cfg, argv=["t"])
+    replay = _weights(tmp_path / "run")[1]
+    np.testing.assert_array_equal(replay["rewards"], np.stack(given))
+    assert len(np.unique(replay["rewards"])) > 10  # shaped values, not a constant placeholder
