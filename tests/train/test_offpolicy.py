@@ -170,7 +170,14 @@ def test_the_deferred_replay_buffer_finalizes_before_every_sample():
 
 
 def test_offpolicy_presets_load_and_eval_reads_the_worker(tmp_path, capsys):
-    for preset in ("sac/oracle", "sac/surrogate", "sac/zero_signal", "sac/pick_place/oracle"):
+    for preset in (
+        "sac/oracle",
+        "sac/surrogate",
+        "sac/zero_signal",
+        "sac/pick_place/oracle",
+        "sac/pick_place/surrogate",
+        "sac/pick_place/zero_signal",
+    ):
         cfg = load_config(preset)
         assert cfg.worker.algo == "sac" and cfg.privileged
     assert load_config("sac/surrogate").shaping.mode == "banded"

@@ -1,0 +1,10 @@
+# PRIVILEGED surrogate VLM (embeddings from simulator state) on task fetch_pick_place, learned by
+# the off-policy worker of sac/pick_place/oracle under the banded shaping (the default). Its
+# numbers measure the machinery, never the VLM method's.
+extends: ../surrogate.yaml
+preset: sac/pick_place/surrogate
+task: fetch_pick_place
+offpolicy:
+  gradient_steps: 8       # as sac/pick_place/oracle
+run:
+  total_steps: 1000000
