@@ -180,7 +180,9 @@ def test_offpolicy_presets_load_and_eval_reads_the_worker(tmp_path, capsys):
     ):
         cfg = load_config(preset)
         assert cfg.worker.algo == "sac" and cfg.privileged
-    assert load_config("sac/surrogate").shaping.mode == "banded"
+    # under SAC banded's zero-signal control learns (measured): the sac surrogates are calibrated
+    assert load_config("sac/surrogate").shaping.mode == "calibrated"
+    assert load_config("sac/pick_place/zero_signal").shaping.mode == "calibrated"
     run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=120"), argv=["t"])
     assert cli_main(["eval", str(tmp_path / "run"), "--episodes", "2"]) == 0
     assert "PRIVILEGED" in capsys.readouterr().out

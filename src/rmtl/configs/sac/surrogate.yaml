@@ -1,11 +1,13 @@
 # PRIVILEGED surrogate VLM (embeddings from simulator state; no weights, no rendering) on the lift,
-# learned by the off-policy worker of sac/oracle, under the banded shaping (the frontier over
-# seeds: banded learned more than calibrated at every signal strength, 3 seeds per cell). Its
-# numbers measure the machinery, never the VLM method's.
+# learned by the off-policy worker of sac/oracle. Shaping `calibrated`, not the Stage-1 default
+# `banded`: under SAC the banded staircase alone teaches the lift (its zero-signal control: 0.975
+# at 30k env steps), while under calibrated the control stays at 0.005 and the surrogate reaches
+# 0.725 (training seed 0, one run each; docs/results.md, "Learning from pixels with the
+# off-policy worker"). Its numbers measure the machinery, never the VLM method's.
 extends: ../surrogate.yaml
 preset: sac/surrogate
 shaping:
-  mode: banded
+  mode: calibrated
 ppo:
   lr_schedule: constant   # (the surrogate preset anneals PPO's rate; this worker is SAC)
 worker:

@@ -1,7 +1,7 @@
 # PRIVILEGED surrogate VLM (embeddings from simulator state) on task fetch_pick_place, learned by
-# the off-policy worker of sac/pick_place/oracle under the banded shaping (the default). Its
+# the off-policy worker of sac/pick_place/oracle under sac/surrogate's calibrated shaping. Its
 # numbers measure the machinery, never the VLM method's.
-extends: ../surrogate.yaml
+extends: ../surrogate.yaml   # sac/surrogate
 preset: sac/pick_place/surrogate
 task: fetch_pick_place
 offpolicy:
