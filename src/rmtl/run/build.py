@@ -284,14 +284,8 @@ def make_offpolicy(cfg: Config, venv, device: str | None = None, reward=None, bu
     kwargs: dict = {}
     policy_kwargs: dict = {"net_arch": list(o.net_arch), "n_critics": o.n_critics}
     if cfg.worker.algo == "tqc":
-        try:
-            from sb3_contrib import TQC
-        except ImportError:  # pragma: no cover - a dependency of rmtl
-            from rmtl.errors import RmtlError
+        from sb3_contrib import TQC  # a dependency of rmtl
 
-            raise RmtlError(
-                "worker.algo: tqc needs sb3-contrib (pip install sb3-contrib)"
-            ) from None
         algo = TQC
         policy_kwargs["n_quantiles"] = o.n_quantiles
         kwargs["top_quantiles_to_drop_per_net"] = o.top_quantiles_to_drop_per_net
