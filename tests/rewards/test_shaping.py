@@ -344,3 +344,41 @@ def test_potential_shaping_state_round_trips_and_its_config_errors():
     with pytest.raises(ConfigError, match="differs from ppo.gamma"):
         load_config("surrogate", ["shaping.potential_gamma=0.99", "ppo.gamma=0.95"])
     assert load_config("surrogate", ["shaping.potential_gamma=0.95"]).ppo.gamma == 0.95
+
+
+@pytest.mark.parametrize("mode, smooth", [("calibrated", 0.0), ("banded", 0.0), ("banded", 0.5)])
+def test_a_step_relevelled_under_its_own_calibration_gets_its_reward_back(mode, smooth):
+    """replay_reward=relevel: a stored step re-levelled under the calibration it was shaped
+    with (its episode's offsets) is the step's own reward; under a later calibration it moves."""
+    import copy
+
+    from rmtl.rewards.shaping import RELEVEL_COLUMNS, relevel, relevel_record
+
+    cfg = ShapingConfig(mode=mode, smooth=smooth, rate=0.05)
+    rng = np.random.default_rng(0)
+    shaper = RewardShaper(cfg, 1, 3)
+    recs, given, calibs = [], [], []
+    for _ep in range(6):
+        shaper.reset(0)
+        phase = 0
+        for t in range(30):
+            phase = min(phase + (rng.random() < 0.15), 2)
+            r = 0.3 + 0.01 * phase + 0.004 * t / 30 + 0.002 * rng.standard_normal()
+            bonus = 1.0 if (phase == 2 and t == 29) else 0.0
+            out = shaper.step(0, r, phase)
+            recs.append((*relevel_record(out, phase, bonus, cfg), 0.0))
+            given.append(np.float32(out["shaped"]) + np.float32(bonus))
+            snap = copy.deepcopy(shaper.calibration)
+            episode_offsets = list(shaper.states[0].offsets or snap.offsets())
+            snap.offsets = lambda a=episode_offsets: a  # the episode's frozen offsets
+            calibs.append(snap)
+    cols_all = {c: np.array([rec[i] for rec in recs]) for i, c in enumerate(RELEVEL_COLUMNS)}
+    back = [
+        relevel({c: v[i : i + 1] for c, v in cols_all.items()}, calibs[i], mode == "banded", cfg)[0]
+        for i in range(len(recs))
+    ]
+    np.testing.assert_allclose(back, given, rtol=0, atol=1e-6)
+    now = relevel(cols_all, shaper.calibration, mode == "banded", cfg)
+    assert np.abs(now - np.array(given)).max() > 1e-3  # the calibration moved under them
+    with pytest.raises(ValueError, match="potential"):
+        relevel(cols_all, shaper.calibration, True, ShapingConfig(mode=mode, potential_gamma=0.9))

@@ -208,12 +208,10 @@ def test_cli_bad_worker_key_is_exit_2_with_one_line(capsys):
     assert len(err.splitlines()) == 1 and "ppo.clip_range" in err and "sac" in err
 
 
-def test_resume_under_another_algorithm_and_stage2_over_sac_are_refused(tmp_path, capsys):
+def test_resume_under_another_algorithm_is_refused(tmp_path, capsys):
     run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=80"), argv=["t"])
     run = tmp_path / "run"
-    assert cli_main(["train", "stage2", "--worker", str(run)]) == 2
-    err = capsys.readouterr().err
-    assert "a sac worker" in err and "PPO" in err
+    capsys.readouterr()
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     cfg["worker"]["algo"] = "tqc"  # edited by hand: --resume takes no --set
     (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
@@ -241,3 +239,162 @@ def test_the_replay_buffer_holds_each_step_s_shaped_reward_as_given(tmp_path, mo
     replay = _weights(tmp_path / "run")[1]
     np.testing.assert_array_equal(replay["rewards"], np.stack(given))
     assert len(np.unique(replay["rewards"])) > 10  # shaped values, not a constant placeholder
+
+
+# -- Stage 2 over an off-policy worker: the manager over the worker, frozen ---------------------
+
+S2_OFF = [
+    "selector.bc_episodes=4",
+    "selector.bc_updates=30",
+    "selector.bc_min_segments=8",
+    "selector.baseline=value",
+    "stage2.update_every=30",  # 60 env steps per manager update (2 envs)
+    "run.progress=false",
+    "run.tensorboard=false",
+    "eval.every_steps=0",
+    "eval.n_envs=2",
+    "eval.episodes=2",
+    "run.checkpoint_every=0",
+]
+
+
+@pytest.fixture(scope="module")
+def sac_worker(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sac_worker")
+    run_training(tiny_off("sac/oracle", tmp, "run.total_steps=120"), argv=["t"])
+    return tmp / "run"
+
+
+def _s2_off(worker, out, *extra):
+    from rmtl.train.stage2 import stage2_config
+
+    sets = [*S2_OFF, f"run.out_dir={out}", "run.name=s2", *extra]
+    return stage2_config("stage2", worker, sets)[0]
+
+
+def test_stage2_over_a_sac_worker_trains_the_manager_and_leaves_the_worker_bit_identical(
+    sac_worker, tmp_path, capsys
+):
+    cfg = _s2_off(sac_worker, tmp_path, "run.total_steps=240")
+    assert cfg.worker.algo == "sac" and cfg.selector.kind == "manager"
+    assert cfg.offpolicy.gradient_steps == 0 and cfg.offpolicy.learning_starts == 0
+    assert cfg.stage2.freeze_steps == 240 and cfg.offpolicy.buffer_size == 120
+    run_training(cfg, argv=["t"])
+    run = tmp_path / "s2"
+    before = ck.read_policy(ck.latest_checkpoint(sac_worker))["policy"]
+    after = ck.read_policy(ck.latest_checkpoint(run))["policy"]
+    assert before.keys() == after.keys() and any(k.startswith("critic_target") for k in after)
+    for k in before:  # actor, critics and target critics: not one bit moved
+        torch.testing.assert_close(after[k], before[k], rtol=0, atol=0, msg=k)
+    m = rows(run / "metrics.jsonl")
+    updates = [r for r in m if r.get("manager_segments")]
+    assert len(updates) >= 3  # a REINFORCE step per 60 env steps (rows every 40: some repeat)
+    assert all(r["worker_frozen"] == 1 for r in m if "worker_frozen" in r)
+    s2 = ck.read_tree(ck.latest_checkpoint(run), "stage2")
+    assert s2["learner"]["updates"] == 4  # at 60, 120, 180, 240
+    assert cli_main(["eval", str(run), "--episodes", "2", "--n-envs", "2"]) == 0
+    assert "agreement with the rule" in capsys.readouterr().out
+
+
+def test_stage2_over_a_sac_worker_resumes_exactly_from_inside_a_manager_window(
+    sac_worker, tmp_path
+):
+    a = _s2_off(sac_worker, tmp_path / "a", "run.total_steps=240")
+    run_training(a, argv=["t"])
+    b = _s2_off(sac_worker, tmp_path / "b", "run.total_steps=160")  # 160: inside 120..180
+    run_training(b, argv=["t"])
+    rb = tmp_path / "b" / "s2"
+    assert len(ck.read_tree(ck.latest_checkpoint(rb), "stage2")["window"]["choice"]) > 0
+    _set_budget(rb, 240)
+    run_training(resume_dir=rb)
+    ca, cb = ck.latest_checkpoint(tmp_path / "a" / "s2"), ck.latest_checkpoint(rb)
+    _assert_same(ck.read_tree(ca, "selector")["net"], ck.read_tree(cb, "selector")["net"])
+    la, lb = ck.read_tree(ca, "stage2")["learner"], ck.read_tree(cb, "stage2")["learner"]
+    _assert_same(la, lb)
+    assert _metrics(tmp_path / "a" / "s2") == _metrics(rb)
+
+
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        (["stage2.freeze_steps=100", "run.total_steps=200"], "stage2.freeze_steps: 100 is below"),
+        (["offpolicy.gradient_steps=1"], "offpolicy.gradient_steps: Stage 2 over a sac worker"),
+    ],
+)
+def test_fine_tuning_an_off_policy_worker_is_one_line(sac_worker, tmp_path, capsys, over, match):
+    sets = [*S2_OFF, f"run.out_dir={tmp_path}", *over]
+    argv = ["train", "stage2", "--worker", str(sac_worker), *sum((["--set", s] for s in sets), [])]
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0] and "PPO worker" in err[0], err
+    assert not any(tmp_path.iterdir())  # nothing left behind
+
+
+# -- offpolicy.replay_reward: stored | relevel --------------------------------------------------
+
+
+def test_relevel_samples_every_reward_under_the_calibration_of_now(tmp_path, monkeypatch):
+    """Before each sample after new rows, every stored reward is its score's level under the
+    shaping's calibration of that moment (checked through the scalar shaping functions)."""
+    from rmtl.rewards.buffer import DeferredReplayBuffer
+
+    checked = []
+    sample = DeferredReplayBuffer.sample
+
+    def checking(self, *args, **kwargs):
+        out = sample(self, *args, **kwargs)
+        n = self.size()
+        if len(checked) < 5 and n > 20 and self._stale is False:
+            calib = self.relevel_source.shaper.calibration
+            a = calib.offsets()
+            lo_level, hi_level = min(a), max(a) + 1.0
+            want = np.empty((n, self.n_envs), np.float32)
+            for i in range(n):
+                for j in range(self.n_envs):
+                    k = int(self.columns["phase"][i, j])
+                    p = calib.progress(k, float(self.columns["score"][i, j]))
+                    level = a[k] + p + float(self.columns["carry"][i, j])
+                    nn = min(max((level - lo_level) / (hi_level - lo_level), 0.0), 1.0)
+                    s = min(max(nn + float(self.columns["extra"][i, j]) - 1.0, -1.0), 0.0)
+                    want[i, j] = np.float32(s) + self.columns["bonus"][i, j]
+            np.testing.assert_allclose(self.rewards[:n], want, rtol=0, atol=1e-6)
+            checked.append(float(np.abs(self.rewards[:n] - self.columns["given"][:n]).max()))
+        return out
+
+    monkeypatch.setattr(DeferredReplayBuffer, "sample", checking)
+    cfg = tiny_off(
+        "sac/surrogate",
+        tmp_path,
+        "run.total_steps=200",
+        "shaping.mode=calibrated",
+        "offpolicy.replay_reward=relevel",
+    )
+    run_training(cfg, argv=["t"])
+    assert len(checked) == 5 and max(checked) > 0  # re-levelled: not the rewards as given
+    shifts = [r["replay_relevel_shift"] for r in rows(tmp_path / "run" / "metrics.jsonl")]
+    assert shifts and all(s is not None and s >= 0 for s in shifts)
+
+
+def test_relevel_resumes_exactly_and_stored_runs_log_no_shift(tmp_path):
+    common = ["shaping.mode=banded", "offpolicy.replay_reward=relevel", "vlm.overlap=true"]
+    run_training(
+        tiny_off("sac/surrogate", tmp_path / "a", *common, "run.total_steps=240"), argv=["t"]
+    )
+    run_training(
+        tiny_off("sac/surrogate", tmp_path / "b", *common, "run.total_steps=160"), argv=["t"]
+    )
+    b = tmp_path / "b" / "run"
+    assert "columns" in ck._read_tree(ck.latest_checkpoint(b), "replay")
+    _set_budget(b, 240)
+    run_training(resume_dir=b)
+    a = tmp_path / "a" / "run"
+    _assert_same(_weights(a), _weights(b))
+    assert _metrics(a) == _metrics(b)
+    run_training(tiny_off("sac/surrogate", tmp_path / "s", "run.total_steps=80"), argv=["t"])
+    assert "replay_relevel_shift" not in rows(tmp_path / "s" / "run" / "metrics.jsonl")[-1]
+
+
+def test_relevel_of_a_reward_without_a_calibration_is_one_line(capsys):
+    assert cli_main(["config", "sac/oracle", "--set", "offpolicy.replay_reward=relevel"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "offpolicy.replay_reward" in err[0] and "oracle" in err[0]

@@ -495,9 +495,13 @@ class Stage2Config(_Section):
     worker: str | None = None
     """Stage-1 run directory or checkpoint folder (``rmtl train stage2 --worker``)."""
     freeze_steps: int = Field(50_000, ge=0)
-    """Env steps (from Stage 2's start) the worker's actor stays frozen; the critic trains."""
+    """Env steps (from Stage 2's start) the worker's actor stays frozen; the critic trains. An
+    off-policy worker stays frozen for the whole run (it is set to the budget)."""
     finetune_lr: float = Field(1e-4, gt=0)
     """Worker learning rate (actor and critic) once the actor is unfrozen."""
+    update_every: int = Field(40, ge=1)
+    """Over an off-policy worker: steps of every env between two manager updates (over PPO the
+    manager updates once per rollout, ``ppo.n_steps``, also 40 by default)."""
     finetune_schedule: Literal["constant", "linear"] = "constant"
     """``constant`` (the paper): ``finetune_lr`` until the end. ``linear``: from ``finetune_lr``
     at ``freeze_steps`` down to 0 at ``run.total_steps``, as Stage 1's ``ppo.lr_schedule:
@@ -587,6 +591,12 @@ class OffPolicyConfig(_Section):
     """TQC: quantiles per critic."""
     top_quantiles_to_drop_per_net: int = Field(2, ge=0)
     """TQC: the highest quantiles of each critic left out of the target (overestimation)."""
+    replay_reward: Literal["stored", "relevel"] = "stored"
+    """A replay row's reward: ``stored``, as shaped at step time (that moment's calibration and
+    the episode's history); ``relevel``, re-levelled under the calibration of now before each
+    update (its score's progress from today's bounds, ``calibrated``'s offsets of today; the
+    carry and trend terms stay the step's). Measured on one cell, neither won
+    (docs/results.md, "Replay rewards")."""
     log_every: int = Field(640, ge=1)
     """Env steps between metrics rows (PPO writes one per rollout: 40 x 16 = 640)."""
 
@@ -869,11 +879,17 @@ class Config(_Section):
                 f"scorer.prompts: task {task.name} has {K} micro-tasks "
                 f"({', '.join(task.phase_names)}); give {K} prompts, got {len(self.scorer.prompts)}"
             )
-        if self.selector.kind == "manager" and not self.on_policy:
+        if (
+            self.selector.kind == "manager"
+            and not self.on_policy
+            and self.offpolicy.gradient_steps != 0
+        ):
             raise ValueError(
-                f"worker.algo: {self.worker.algo}; the learned manager (Stage 2) trains from PPO's "
-                "rollouts and has no off-policy path yet: use worker.algo=ppo with "
-                "selector.kind=manager"
+                f"worker.algo: {self.worker.algo}; the learned manager trains over an "
+                "off-policy worker frozen (offpolicy.gradient_steps=0; rmtl train stage2 sets "
+                "it): fine-tuning one is not implemented -- its replay buffer "
+                "would mix the rule's transitions with the manager's and its critic was "
+                "never trained on the manager's choices; use a PPO worker to fine-tune"
             )
         if self.selector.kind == "manager" and not self.env.phases:
             raise ValueError(
@@ -898,6 +914,15 @@ class Config(_Section):
                 "privileged: the surrogate VLM reads simulator state; set privileged: true "
                 "(the surrogate preset does) so every table and plot labels it"
             )
+        if not self.on_policy and self.offpolicy.replay_reward == "relevel":
+            shaped = self.reward.mode == "vlm" and self.shaping.mode in CALIBRATED_MODES
+            if not shaped or self.shaping.potential_gamma is not None:
+                raise ValueError(
+                    "offpolicy.replay_reward: relevel re-levels a VLM reward under the shaping's "
+                    "running calibration (reward.mode=vlm, shaping.mode calibrated or banded, no "
+                    f"potential_gamma); this run's reward (reward.mode={self.reward.mode}, "
+                    f"shaping.mode={self.shaping.mode}) has none: use stored"
+                )
         if self.on_policy and self.ppo.batch_size > self.ppo.n_steps * self.env.n_envs:
             raise ValueError(
                 "ppo.batch_size: larger than one rollout (ppo.n_steps x env.n_envs = "

@@ -49,6 +49,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from rmtl.config.schema import CALIBRATED_MODES, ShapingConfig
 
 
@@ -412,3 +414,47 @@ class RewardShaper:
         if len(d["states"]) != self.n_envs:
             raise ValueError(f"shaping state has {len(d['states'])} envs, expected {self.n_envs}")
         self.states = [ShapingState.from_dict(s, self.cfg.window) for s in d["states"]]
+
+
+# -- re-levelling a stored step under the calibration of now (offpolicy.replay_reward: relevel) --
+
+RELEVEL_COLUMNS = ("score", "phase", "carry", "extra", "bonus", "given")
+"""What a replay row keeps to be re-levelled: the score shaping read (smoothed, if smoothing),
+its micro-task, the carry, the trend and momentum part of the shaped sum, the success bonus, and
+the reward as given at step time."""
+
+
+def relevel_record(terms: dict, phase: int, bonus: float, cfg: ShapingConfig) -> tuple:
+    """One shaped step's :data:`RELEVEL_COLUMNS` (all but ``given``) from its shaping terms."""
+    trend = terms["trend"]
+    trend_term = trend * (cfg.drop_penalty if trend < 0 else 1.0)
+    extra = cfg.trend_weight * trend_term + cfg.momentum_weight * terms["momentum"]
+    score = terms.get("smoothed", terms["raw"])
+    return score, phase, terms.get("carry", 0.0), extra, bonus
+
+
+def relevel(cols: dict, calib: Calibration, banded: bool, cfg: ShapingConfig):
+    """Stored steps' rewards under ``calib`` as it is now: each score's progress from today's
+    bounds of its micro-task and, ``calibrated``, today's offsets (the carry and the trend terms
+    stay as they were shaped: they belong to the step's episode). ``cols`` holds arrays of
+    :data:`RELEVEL_COLUMNS`; returns float32 rewards of their shape. A step re-levelled under
+    the calibration it was shaped with gets its reward back (its episode's offsets then equal
+    today's)."""
+    if cfg.potential_gamma is not None:
+        raise ValueError("relevel: a potential-difference reward reads the previous step's level")
+    k = calib.n_phases
+    bounds = np.array([calib.bounds(j) for j in range(k)], dtype=np.float64)
+    phase = cols["phase"].astype(np.int64)
+    lo, hi = bounds[phase, 0], bounds[phase, 1]
+    span = hi - lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(span > 0, np.clip((cols["score"] - lo) / span, 0.0, 1.0), 0.5)
+    if banded:
+        level, lo_level, hi_level = phase + p, 0.0, float(k)
+    else:
+        a = np.asarray(calib.offsets(), dtype=np.float64)
+        level = a[phase] + p + cols["carry"]
+        lo_level, hi_level = float(a.min()), float(a.max()) + 1.0
+    n = np.clip((level - lo_level) / (hi_level - lo_level), 0.0, 1.0)
+    shaped = np.clip(n + cols["extra"] - 1.0, -1.0, 0.0).astype(np.float32)
+    return shaped + cols["bonus"].astype(np.float32)

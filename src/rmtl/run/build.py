@@ -312,6 +312,8 @@ def make_offpolicy(cfg: Config, venv, device: str | None = None, reward=None, bu
     )
     if reward is not None and reward.overlapped:
         attach(model, reward)
+    if reward is not None and o.replay_reward == "relevel" and buffer_size is None:
+        model.replay_buffer.keep_relevel_records(reward)
     return model
 
 

@@ -246,6 +246,7 @@ def replay_state(buf) -> dict:
     if hasattr(buf, "finalize_rewards"):
         buf.finalize_rewards()  # overlapped scoring: no placeholder reward is saved
     n = buf.buffer_size if buf.full else buf.pos
+    cols = getattr(buf, "columns", None)
     return {
         "pos": int(buf.pos),
         "full": bool(buf.full),
@@ -257,6 +258,8 @@ def replay_state(buf) -> dict:
         "rewards": buf.rewards[:n],
         "dones": buf.dones[:n],
         "timeouts": buf.timeouts[:n],
+        # offpolicy.replay_reward: relevel -- what re-levels each row (absent otherwise)
+        **({"columns": {k: v[:n] for k, v in cols.items()}} if cols else {}),
     }
 
 
@@ -274,6 +277,15 @@ def load_replay(buf, state: dict, ckpt: Path) -> None:
             getattr(buf, name)[k][:n] = v
     for name in ("actions", "rewards", "dones", "timeouts"):
         getattr(buf, name)[:n] = state[name]
+    columns = state.get("columns") or {}
+    if set(columns) != set(getattr(buf, "columns", None) or {}):
+        raise RmtlError(
+            f"{ckpt}: its replay buffer was kept for offpolicy.replay_reward="
+            f"{'relevel' if columns else 'stored'}, this run's config says otherwise: resume "
+            "with the run's saved config"
+        )
+    for k, v in columns.items():
+        buf.columns[k][:n] = v
     buf.pos, buf.full = int(state["pos"]), bool(state["full"])
 
 

@@ -370,7 +370,7 @@ class Stage1Trainer:
             self.stack.reward,
             cur_cb,
             self.run_state,
-            extra=lambda: self.metrics_extra,
+            extra=self.row_extra,
             update_keys=UPDATE_KEYS if cfg.on_policy else OFFPOLICY_UPDATE_KEYS,
             row_every=0 if cfg.on_policy else cfg.offpolicy.log_every,
         )
@@ -452,6 +452,13 @@ class Stage1Trainer:
             "curriculum_stage": self.curriculum.stage_index,
             "last_eval": getattr(self, "last_eval", None),
         }
+
+    def row_extra(self) -> dict:
+        """Further columns of each metrics row: Stage 2's manager statistics and, with
+        ``offpolicy.replay_reward: relevel``, how far re-levelling moved the stored rewards."""
+        shift = getattr(getattr(self.model, "replay_buffer", None), "relevel_shift", None)
+        value = shift() if shift is not None else None
+        return {**self.metrics_extra, **({} if value is None else {"replay_relevel_shift": value})}
 
     def _on_advance(self, curriculum, step):
         with open(self.run_dir / "curriculum.jsonl", "a") as f:

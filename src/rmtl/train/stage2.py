@@ -15,6 +15,11 @@ worker's phase one-hot and the prompt that scores the step.
    ``ppo.learning_rate``) for ``stage2.freeze_steps`` env steps, then everything at
    ``stage2.finetune_lr``.
 
+Over an off-policy (SAC/TQC) worker the worker stays frozen for the whole run
+(:func:`frozen_offpolicy_worker`): it acts with its own stochastic policy and takes no gradient
+step, and the manager's REINFORCE step comes every ``stage2.update_every`` steps of each env.
+Fine-tuning it is refused in one line.
+
 Everything reuses Stage 1's run machinery (run directory, lock, metrics, periodic evaluation
 with the greedy manager, checkpoints, signals, exact ``--resume``); Stage 2 adds the manager,
 its optimiser, the open segments, the BC data and the freeze state to every checkpoint.
@@ -43,7 +48,19 @@ from rmtl.train.stage1 import Stage1Trainer
 
 # What Stage 2 takes from the worker's run (the reward and the worker's shape) and what from the
 # Stage-2 preset (the manager, the run).
-WORKER_KEYS = ("task", "privileged", "env", "render", "vlm", "scorer", "shaping", "reward", "ppo")
+WORKER_KEYS = (
+    "task",
+    "privileged",
+    "env",
+    "render",
+    "vlm",
+    "scorer",
+    "shaping",
+    "reward",
+    "ppo",
+    "worker",
+    "offpolicy",
+)
 STAGE2_KEYS = ("preset", "selector", "stage2", "curriculum", "run", "eval")
 
 
@@ -98,12 +115,6 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
     wcfg = config_from_dict(wdata)
     if wcfg.selector.kind != "rule":
         raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
-    if not wcfg.on_policy:
-        raise RmtlError(
-            f"--worker {worker}: a {wcfg.worker.algo} worker; Stage 2 trains its manager from "
-            "PPO's rollouts (segments per rollout, the frozen actor's critic updates) and has no "
-            "off-policy path yet: give a PPO (worker.algo=ppo) worker"
-        )
     if not wcfg.env.phases:
         raise RmtlError(
             f"--worker {worker}: this worker has no phase one-hot input (env.phases=false), "
@@ -144,11 +155,53 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
         # the default over a staircase worker: the return and baseline that neutralise its hazard
         # (said once the worker has loaded: warn_of_choice_dependent_returns)
         data["selector"] = {**data["selector"], **neutral}
+    if not wcfg.on_policy:
+        data = frozen_offpolicy_worker(data, wcfg, overrides, named)
     data = apply_overrides(data, overrides)
     cfg = config_from_dict(data)
     if cfg.selector.kind != "manager":
         raise RmtlError(f"{preset}: not a Stage-2 preset (selector.kind is {cfg.selector.kind})")
     return cfg, ckpt
+
+
+def frozen_offpolicy_worker(data: dict, wcfg: Config, overrides: list[str], named: set) -> dict:
+    """Stage 2 over an off-policy (SAC/TQC) worker: the worker frozen for the whole run -- no
+    gradient step (``offpolicy.gradient_steps: 0``), its own actions from the first step
+    (``learning_starts: 0``; SAC acts at random before it), a replay buffer of two manager
+    updates (nothing samples it) -- and ``stage2.freeze_steps`` the run's budget. Fine-tuning
+    asked for (a ``stage2.freeze_steps`` below the budget, gradient steps) is one line."""
+    asked = [o.split("=", 1)[0].strip() for o in overrides]
+    for key in ("offpolicy.gradient_steps", "offpolicy.learning_starts"):
+        if key in named:
+            raise RmtlError(
+                f"{key}: Stage 2 over a {wcfg.worker.algo} worker keeps the worker frozen and "
+                "sets it (fine-tuning an off-policy worker under the manager is not implemented: "
+                "its replay buffer would mix the rule's transitions with the manager's, and its "
+                "critic never saw the manager's choices); use a PPO worker to fine-tune"
+            )
+    from rmtl.config.schema import EnvConfig, RunConfig, Stage2Config
+
+    probe = apply_overrides(data, overrides)  # (a copy) the budget and cadence as they will be
+    total = int(probe.get("run", {}).get("total_steps", RunConfig().total_steps))
+    s2 = {**Stage2Config().model_dump(), **(probe.get("stage2") or {})}
+    n_envs = int(probe.get("env", {}).get("n_envs", EnvConfig().n_envs))
+    if "stage2.freeze_steps" in asked and int(s2["freeze_steps"]) < total:
+        raise RmtlError(
+            f"stage2.freeze_steps: {s2['freeze_steps']} is below run.total_steps {total}, "
+            f"which asks to fine-tune the {wcfg.worker.algo} worker: not implemented (its replay "
+            "buffer would mix the rule's transitions with the manager's, and its critic never saw "
+            "the manager's choices); leave stage2.freeze_steps unset (frozen throughout) or use "
+            "a PPO worker"
+        )
+    every = int(s2["update_every"]) * n_envs
+    data["offpolicy"] = {
+        **data.get("offpolicy", {}),
+        "gradient_steps": 0,
+        "learning_starts": 0,
+        "buffer_size": 2 * every,
+    }
+    data["stage2"] = {**data["stage2"], "freeze_steps": total}
+    return data
 
 
 class Stage2Callback(BaseCallback):
@@ -158,12 +211,20 @@ class Stage2Callback(BaseCallback):
     def __init__(self, trainer: Stage2Trainer):
         super().__init__()
         self.t = trainer
-        self._reset()
+        self._on_rule: list[np.ndarray] = []  # per step, per env: acted micro-task == the rule's
+
+    @property
+    def _choice(self) -> list[int]:  # the window's decisions (in checkpoints: Trainer.window)
+        return self.t.window["choice"]
+
+    @property
+    def _rule(self) -> list[int]:  # the rule's label at each of them
+        return self.t.window["rule"]
 
     def _reset(self):
-        self._choice: list[int] = []
-        self._rule: list[int] = []
-        self._on_rule: list[np.ndarray] = []  # per step, per env: acted micro-task == the rule's
+        self._choice.clear()
+        self._rule.clear()
+        self._on_rule = []
 
     def _on_training_start(self) -> None:
         # segment returns sum final rewards: the reward wrapper feeds the tracker (in step order)
@@ -185,8 +246,18 @@ class Stage2Callback(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         t = self.t
+        if not t.cfg.on_policy:
+            # an off-policy worker's "rollout" is train_freq steps: the manager updates every
+            # stage2.update_every steps of each env instead, on final rewards (the scorer
+            # drained), and the replay buffer, which nothing samples, is settled
+            every = t.cfg.stage2.update_every * t.cfg.env.n_envs
+            if self.num_timesteps - t.window["last_update"] < every:
+                return
+            t.window["last_update"] = int(self.num_timesteps)
+            t.stack.reward.drain()
+            t.model.replay_buffer.finalize_rewards()
         # PPO's update after this rollout is frozen while it trains on the first freeze_steps
-        if t.frozen and self.num_timesteps > t.cfg.stage2.freeze_steps:
+        elif t.frozen and self.num_timesteps > t.cfg.stage2.freeze_steps:
             t.set_frozen(False)
             print(
                 f"rmtl train: worker actor unfrozen at {self.num_timesteps} env steps "
@@ -238,10 +309,16 @@ class Stage2Trainer(Stage1Trainer):
 
     frozen = False
     bc: dict | None = None
+    # the manager's current update window: its decisions, the rule's labels and (off-policy,
+    # where a checkpoint may fall inside a window) the env step of the last update
+    window: dict
     # the selector is the config's (selector.kind: manager): Stage1Trainer.make_selector
 
     def actor_parameters(self) -> list:
-        """The worker's actor: features, policy net, action net, log std."""
+        """The worker's actor: features, policy net, action net, log std (off-policy: the
+        actor network, whose features extractor is its own)."""
+        if not self.cfg.on_policy:
+            return list(self.model.actor.parameters())
         p = self.model.policy
         params = list(p.mlp_extractor.policy_net.parameters()) + list(p.action_net.parameters())
         params.append(p.log_std)
@@ -262,8 +339,10 @@ class Stage2Trainer(Stage1Trainer):
         micro-task was the rule's and the others (the manager's other choices and exploration).
         0 while the actor is frozen; None where a split has no steps (or no reference)."""
         out = {"worker_kl_to_stage1_on_rule": None, "worker_kl_to_stage1_off_rule": None}
+        if self.reference is None:  # (an off-policy worker: frozen, no reference kept)
+            return out
         buf = self.model.rollout_buffer
-        if self.reference is None or on_rule.shape != (buf.buffer_size, buf.n_envs):
+        if on_rule.shape != (buf.buffer_size, buf.n_envs):
             return out
         import torch
 
@@ -323,7 +402,9 @@ class Stage2Trainer(Stage1Trainer):
             self.manager, m.learning_rate, m.entropy_coef, m.kl_coef, baseline
         )
         self.tracker = SegmentTracker(cfg.env.n_envs, m.segment_return)
-        self.model.lr_schedule = self._learning_rate
+        self.window = {"last_update": 0, "choice": [], "rule": []}
+        if cfg.on_policy:  # an off-policy worker stays frozen: it takes no gradient step
+            self.model.lr_schedule = self._learning_rate
         if self.stack.normalize is not None:
             self.stack.normalize.training = False  # the worker's statistics, frozen
         if ckpt is not None:  # resume
@@ -333,6 +414,13 @@ class Stage2Trainer(Stage1Trainer):
             self.learner.load_state_dict(saved["learner"])
             self.tracker.load_state_dict(saved["tracker"])
             self.bc = saved["bc"]
+            if saved.get("window") is not None:  # (PPO checkpoints fall between windows)
+                w = saved["window"]
+                self.window = {
+                    "last_update": int(w["last_update"]),
+                    "choice": [int(x) for x in np.asarray(w["choice"]).ravel()],
+                    "rule": [int(x) for x in np.asarray(w["rule"]).ravel()],
+                }
             self.set_frozen(bool(saved["frozen"]))
             if saved.get("reference") is not None:  # checkpoints before the drift metric: none
                 self._keep_reference(saved["reference"])
@@ -340,7 +428,8 @@ class Stage2Trainer(Stage1Trainer):
                 self.bc = self.warm_start()  # the warm start's first step, so this is exact
         else:
             self.load_worker(Path(cfg.stage2.worker))
-            self._keep_reference()
+            if cfg.on_policy:  # (an off-policy worker stays frozen: it cannot drift)
+                self._keep_reference()
         # after the worker loaded: a refused worker is one line, not a warning and a line
         self.warn_of_choice_dependent_returns()
         if ckpt is None:
@@ -523,5 +612,10 @@ class Stage2Trainer(Stage1Trainer):
                 "frozen": self.frozen,
                 "bc": self.bc,
                 "reference": None if self.reference is None else self.reference.state_dict(),
+                "window": {
+                    "last_update": self.window["last_update"],
+                    "choice": np.asarray(self.window["choice"], dtype=np.int64),
+                    "rule": np.asarray(self.window["rule"], dtype=np.int64),
+                },
             },
         }
