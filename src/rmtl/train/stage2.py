@@ -170,7 +170,6 @@ def frozen_offpolicy_worker(data: dict, wcfg: Config, overrides: list[str], name
     (``learning_starts: 0``; SAC acts at random before it), a replay buffer of two manager
     updates (nothing samples it) -- and ``stage2.freeze_steps`` the run's budget. Fine-tuning
     asked for (a ``stage2.freeze_steps`` below the budget, gradient steps) is one line."""
-    asked = [o.split("=", 1)[0].strip() for o in overrides]
     for key in ("offpolicy.gradient_steps", "offpolicy.learning_starts"):
         if key in named:
             raise RmtlError(
@@ -185,7 +184,7 @@ def frozen_offpolicy_worker(data: dict, wcfg: Config, overrides: list[str], name
     total = int(probe.get("run", {}).get("total_steps", RunConfig().total_steps))
     s2 = {**Stage2Config().model_dump(), **(probe.get("stage2") or {})}
     n_envs = int(probe.get("env", {}).get("n_envs", EnvConfig().n_envs))
-    if "stage2.freeze_steps" in asked and int(s2["freeze_steps"]) < total:
+    if "stage2.freeze_steps" in named and int(s2["freeze_steps"]) < total:
         raise RmtlError(
             f"stage2.freeze_steps: {s2['freeze_steps']} is below run.total_steps {total}, "
             f"which asks to fine-tune the {wcfg.worker.algo} worker: not implemented (its replay "
