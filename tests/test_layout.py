@@ -186,3 +186,36 @@ def test_commands_sit_on_top_and_domain_modules_define_none():
     for name in COMMANDS:
         mod = command(name)
         assert callable(mod.add_parser) and callable(mod.run), name
+
+
+def test_domain_modules_never_print():
+    """Only the commands (and ``rmtl.cli``) print; the domain rooms hand their status lines to
+    ``rmtl.run.logs.say``, whose sink a library user can redirect."""
+    found = []
+    for f in SRC.rglob("*.py"):
+        rel = f.relative_to(SRC)
+        if rel.parts[0] == "commands" or rel.as_posix() in ("cli.py", "run/logs.py"):
+            continue
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Call):
+                fn = node.func
+                name = getattr(fn, "id", None) or getattr(fn, "attr", None)
+                if name == "print" or (name == "write" and getattr(fn.value, "id", "") == "tqdm"):
+                    found.append(f"{rel}:{node.lineno}")
+    assert not found, found
+
+
+def test_say_goes_to_the_sink_a_library_user_sets(capsys):
+    from rmtl.run import logs
+
+    got = []
+    old = logs.set_sink(lambda msg, out, end: got.append((msg, out)))
+    try:
+        logs.say("a status line")
+        logs.say("a report", out=True)
+    finally:
+        logs.set_sink(old)
+    assert got == [("a status line", False), ("a report", True)]
+    assert capsys.readouterr() == ("", "")
+    logs.say("back on the terminal")
+    assert capsys.readouterr().err == "back on the terminal\n"

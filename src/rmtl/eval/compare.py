@@ -16,10 +16,10 @@ of different tasks (or horizons) are refused: they cannot share paired seeds.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from rmtl.errors import RmtlError
+from rmtl.run.logs import say
 
 
 def parse_target(text: str) -> tuple[Path, str]:
@@ -119,7 +119,7 @@ def compare(
         )
         if keep_episodes:
             rows[-1]["episode_success"] = "".join("1" if x else "0" for x in result.episode_success)
-        print(f"  {rows[-1]['label']}: success {result.success_rate:.3f}", file=sys.stderr)
+        say(f"  {rows[-1]['label']}: success {result.success_rate:.3f}")
     return rows
 
 

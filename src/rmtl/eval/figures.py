@@ -34,14 +34,13 @@ import csv
 import json
 import re
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from rmtl.errors import RmtlError
 from rmtl.eval.plots import legend_outside
-from rmtl.run.logs import read_jsonl
+from rmtl.run.logs import read_jsonl, say
 
 _SEEDED = re.compile(r"^(?P<group>.+)-seed(?P<seed>\d+)$")
 
@@ -687,7 +686,7 @@ def make_figures(
         note(alpha_figures(r, out), str(r))
     run = story or story_run(records)
     if run is not None:
-        print(f"rmtl figures: rolling out {run} for the policy figures", file=sys.stderr)
+        say(f"rmtl figures: rolling out {run} for the policy figures")
         roll = policy_rollouts(run, story_episodes, seed)
         note(snapshot_figure(roll, out), f"{run} (evaluation rollouts)")
         note(story_figure(roll, out), f"{run} (evaluation rollouts)")

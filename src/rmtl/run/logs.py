@@ -1,5 +1,6 @@
 """Reading a run's JSON-lines logs (``metrics.jsonl``, ``eval.jsonl``, ``curriculum.jsonl``), how
-often progress bars write, and whether a run's worker is parked (:class:`ParkedWatch`)."""
+often progress bars write, whether a run's worker is parked (:class:`ParkedWatch`), and where the
+domain rooms' status lines go (:func:`say`: they never print themselves)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,29 @@ import json
 import sys
 from collections import deque
 from pathlib import Path
+
+
+def _to_terminal(msg: str, out: bool, end: str) -> None:
+    # a plain print, no lock taken: say() is also called from signal handlers
+    print(msg, file=sys.stdout if out else sys.stderr, end=end, flush=True)
+
+
+_sink = _to_terminal
+
+
+def say(msg: str, *, out: bool = False, end: str = "\n") -> None:
+    """A status line of the domain rooms (training, evaluation, sweeps): to the sink, by default
+    the terminal's stderr (``out``: stdout, for what a command reports). A library user collects
+    or silences them with :func:`set_sink`."""
+    _sink(msg, out, end)
+
+
+def set_sink(fn=None):
+    """Send :func:`say`'s lines to ``fn(msg, out, end)`` (None: back to the terminal); returns
+    the sink it replaces."""
+    global _sink
+    old, _sink = _sink, fn or _to_terminal
+    return old
 
 
 def bar_interval() -> float:

@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import yaml
 
 from rmtl.errors import ConfigError, RmtlError
+from rmtl.run.logs import say
 from rmtl.run.signals import signals_interrupt
 
 # The paper's behavioural comparison (fetch grasp-and-lift, 1000 paired seeds, random init).
@@ -68,7 +68,7 @@ DEFAULTS = {"reward": "vlm", "seeds": 3}  # the CLI's: a resume that names neith
 
 
 def _say(msg: str) -> None:
-    print(f"rmtl reproduce: {msg}", file=sys.stderr)
+    say(f"rmtl reproduce: {msg}")
 
 
 def worker_step(steps: int) -> int:

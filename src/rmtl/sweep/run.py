@@ -41,6 +41,7 @@ from pathlib import Path
 import yaml
 
 from rmtl.errors import ConfigError, RmtlError
+from rmtl.run.logs import say
 from rmtl.run.signals import job_signals_blocked, signals_as_ctrl_c, unblock_job_signals
 from rmtl.sweep.spec import (
     SPEC_NAME,
@@ -62,7 +63,7 @@ _KEEP_CHILDREN = {
 
 
 def _say(msg: str) -> None:
-    print(f"rmtl sweep: {msg}", file=sys.stderr, flush=True)
+    say(f"rmtl sweep: {msg}")
 
 
 def prepare(
@@ -303,24 +304,24 @@ def _progress_callback(totals: dict[str, tuple[int, int]]):
             ev = result.get("eval_success")
             roll = result.get("rolling_success_100")
             sps = result.get("steps_per_s")
-            print(
+            say(
                 f"  {name:<28} {result.get('env_steps', 0):>9,}/{total:,} steps  "
                 f"stage {result.get('curriculum_stage', 0) + 1}/{n_stages}  "
                 f"success {'-' if roll is None else f'{roll:.2f}'}  "
                 f"eval {'-' if ev is None else f'{ev:.2f}'}  "
                 f"{'-' if sps is None else f'{sps:.0f}'} steps/s",
-                flush=True,
+                out=True,
             )
 
         def on_trial_complete(self, iteration, trials, trial, **info):
             name = trial.config["trial"]["name"]
             fin = (trial.last_result or {}).get("final_success")
             tail = f"final success {fin:.3f}" if fin is not None else "done"
-            print(f"  {name:<28} {tail}", flush=True)
+            say(f"  {name:<28} {tail}", out=True)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             name = trial.config["trial"]["name"]
-            print(f"  {name:<28} FAILED (log: logs/{name}.log)", flush=True)
+            say(f"  {name:<28} FAILED (log: logs/{name}.log)", out=True)
 
     return OneLine()
 
@@ -376,10 +377,10 @@ def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address, selected=No
     status = {t.name: trial_status(sweep_dir, t) for t in trials}
     todo = [t for t in trials if status[t.name] != "done" and t.name in selected]
     counts = {s: sum(v == s for v in status.values()) for s in ("done", "partial", "new")}
-    print(
+    say(
         f"sweep {spec.name}: {len(trials)} trials ({counts['done']} done, {counts['partial']} to "
         f"resume, {counts['new']} new) in {sweep_dir}",
-        flush=True,
+        out=True,
     )
     totals = {}
     for t in trials:
@@ -398,10 +399,10 @@ def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address, selected=No
     status = {t.name: trial_status(sweep_dir, t) for t in trials}
     left = [n for n, s in status.items() if s != "done"]
     if left:
-        print(
+        say(
             f"sweep {spec.name}: {len(trials) - len(left)} of {len(trials)} trials done; "
             f"continue with: rmtl sweep {sweep_dir} --resume",
-            flush=True,
+            out=True,
         )
         if not interrupted and not any(n in selected for n in left):
             return 0  # every trial --only chose is done; the rest wait for a resume
@@ -409,8 +410,8 @@ def _run_locked(spec, sweep_dir: Path, trials: list[Trial], address, selected=No
     from rmtl.sweep.report import write_report
 
     paths = write_report(sweep_dir)
-    print(paths["markdown_text"], end="")
-    print(f"report: {paths['md']}  figure: {paths['png']}", flush=True)
+    say(paths["markdown_text"], out=True, end="")
+    say(f"report: {paths['md']}  figure: {paths['png']}", out=True)
     return 0
 
 
@@ -460,7 +461,7 @@ def _run_with_tune(spec, sweep_dir: Path, todo: list[Trial], totals, address) ->
             raise RmtlError(f"--address {address}: cannot join the Ray cluster ({exc})") from None
         url = getattr(ctx, "dashboard_url", None)
         if url:
-            print(f"Ray dashboard: http://{url}", flush=True)
+            say(f"Ray dashboard: http://{url}", out=True)
     pgs = {
         t.name: tune.PlacementGroupFactory(
             [{"CPU": t.resources.cpu, **({"GPU": t.resources.gpu} if t.resources.gpu else {})}]

@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from rmtl.errors import RmtlError
-from rmtl.run.logs import read_jsonl
+from rmtl.run.logs import read_jsonl, say
 from rmtl.sweep.report import _fmt, by_group, seed_interval
 from rmtl.sweep.spec import SPEC_NAME, Trial
 from rmtl.sweep.state import trial_status
@@ -40,7 +39,7 @@ ROLES = ("manager", "same worker @rule", "Stage-1 worker @rule")
 
 
 def _say(msg: str) -> None:
-    print(f"rmtl compare: {msg}", file=sys.stderr)
+    say(f"rmtl compare: {msg}")
 
 
 def stage2_trials(sweep_dir: Path) -> list[Trial]:

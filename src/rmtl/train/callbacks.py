@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -20,7 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from rmtl.envs.curriculum import Curriculum, sync_envs
-from rmtl.run.logs import ParkedWatch, read_jsonl
+from rmtl.run.logs import ParkedWatch, read_jsonl, say
 
 
 def _plain(v):
@@ -256,9 +255,7 @@ class MetricsCallback(BaseCallback):
         self.run_state.elapsed_s = now - self._t_start
         self.write_row(row)
         if self.parked.observe(row):
-            from tqdm import tqdm
-
-            tqdm.write(f"rmtl: {self.parked.message()}", file=sys.stderr)
+            say(f"rmtl: {self.parked.message()}")
         for k, v in row.items():
             if isinstance(v, (int, float)) and k != "env_steps":
                 self.logger.record(f"rmtl/{k}", v)

@@ -17,6 +17,7 @@ from rmtl.config.load import config_from_dict, dump_config, read_yaml_with_exten
 from rmtl.config.schema import Config
 from rmtl.errors import FilesystemError, RmtlError
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
+from rmtl.run.logs import say
 from rmtl.run.signals import SignalInterrupt, signals_interrupt
 from rmtl.train.stage1 import Stage1Trainer
 
@@ -114,16 +115,16 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
                 ) from None
             raise
         if cfg.privileged:  # after setup: a failed setup stays a one-line error
-            print(
+            say(
                 f"note: preset {cfg.preset} is PRIVILEGED (its reward reads simulator state); its "
-                "numbers measure the machinery, not a VLM method",
-                file=sys.stderr,
+                "numbers measure the machinery, not a VLM method"
             )
         if trainer.resumed_from is not None:
-            print(
+            say(
                 f"resuming {run_dir} from {trainer.resumed_from.name} "
                 f"(env step {trainer.model.num_timesteps}, curriculum stage "
-                f"{trainer.curriculum.stage_index + 1})"
+                f"{trainer.curriculum.stage_index + 1})",
+                out=True,
             )
         return trainer.train()
     finally:

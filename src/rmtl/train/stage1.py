@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ import numpy as np
 from rmtl.config.schema import Config
 from rmtl.errors import RmtlError, ScorerError
 from rmtl.run import checkpoint as ck
-from rmtl.run.logs import read_jsonl
+from rmtl.run.logs import read_jsonl, say
 from rmtl.run.signals import handlers
 from rmtl.train.callbacks import (
     CurriculumCallback,
@@ -40,7 +39,7 @@ from rmtl.train.callbacks import (
 
 
 def _say(msg: str) -> None:
-    print(f"rmtl: {msg}", file=sys.stderr)
+    say(f"rmtl: {msg}")
 
 
 # What a run writes while it trains: removed when a run that never checkpointed starts afresh.
@@ -337,10 +336,7 @@ class Stage1Trainer:
                 raise KeyboardInterrupt
             return
         self._stop = self._signalled = True
-        print(
-            f"\nrmtl train: {signal.Signals(signum).name} received; saving a checkpoint",
-            file=sys.stderr,
-        )
+        say(f"\nrmtl train: {signal.Signals(signum).name} received; saving a checkpoint")
 
     def signals_stop(self):
         """Within the block, SIGINT/SIGTERM/SIGHUP ask the run to stop (``self._stop``) and save
@@ -475,7 +471,7 @@ class Stage1Trainer:
                 levels=len(self.cfg.curriculum.stages) if self.cfg.curriculum.enabled else 1,
             )
         except Exception as exc:  # noqa: BLE001 - a plot must never lose a finished run
-            print(f"rmtl train: could not plot ({exc})", file=sys.stderr)
+            say(f"rmtl train: could not plot ({exc})")
             return None
 
     def close(self) -> None:

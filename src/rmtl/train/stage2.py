@@ -28,7 +28,6 @@ its optimiser, the open segments, the BC data and the freeze state to every chec
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +43,7 @@ from rmtl.config.schema import Config
 from rmtl.errors import RmtlError
 from rmtl.phases.manager import ManagerLearner, SegmentTracker, ValueBaseline, behaviour_clone
 from rmtl.run import checkpoint as ck
+from rmtl.run.logs import say
 from rmtl.train.stage1 import Stage1Trainer
 
 # What Stage 2 takes from the worker's run (the reward and the worker's shape) and what from the
@@ -65,7 +65,7 @@ STAGE2_KEYS = ("preset", "selector", "stage2", "curriculum", "run", "eval")
 
 
 def _say(msg: str) -> None:
-    print(f"rmtl: {msg}", file=sys.stderr)
+    say(f"rmtl: {msg}")
 
 
 def stage2_preset_for(worker_preset: str) -> str:
@@ -258,10 +258,9 @@ class Stage2Callback(BaseCallback):
         # PPO's update after this rollout is frozen while it trains on the first freeze_steps
         elif t.frozen and self.num_timesteps > t.cfg.stage2.freeze_steps:
             t.set_frozen(False)
-            print(
+            say(
                 f"rmtl train: worker actor unfrozen at {self.num_timesteps} env steps "
-                f"(lr {t.cfg.stage2.finetune_lr:g})",
-                file=sys.stderr,
+                f"(lr {t.cfg.stage2.finetune_lr:g})"
             )
         stats = t.learner.update(t.tracker.close_all())
         c, r = np.array(self._choice), np.array(self._rule)
@@ -446,32 +445,29 @@ class Stage2Trainer(Stage1Trainer):
             staircase = choice_dependent_reward(self.cfg)
             if staircase and not getattr(self, "_said_return", False):
                 self._said_return = True
-                print(
+                say(
                     f"rmtl: the worker's reward is a staircase in micro-task order ({staircase}): "
                     f"Stage 2 uses selector.segment_return={m.segment_return} with "
                     f"selector.baseline={m.baseline} (over such a worker the default; --set "
-                    "selector.segment_return=reward selector.baseline=none is the paper's recipe)",
-                    file=sys.stderr,
+                    "selector.segment_return=reward selector.baseline=none is the paper's recipe)"
                 )
             return
         if m.baseline == "value":
-            print(
+            say(
                 "warning: selector.baseline=value with selector.segment_return=reward: the value "
                 "baseline removes the state's credit and leaves the reward's dependence on the "
                 "manager's own choice as the signal (on the oracle it drove the manager to later "
-                "micro-tasks far from the cube); pair it with segment_return=rule_reward",
-                file=sys.stderr,
+                "micro-tasks far from the cube); pair it with segment_return=rule_reward"
             )
         staircase = choice_dependent_reward(self.cfg)
         if staircase:
-            print(
+            say(
                 f"warning: the worker's reward ({staircase}) pays a later micro-task more for the "
                 "same state, and selector.segment_return=reward (the paper's) pays the manager "
                 "that reward: measured, it then chooses later micro-tasks far from the object "
                 "(22-45% of the decisions where the rule says approach, against epsilon's "
                 "13-15%); selector.segment_return=rule_reward with selector.baseline=value "
-                "removes it (docs/method.md, Stage 2)",
-                file=sys.stderr,
+                "removes it (docs/method.md, Stage 2)"
             )
 
     def load_worker(self, wckpt: Path) -> None:
@@ -529,11 +525,7 @@ class Stage2Trainer(Stage1Trainer):
 
         states, labels, finished, successes = [], [], 0, 0
         rng0 = ck.rng_state()  # a stop here resumes from this state (the warm start redone)
-        print(
-            f"rmtl train: BC warm start: collecting {m.bc_episodes} rule-guided episodes",
-            file=sys.stderr,
-            flush=True,
-        )
+        say(f"rmtl train: BC warm start: collecting {m.bc_episodes} rule-guided episodes")
         bar = tqdm(
             total=m.bc_episodes,
             desc="BC episodes",
@@ -592,10 +584,9 @@ class Stage2Trainer(Stage1Trainer):
                 indent=1,
             )
         )
-        print(
+        say(
             f"rmtl train: BC warm start on {len(y)} decision states of {finished} rule-guided "
-            f"episodes: accuracy {acc:.3f}",
-            file=sys.stderr,
+            f"episodes: accuracy {acc:.3f}"
         )
         return {**info, "states": x, "labels": y}
 
