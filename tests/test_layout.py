@@ -28,10 +28,32 @@ def test_eval_and_run_never_import_train():
     assert "train" not in d["run"] and "eval" not in d["run"], d["run"]
 
 
-def test_envs_import_nothing_above_them():
-    """``rmtl.envs`` is the lowest room: tasks, rewards, phases... are all built on it."""
-    got = _deps()["envs"]
-    assert got <= {"envs", "errors"}, sorted(got)
+def _module_deps(pkg: str) -> set[str]:
+    """The rmtl modules (``rmtl.a.b``) that the modules of room ``pkg`` import."""
+    out = set()
+    for f in (SRC / pkg).rglob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("rmtl."):
+                out.add(node.module)
+    return out
+
+
+def test_envs_import_nothing_above_them_but_the_task_vocabulary():
+    """``rmtl.envs`` is the engine at the bottom: rewards, phases... are built on it, and of the
+    tasks it reads only their vocabulary (the types a task is written in)."""
+    got = {m for m in _module_deps("envs") if m.split(".")[1] not in ("envs", "errors")}
+    assert got <= {"rmtl.tasks.vocab"}, sorted(got)
+
+
+def test_tasks_import_no_engine_and_the_vocabulary_imports_nothing():
+    got = {m.split(".")[1] for m in _module_deps("tasks")}
+    assert got <= {"tasks", "errors"}, sorted(got)
+    vocab = ast.parse((SRC / "tasks" / "vocab.py").read_text())
+    assert not [
+        n
+        for n in ast.walk(vocab)
+        if isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("rmtl")
+    ]
 
 
 def _task_facts(tree: ast.AST) -> list[str]:

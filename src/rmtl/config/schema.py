@@ -1043,7 +1043,7 @@ class Config(_Section):
 
     def camera_specs(self):
         """The configured views as :class:`rmtl.envs.cameras.CameraSpec`, in order."""
-        from rmtl.envs.cameras import CameraSpec
+        from rmtl.tasks.vocab import CameraSpec
 
         task = self.task_spec
         bank = dict(task.cameras)
@@ -1053,7 +1053,7 @@ class Config(_Section):
         return [bank[v] for v in self.render.views]
 
     def curriculum_stages(self):
-        from rmtl.envs.curriculum import CurriculumStage
+        from rmtl.tasks.vocab import CurriculumStage
 
         return [
             CurriculumStage(s.difficulty, s.d_range[0], s.d_range[1], s.threshold, s.min_episodes)

@@ -17,11 +17,11 @@ import math
 import os
 import sys
 import weakref
-from dataclasses import dataclass
 
 import numpy as np
 
 from rmtl.errors import RenderError
+from rmtl.tasks.vocab import CameraSpec  # (re-exported: the old name)
 
 # Renderers still open at interpreter exit are closed before module teardown: freed later by the
 # garbage collector, their EGL contexts raise noisy errors once the EGL bindings are gone.
@@ -33,25 +33,6 @@ def _close_live_renderers() -> None:
     for r in list(_LIVE_RENDERERS):
         with contextlib.suppress(Exception):
             r.close()
-
-
-@dataclass(frozen=True)
-class CameraSpec:
-    """One free camera.
-
-    Attributes:
-        name: Label used in configs, plots and ``info``.
-        azimuth: Degrees around the vertical axis.
-        elevation: Degrees; negative looks down.
-        distance: Metres from ``lookat``.
-        lookat: World point the camera looks at.
-    """
-
-    name: str
-    azimuth: float
-    elevation: float
-    distance: float
-    lookat: tuple[float, float, float]
 
 
 def ensure_gl_backend() -> None:

@@ -12,30 +12,8 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
 
-
-@dataclass(frozen=True)
-class CurriculumStage:
-    """One level of the reverse curriculum.
-
-    Attributes:
-        difficulty: The stage's nominal ``d`` (for plots and logs).
-        d_min: Lower end of the range ``d`` is drawn from at each reset.
-        d_max: Upper end of that range.
-        threshold: Rolling success rate needed to advance; ``None`` for the last, ungated stage.
-        min_episodes: Episodes that must be played at this stage before it can advance.
-    """
-
-    difficulty: float
-    d_min: float
-    d_max: float
-    threshold: float | None
-    min_episodes: int
-
-    def __post_init__(self):
-        if not 0.0 <= self.d_min <= self.d_max <= 1.0:
-            raise ValueError(f"stage range must satisfy 0 <= d_min <= d_max <= 1, got {self}")
+from rmtl.tasks.vocab import CurriculumStage  # (re-exported: the old name)
 
 
 def should_advance(stage: CurriculumStage, outcomes: Sequence[bool], window: int) -> bool:

@@ -32,7 +32,7 @@ from rmtl.envs.cameras import (
     _load_triton_before_gl,
     ensure_gl_backend,
 )
-from rmtl.envs.types import StepContext
+from rmtl.tasks.vocab import StepContext
 
 SUCCESS_BONUS = 1.0
 

@@ -3,8 +3,10 @@
 A :class:`TaskSpec` is the only place a task's facts live. The rest of the package reads them from
 the spec of the config's ``task`` (:func:`rmtl.tasks.get_task`) and knows none of them itself: no
 observation index, no micro-task count, no threshold. The generic pieces a spec is built on --
-the MuJoCo env that executes a start state and reports contacts (:mod:`rmtl.envs.fetch`), the
-camera and curriculum types -- live in :mod:`rmtl.envs`, which imports nothing above it.
+the types it is written in (start state, step context, visual edits, camera, curriculum stage) --
+are :mod:`rmtl.tasks.vocab`, which imports nothing; the engine that executes them (the MuJoCo env
+that runs a start state and reports contacts, :mod:`rmtl.envs.fetch`) imports the vocabulary, and
+no task imports the engine.
 
 The *task state* is what state-based code sees (the rule, the manager, the oracle reward, the
 surrogate VLM, the evaluation outcomes): the dict observation's ``state_keys`` entries
@@ -19,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from rmtl.envs.types import StartState, StepContext, VisualEdits
+from rmtl.tasks.vocab import StartState, StepContext, VisualEdits
 
 __all__ = ["Expert", "MicroTask", "StartState", "StepContext", "TaskSpec", "VisualEdits"]
 

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rmtl.envs.cameras import CameraSpec
-from rmtl.envs.curriculum import CurriculumStage
 from rmtl.tasks.base import MicroTask
+from rmtl.tasks.vocab import CameraSpec, CurriculumStage
 
 # -- the task state --------------------------------------------------------------------------
 FETCH_SLICES = {
