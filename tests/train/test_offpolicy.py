@@ -177,12 +177,14 @@ def test_offpolicy_presets_load_and_eval_reads_the_worker(tmp_path, capsys):
         "sac/pick_place/oracle",
         "sac/pick_place/surrogate",
         "sac/pick_place/zero_signal",
+        "sac/push/oracle",
     ):
         cfg = load_config(preset)
         assert cfg.worker.algo == "sac" and cfg.privileged
     # under SAC banded's zero-signal control learns (measured): the sac surrogates are calibrated
     assert load_config("sac/surrogate").shaping.mode == "calibrated"
     assert load_config("sac/pick_place/zero_signal").shaping.mode == "calibrated"
+    assert load_config("sac/push/oracle").task == "fetch_push"
     run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=120"), argv=["t"])
     assert cli_main(["eval", str(tmp_path / "run"), "--episodes", "2"]) == 0
     assert "PRIVILEGED" in capsys.readouterr().out
