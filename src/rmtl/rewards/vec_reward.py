@@ -44,8 +44,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +53,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from rmtl.config.schema import ShapingConfig
 from rmtl.phases.base import Selector
 from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper
+from rmtl.rewards.overlap import OverlappedScorer
 from rmtl.rewards.shaping import RewardShaper
 from rmtl.rewards.terms import RewardTerm, StepBatch
 
@@ -188,18 +188,24 @@ class VecRewardWrapper(VecEnvWrapper):
             raise ValueError(f"a frame ring of {frame_ring.slots} slots holds < depth + 2 steps")
         self.step_id = 0
         self.overlap_depth = max(1, int(overlap_depth))
-        self.wait_seconds = 0.0  # learner time spent waiting for overlapped scores
-        self.deferred_steps = 0  # steps returned to PPO while their score was still running
-        self._pending: deque[_Step] = deque()
-        self._finals: dict[int, np.ndarray] = {}
         self._scorer = (
-            ThreadPoolExecutor(max_workers=1, thread_name_prefix="rmtl-scorer") if overlap else None
+            OverlappedScorer(self._score, self._finish, self.overlap_depth) if overlap else None
         )
 
     @property
     def overlapped(self) -> bool:
         """Whether rewards are scored in the background (placeholders at step time)."""
         return self._scorer is not None
+
+    @property
+    def wait_seconds(self) -> float:
+        """Learner time spent waiting for overlapped scores (0 synchronously)."""
+        return self._scorer.wait_seconds if self._scorer is not None else 0.0
+
+    @property
+    def deferred_steps(self) -> int:
+        """Steps returned to the learner while their score was still running."""
+        return self._scorer.deferred_steps if self._scorer is not None else 0
 
     @property
     def selector(self) -> Selector:
@@ -253,15 +259,8 @@ class VecRewardWrapper(VecEnvWrapper):
         if self._scorer is None:
             rewards = self._finish(step, *self._score(step.batch))
             return obs, rewards, dones, infos
-        step.future = self._scorer.submit(self._score, step.batch)
-        self._pending.append(step)
-        # finish what is scored already; never hold more than `depth` steps (the ring's slots)
-        while self._pending and (
-            len(self._pending) > self.overlap_depth or self._pending[0].future.done()
-        ):
-            self._finish_oldest()
-        if self._pending and self._pending[-1] is step:
-            self.deferred_steps += 1  # returned before its score was in: the overlap at work
+        # finishes what is scored already; never holds more than `depth` steps (the ring's slots)
+        self._scorer.submit(step)
         # placeholders: PPO's buffer gets the final rewards before it computes returns
         # (DeferredRewardBuffer); the truncation bootstrap SB3 adds to them is additive
         return obs, np.zeros(self.num_envs, dtype=np.float32), dones, infos
@@ -298,34 +297,16 @@ class VecRewardWrapper(VecEnvWrapper):
         self.reward_seconds += time.perf_counter() - t0
         return out
 
-    def _finish_oldest(self) -> None:
-        step = self._pending.popleft()
-        t0 = time.perf_counter()
-        try:
-            raw, extras = step.future.result()
-        except Exception as exc:  # noqa: BLE001 - whatever the model raised, on its own thread
-            from rmtl.errors import ScorerError
-
-            why = " ".join(str(exc).split())[:200] or type(exc).__name__
-            raise ScorerError(
-                f"the background VLM scorer failed ({type(exc).__name__}: {why})"
-            ) from exc
-        self.wait_seconds += time.perf_counter() - t0
-        self._finals[step.step_id] = self._finish(step, raw, extras)
-
     def drain(self) -> None:
         """Finish every step in flight (in step order): rewards, infos, shaping state and the
         listeners are then what the synchronous path would have made of them."""
-        while self._pending:
-            self._finish_oldest()
+        if self._scorer is not None:
+            self._scorer.drain()
 
     def final_rewards(self, step_ids) -> np.ndarray:
         """The final ``(len(step_ids), n_envs)`` rewards of finished steps (overlapped scoring;
         each is handed out once, and older ones are dropped: an interrupted rollout's)."""
-        self.drain()
-        out = np.stack([self._finals.pop(int(s)) for s in step_ids])
-        self._finals.clear()
-        return out
+        return self._scorer.final_rewards(step_ids)
 
     def _finish(self, step: _Step, raw, extras) -> np.ndarray:
         """Shaping, bonus and ``info`` for one scored step, in step order per env."""
@@ -460,8 +441,7 @@ class VecRewardWrapper(VecEnvWrapper):
 
     def close(self) -> None:
         if self._scorer is not None:
-            self._pending.clear()  # closing: what is in flight is dropped (no checkpoint follows)
-            self._scorer.shutdown(wait=True, cancel_futures=True)
+            self._scorer.close()  # what is in flight is dropped (no checkpoint follows)
             self._scorer = None
         super().close()
         if self.frame_ring is not None:
