@@ -241,3 +241,15 @@ def test_say_goes_to_the_sink_a_library_user_sets(capsys):
     assert capsys.readouterr() == ("", "")
     logs.say("back on the terminal")
     assert capsys.readouterr().err == "back on the terminal\n"
+
+
+def test_the_task_seam_has_no_any():
+    """Every field of a TaskSpec is typed by the task vocabulary (a type or a Protocol of the
+    function's shape), never ``Any``."""
+    import dataclasses
+
+    from rmtl.tasks.base import TaskSpec
+
+    loose = [f.name for f in dataclasses.fields(TaskSpec) if "Any" in str(f.type)]
+    assert not loose, loose
+    assert "Any" not in (SRC / "tasks" / "vocab.py").read_text()

@@ -17,11 +17,21 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from rmtl.tasks.vocab import StartState, StepContext, VisualEdits
+from rmtl.tasks.vocab import (
+    CameraSpec,
+    CurriculumStage,
+    Outcomes,
+    Progress,
+    Rule,
+    StartSampler,
+    StartState,
+    StepContext,
+    VisualEdits,
+)
 
 __all__ = ["Expert", "MicroTask", "StartState", "StepContext", "TaskSpec", "VisualEdits"]
 
@@ -78,9 +88,9 @@ class TaskSpec:
         success_text: Success in words (``rmtl tasks``).
         success_streak: Consecutive steps the success condition must hold.
         horizon: Episode length (truncation).
-        sample_start: ``sample_start(rng, d, rest_height, gripper_home)`` -> :class:`StartState` at
+        sample_start: ``sample_start(rng, d, rest_height)`` -> :class:`StartState` at
             curriculum difficulty ``d`` (0: easiest; 1: the full random draw).
-        curriculum: Default reverse-curriculum stages (``rmtl.envs.curriculum.CurriculumStage``).
+        curriculum: Default reverse-curriculum stages (``rmtl.tasks.vocab.CurriculumStage``).
         progress: ``progress(batch)`` -> ``(n, K)`` privileged progress in [0, 1] of every
             micro-task (the oracle reward and the surrogate VLM read it).
         oracle_bands: Per micro-task ``(lo, hi)`` band of the banded oracle reward.
@@ -106,25 +116,25 @@ class TaskSpec:
     micro_tasks: tuple[MicroTask, ...]
     baseline_prompt: str
     single_prompt: str
-    rule: Callable[[np.ndarray, tuple[float, ...]], np.ndarray]
+    rule: Rule
     rule_bins: tuple[float, ...]
     rule_text: str
     check_bins: Callable[[tuple[float, ...]], str | None]
-    outcomes: Callable[[np.ndarray, StepContext], dict[str, Any]]
+    outcomes: Outcomes
     outcome_keys: tuple[str, ...]
     success_text: str
     success_streak: int
     horizon: int
-    sample_start: Callable[..., StartState]
-    curriculum: tuple[Any, ...]
-    progress: Callable[[Any], np.ndarray]
+    sample_start: StartSampler
+    curriculum: tuple[CurriculumStage, ...]
+    progress: Progress
     oracle_bands: tuple[tuple[float, float], ...]
-    dense: Callable[[Any], np.ndarray]
+    dense: Progress
     dense_text: str
     report_features: Callable[[np.ndarray, float], list[tuple[str, np.ndarray]]]
     make_expert: Callable[[str], Expert]
     failure_kinds: tuple[str, ...]
-    cameras: Mapping[str, Any]
+    cameras: Mapping[str, CameraSpec]
     lookat: tuple[float, float, float]
     default_views: tuple[str, ...]
     visual: VisualEdits = field(default_factory=VisualEdits)

@@ -1,4 +1,5 @@
-"""The vocabulary a task is written in: plain types, no task's facts and no engine.
+"""The vocabulary a task is written in: plain types and the shapes of its functions, no task's
+facts and no engine.
 
 A :class:`~rmtl.tasks.base.TaskSpec` is built from these, and the engine (:mod:`rmtl.envs`)
 executes them: the env runs a :class:`StartState`, passes a :class:`StepContext` to the task's
@@ -11,6 +12,7 @@ engine; the engine imports them from here (``rmtl.envs.types``, ``rmtl.envs.came
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -90,3 +92,46 @@ class CurriculumStage:
     def __post_init__(self):
         if not 0.0 <= self.d_min <= self.d_max <= 1.0:
             raise ValueError(f"stage range must satisfy 0 <= d_min <= d_max <= 1, got {self}")
+
+
+# -- the shapes of a task's functions (Protocols: any callable of this shape serves) ------------
+
+
+class StepFacts(Protocol):
+    """What a task's ``progress`` and ``dense`` read of one vec-env step (the reward's
+    :class:`~rmtl.rewards.terms.StepBatch` is one)."""
+
+    states: np.ndarray
+    """``(n, S)`` task states after the step."""
+    phases: np.ndarray
+    """``(n,)`` micro-task of the step."""
+    rest_height: float
+    """The object's resting height."""
+    grasped: np.ndarray
+    """``(n,)`` both fingers touch the object."""
+
+
+class Rule(Protocol):
+    """``rule(states (n, S), bins) -> (n,)`` int micro-task per state."""
+
+    def __call__(self, states: np.ndarray, bins: tuple[float, ...], /) -> np.ndarray: ...
+
+
+class Outcomes(Protocol):
+    """``outcomes(state (S,), ctx)`` -> this step's flags and measurements (``"success"`` among
+    them)."""
+
+    def __call__(self, state: np.ndarray, ctx: StepContext, /) -> dict[str, bool | float]: ...
+
+
+class StartSampler(Protocol):
+    """``sample_start(rng, d, rest_height)`` -> a start state at difficulty ``d``."""
+
+    def __call__(self, rng: np.random.Generator, d: float, rest_height: float, /) -> StartState: ...
+
+
+class Progress(Protocol):
+    """``progress(step)`` -> ``(n, K)`` privileged progress in [0, 1] per micro-task (or, for
+    ``dense``, ``(n,)`` the dense reference's distance)."""
+
+    def __call__(self, step: StepFacts, /) -> np.ndarray: ...
