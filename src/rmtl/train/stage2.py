@@ -412,7 +412,9 @@ class Stage2Trainer(Stage1Trainer):
             self.learner.load_state_dict(saved["learner"])
             self.tracker.load_state_dict(saved["tracker"])
             self.bc = saved["bc"]
-            if saved.get("window") is not None:  # (PPO checkpoints fall between windows)
+            if not cfg.on_policy and saved.get("window") is not None:
+                # off-policy, a checkpoint may fall inside a manager window (PPO's: at a
+                # rollout's start, or a stop whose partial rollout is not trained on)
                 w = saved["window"]
                 self.window = {
                     "last_update": int(w["last_update"]),
