@@ -20,6 +20,7 @@ from rmtl.errors import ConfigError
 from rmtl.run import checkpoint as ck
 from rmtl.train.callbacks import TIMING_COLUMNS
 from rmtl.train.run import run_training
+from tests.train.test_stage2 import S2
 from tests.train.test_train import _resume, _set_budget, _wait_for, rows
 
 TINY_OFF = [
@@ -246,17 +247,9 @@ def test_the_replay_buffer_holds_each_step_s_shaped_reward_as_given(tmp_path, mo
 # -- Stage 2 over an off-policy worker: the manager over the worker, frozen ---------------------
 
 S2_OFF = [
-    "selector.bc_episodes=4",
-    "selector.bc_updates=30",
-    "selector.bc_min_segments=8",
+    *S2,  # test_stage2's tiny Stage 2
     "selector.baseline=value",
     "stage2.update_every=30",  # 60 env steps per manager update (2 envs)
-    "run.progress=false",
-    "run.tensorboard=false",
-    "eval.every_steps=0",
-    "eval.n_envs=2",
-    "eval.episodes=2",
-    "run.checkpoint_every=0",
 ]
 
 
