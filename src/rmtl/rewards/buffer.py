@@ -15,7 +15,7 @@ replaces the placeholder 0 (the same float32 as the synchronous path's). The sco
 beside the envs within the ``offpolicy.train_freq`` steps between updates.
 
 With ``offpolicy.replay_reward: relevel`` the buffer also keeps, per transition, what re-levels
-its reward (:data:`~rmtl.rewards.shaping.RELEVEL_COLUMNS`, 37 bytes) and, before the first sample
+its reward (:data:`~rmtl.rewards.shaping.RELEVEL_COLUMNS`, 26 bytes) and, before the first sample
 after new transitions came in, re-levels every stored reward under the shaping's calibration of
 now (:func:`~rmtl.rewards.shaping.relevel`); ``stored`` (the default) keeps each reward as it was
 shaped at step time.
@@ -108,7 +108,7 @@ class DeferredReplayBuffer(DictReplayBuffer):
             self._record()
 
     def _record(self) -> None:
-        from rmtl.rewards.shaping import relevel_record
+        from rmtl.rewards.shaping import RELEVEL_COLUMNS, relevel_record
 
         src = self.relevel_source
         cfg, bonus = src.shaper.cfg, src.success_bonus
@@ -118,7 +118,7 @@ class DeferredReplayBuffer(DictReplayBuffer):
                 phase = 0 if src.single_prompt else int(info["rmtl/phase"])
                 ok = bonus * float(bool(info.get("rmtl/success", False)))
                 rec = relevel_record(info["rmtl/shaping"], phase, ok, cfg)
-                for name, v in zip(("score", "phase", "carry", "extra", "bonus"), rec):
+                for name, v in zip(RELEVEL_COLUMNS, rec):  # all but "given"
                     cols[name][row, j] = v
                 cols["given"][row, j] = self.rewards[row, j]
         self._records.clear()
