@@ -28,10 +28,18 @@ def test_eval_and_run_never_import_train():
     assert "train" not in d["run"] and "eval" not in d["run"], d["run"]
 
 
-def _module_deps(pkg: str) -> set[str]:
-    """The rmtl modules (``rmtl.a.b``) that the modules of room ``pkg`` import."""
+def _is_env_adapter(f: Path) -> bool:
+    """A task's env class module (``rmtl/tasks/*_env.py``): the engine side of a task."""
+    return f.parent == SRC / "tasks" and f.stem.endswith("_env")
+
+
+def _module_deps(pkg: str, adapters: bool = True) -> set[str]:
+    """The rmtl modules (``rmtl.a.b``) that the modules of room ``pkg`` import (without the
+    tasks' env adapters when ``adapters`` is False)."""
     out = set()
     for f in (SRC / pkg).rglob("*.py"):
+        if not adapters and _is_env_adapter(f):
+            continue
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("rmtl."):
                 out.add(node.module)
@@ -46,7 +54,7 @@ def test_envs_import_nothing_above_them_but_the_task_vocabulary():
 
 
 def test_tasks_import_no_engine_and_the_vocabulary_imports_nothing():
-    got = {m.split(".")[1] for m in _module_deps("tasks")}
+    got = {m.split(".")[1] for m in _module_deps("tasks", adapters=False)}
     assert got <= {"tasks", "errors"}, sorted(got)
     vocab = ast.parse((SRC / "tasks" / "vocab.py").read_text())
     assert not [
@@ -54,6 +62,30 @@ def test_tasks_import_no_engine_and_the_vocabulary_imports_nothing():
         for n in ast.walk(vocab)
         if isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("rmtl")
     ]
+
+
+def test_task_env_adapters_sit_on_the_engine_contract_and_no_task_imports_one():
+    """A task of another robot brings its env class in ``rmtl/tasks/NAME_env.py``: it builds on
+    the engine's contract (``rmtl.envs.task_env``) and its own task's facts; the specs name it by
+    path (``TaskSpec.env``), so importing a task loads no engine."""
+    adapters = [f for f in (SRC / "tasks").glob("*_env.py")]
+    assert adapters, "the kitchen's env adapter is gone: the scan would check nothing"
+    for f in adapters:
+        mods = {
+            n.module
+            for n in ast.walk(ast.parse(f.read_text()))
+            if isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("rmtl.")
+        }
+        engine = {m for m in mods if m.split(".")[1] == "envs"}
+        assert engine <= {"rmtl.envs.task_env"}, (f.name, sorted(engine))
+        assert {m.split(".")[1] for m in mods} <= {"envs", "tasks", "errors"}, (f.name, mods)
+    names = {f"rmtl.tasks.{f.stem}" for f in adapters}
+    for f in (SRC / "tasks").glob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.ImportFrom) and n.module in names:
+                raise AssertionError(f"{f.name} imports the env adapter {n.module}")
+            if isinstance(n, ast.ImportFrom) and n.module == "rmtl.tasks":
+                assert not {a.name for a in n.names} & {m.split(".")[-1] for m in names}
 
 
 def _task_facts(tree: ast.AST) -> list[str]:

@@ -307,6 +307,7 @@ def _toy_task() -> TaskSpec:
         name="toy_touch",
         title="touch the cube (a toy task defined in a test file)",
         base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
+        env=fc.FETCH_ENV,
         state_keys=("observation",),
         state_dim=25,
         obs_slices=fc.FETCH_SLICES,

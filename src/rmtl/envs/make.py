@@ -19,11 +19,11 @@ def make_env(
     seed: int | None = None,
     frame_sink=None,
 ):
-    """One :class:`~rmtl.envs.fetch.FetchTaskEnv` of ``task`` (a
-    :class:`~rmtl.tasks.base.TaskSpec`), reset once with ``seed`` if given."""
-    from rmtl.envs.fetch import FetchTaskEnv
-
-    env = FetchTaskEnv(
+    """One env of ``task`` (a :class:`~rmtl.tasks.base.TaskSpec`): an instance of the task's env
+    class (``task.env``, a :class:`~rmtl.envs.task_env.TaskEnv`), reset once with ``seed`` if
+    given."""
+    env_class = task_env_class(task)
+    env = env_class(
         task,
         cameras=cameras,
         width=resolution,
@@ -37,6 +37,22 @@ def make_env(
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+def task_env_class(task):
+    """The class ``task.env`` names; one line if it does not import or is no ``TaskEnv``."""
+    from rmtl.envs.task_env import TaskEnv, import_class
+    from rmtl.errors import RmtlError
+
+    try:
+        cls = import_class(task.env)
+    except (ImportError, AttributeError) as exc:
+        raise RmtlError(f"task {task.name}: env {task.env!r} does not import: {exc}") from None
+    if not (isinstance(cls, type) and issubclass(cls, TaskEnv)):
+        raise RmtlError(
+            f"task {task.name}: env {task.env!r} is not an rmtl.envs.task_env.TaskEnv subclass"
+        )
+    return cls
 
 
 def _env_fn(kwargs: dict, worker: bool):

@@ -87,6 +87,9 @@ def record_episodes(
         (difficulty, difficulty),
     )
     task = cfg.task_spec
+    task.make_expert("expert")  # a task without a scripted expert says so here, in one line
+    if not task.failure_kinds:
+        raise RmtlError(f"task {task.name} has no scripted failures (failure_kinds is empty)")
     env = make_env(**kwargs)
     # the report judges the Stage-1 reward path: micro-tasks from the task's rule
     selector = RuleSelector(task, cfg.selector.bins)

@@ -38,6 +38,7 @@ _BUILTIN = {
     "fetch_lift": "rmtl.tasks.fetch_lift",
     "fetch_pick_place": "rmtl.tasks.fetch_pick_place",
     "fetch_push": "rmtl.tasks.fetch_push",
+    "franka_kitchen": "rmtl.tasks.franka_kitchen",
 }
 _REGISTRY: dict[str, TaskSpec] = {}
 

@@ -70,6 +70,9 @@ class TaskSpec:
         name: Registry key (the config's ``task``).
         title: One line for ``rmtl tasks``.
         base_env: ``module:Class`` of the gymnasium-robotics MuJoCo env the task runs on.
+        env: ``module:Class`` of the rmtl env class that runs ``base_env`` for the task: a
+            :class:`rmtl.envs.task_env.TaskEnv` (the Fetch tasks':
+            ``rmtl.envs.fetch:FetchTaskEnv``; a robot of another family brings its own).
         state_keys: Dict observation entries concatenated (in order) into the task state.
         state_dim: Size of the task state (the manager's input).
         obs_slices: Named slices of the task state.
@@ -110,6 +113,7 @@ class TaskSpec:
     name: str
     title: str
     base_env: str
+    env: str
     state_keys: tuple[str, ...]
     state_dim: int
     obs_slices: Mapping[str, slice]
@@ -144,6 +148,10 @@ class TaskSpec:
         k = len(self.micro_tasks)
         if k < 1:
             raise ValueError(f"task {self.name}: at least one micro-task")
+        for what in ("base_env", "env"):
+            module, _, cls = getattr(self, what).partition(":")
+            if not module or not cls:
+                raise ValueError(f"task {self.name}: {what} must be 'module:Class'")
         if len(self.oracle_bands) != k:
             raise ValueError(f"task {self.name}: one oracle band per micro-task ({k})")
         if len({m.name for m in self.micro_tasks}) != k:

@@ -106,7 +106,13 @@ FETCH_CAMERAS: dict[str, CameraSpec] = {
 }
 PAPER_VIEWS = tuple(FETCH_CAMERAS)
 # The spec fields every Fetch task shares: TaskSpec(..., **FETCH_SCENE).
-FETCH_SCENE = {"cameras": FETCH_CAMERAS, "lookat": LOOKAT, "default_views": PAPER_VIEWS}
+FETCH_ENV = "rmtl.envs.fetch:FetchTaskEnv"
+FETCH_SCENE = {
+    "env": FETCH_ENV,
+    "cameras": FETCH_CAMERAS,
+    "lookat": LOOKAT,
+    "default_views": PAPER_VIEWS,
+}
 
 # The paper's pick micro-tasks and prompts (the lift task's chain; pick-and-place adds transport).
 PICK_MICRO_TASKS = (

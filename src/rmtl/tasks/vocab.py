@@ -29,6 +29,14 @@ class StartState:
 
 
 @dataclass(frozen=True)
+class JointStart:
+    """A start state of an articulated scene: simulation ``qpos`` entries set before the episode
+    (``(index, value)`` pairs; everything else at the scene's stock start)."""
+
+    qpos: tuple[tuple[int, float], ...] = ()
+
+
+@dataclass(frozen=True)
 class StepContext:
     """What a task's success/outcome function may read beyond the task state of one step."""
 
@@ -125,9 +133,12 @@ class Outcomes(Protocol):
 
 
 class StartSampler(Protocol):
-    """``sample_start(rng, d, rest_height)`` -> a start state at difficulty ``d``."""
+    """``sample_start(rng, d, rest_height)`` -> a start state at difficulty ``d`` (the kind the
+    task's env class executes: a Fetch scene's :class:`StartState`, a :class:`JointStart`)."""
 
-    def __call__(self, rng: np.random.Generator, d: float, rest_height: float, /) -> StartState: ...
+    def __call__(
+        self, rng: np.random.Generator, d: float, rest_height: float, /
+    ) -> StartState | JointStart: ...
 
 
 class Progress(Protocol):

@@ -120,6 +120,14 @@ class Stage1Trainer:
                 f"worker, its config.yaml now says worker.algo: {cfg.worker.algo}; a worker "
                 "cannot change algorithm mid-run: put it back, or start a new run"
             )
+        # checkpoints written before the task was recorded are the lift's or their config's
+        saved_task = state.get("task", cfg.task) if ckpt else cfg.task
+        if saved_task != cfg.task:
+            raise RmtlError(
+                f"--resume {self.run_dir}: its checkpoint {ckpt.name} was trained on task "
+                f"{saved_task}, its config.yaml now says task: {cfg.task}; a run cannot change "
+                "task mid-run: put it back, or start a new run"
+            )
         self.run_state = RunState(**state.get("run_state", {}))
         self.curriculum = Curriculum(
             cfg.curriculum_stages(), cfg.curriculum.window, cfg.curriculum.enabled
@@ -218,6 +226,7 @@ class Stage1Trainer:
             "reward": self.stack.reward.state_dict(),
             "config_preset": self.cfg.preset,
             "worker_algo": self.cfg.worker.algo,
+            "task": self.cfg.task,
         }
 
     def save_checkpoint(self, step: int | None = None) -> Path:
