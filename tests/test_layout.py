@@ -280,8 +280,16 @@ def test_the_task_seam_has_no_any():
     function's shape), never ``Any``."""
     import dataclasses
 
-    from rmtl.tasks.base import TaskSpec
+    from rmtl.tasks import base
 
-    loose = [f.name for f in dataclasses.fields(TaskSpec) if "Any" in str(f.type)]
+    records = [base.TaskSpec, *base._RECORDS.values()]
+    assert {f.name for f in dataclasses.fields(base.TaskSpec)} >= set(base._RECORDS)
+    loose = [
+        f"{r.__name__}.{f.name}"
+        for r in records
+        for f in dataclasses.fields(r)
+        if "Any" in str(f.type) or "Callable" in str(f.type)
+    ]
     assert not loose, loose
     assert "Any" not in (SRC / "tasks" / "vocab.py").read_text()
+    assert "Any" not in (SRC / "tasks" / "base.py").read_text()

@@ -32,6 +32,29 @@ def simulated(tmp_path_factory):
     return root
 
 
+def _assert_close(got, want, path="report", rel=1e-6):
+    """Equal trees: the same keys, lengths and strings, and numbers within ``rel``."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and got.keys() == want.keys(), path
+        for k in want:
+            _assert_close(got[k], want[k], f"{path}.{k}", rel)
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want)):
+            _assert_close(g, w, f"{path}[{i}]", rel)
+    elif isinstance(want, float) and not isinstance(want, bool):
+        assert got == pytest.approx(want, rel=rel, abs=1e-12, nan_ok=True), path
+    else:
+        assert got == want, path
+
+
+def test_the_close_comparison_can_fail():
+    _assert_close({"a": [1.0, "x"]}, {"a": [1.0 + 1e-9, "x"]})
+    for bad in ({"a": [1.001, "x"]}, {"a": [1.0, "y"]}, {"a": [1.0]}, {"b": [1.0, "x"]}):
+        with pytest.raises(AssertionError):
+            _assert_close(bad, {"a": [1.0, "x"]})
+
+
 def _strip(rep):
     return {k: rep[k] for k in ("variants", "views", "episodes")}
 
@@ -54,7 +77,9 @@ def test_the_report_on_recorded_episodes_equals_the_simulated_one(simulated):
     assert rc == 0
     sim = json.loads((simulated / "sim" / "report.json").read_text())
     rec = json.loads((simulated / "rec" / "report.json").read_text())
-    assert _strip(rec) == _strip(sim)
+    # equal to float32 rounding: the recorded frames are embedded in other batch sizes than the
+    # simulated ones, and on some CPUs the matmul kernels round differently by batch (1e-8)
+    _assert_close(_strip(rec), _strip(sim))
     assert rec["recorded"].endswith("episodes") and rec["progress"] == "given per frame"
     assert sorted(rec["figures"]) == sorted(sim["figures"])
 

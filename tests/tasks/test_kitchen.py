@@ -166,22 +166,92 @@ def test_a_fetch_run_resumed_under_the_kitchen_is_one_line(tmp_path, capsys):
     assert sorted(p.name for p in run.rglob("*")) == before
 
 
-def test_the_reward_report_says_the_kitchen_has_no_expert(tmp_path, capsys):
+def test_the_scripted_expert_completes_all_four_and_its_failures_do_not(kitchen, env):
+    """The expert's waypoints, tracked through the Jacobian of the observed joints, open the
+    microwave, move the kettle, switch the light on and open the cabinet within the horizon; the
+    failure scripts stall short of every handle, or stop after two subtasks."""
+    want = {"expert": [1.0] * 4, "stall": [0.0] * 4, "half": [1.0, 1.0, 0.0, 0.0]}
+    for kind, completed in want.items():
+        ex = kitchen.make_expert(kind)
+        ex.reset()
+        obs, _ = env.reset(seed=3, options={"difficulty": 1.0})
+        for _ in range(kitchen.horizon):
+            obs, r, term, trunc, info = env.step(ex(obs))
+            if term or trunc:
+                break
+        assert obs["completed"].tolist() == completed, kind
+        assert info["rmtl/success"] == (kind == "expert")
+    with pytest.raises(ValueError, match="unknown script"):
+        kitchen.make_expert("nope")
+
+
+@pytest.mark.slow
+def test_the_reward_report_runs_on_the_kitchen(tmp_path):
+    """The report's expert, failed and reversed episodes on the kitchen, with the PRIVILEGED
+    surrogate (states only, no rendering)."""
+    import json
+
+    out = tmp_path / "r"
     code = cli_main(
-        ["reward-report", "kitchen/surrogate", "--episodes", "2", "--out", str(tmp_path / "r")]
+        [
+            "reward-report",
+            "kitchen/surrogate",
+            "--episodes",
+            "2",
+            "--out",
+            str(out),
+            "--bootstrap",
+            "50",
+        ]
     )
+    assert code == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["episodes"]["expert_success"] == 1.0 and rep["episodes"]["failed_success"] == 0.0
+
+
+def test_a_task_without_failures_is_refused_by_the_report_in_one_line(kitchen, tmp_path, capsys):
+    import dataclasses
+
+    from rmtl.tasks import register, unregister
+
+    priv = dataclasses.replace(kitchen.privileged, failure_kinds=())
+    register(dataclasses.replace(kitchen, name="kitchen_nofail", privileged=priv), replace=True)
+    try:
+        code = cli_main(
+            [
+                "reward-report",
+                "kitchen/surrogate",
+                "--set",
+                "task=kitchen_nofail",
+                "--episodes",
+                "2",
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+    finally:
+        unregister("kitchen_nofail")
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and "no scripted expert" in err[0]
+    assert code == 2 and len(err) == 1 and "no scripted failures" in err[0], err
     assert not (tmp_path / "r").exists()
 
 
 def test_an_env_class_that_is_no_task_env_is_one_line(kitchen):
     import dataclasses
 
-    bad = dataclasses.replace(kitchen, env="collections:OrderedDict")
+    def with_env(path):
+        return dataclasses.replace(kitchen, scene=dataclasses.replace(kitchen.scene, env=path))
+
     with pytest.raises(RmtlError, match="not an rmtl.envs.task_env.TaskEnv subclass"):
-        make_env(bad)
+        make_env(with_env("collections:OrderedDict"))
     with pytest.raises(RmtlError, match="does not import"):
-        make_env(dataclasses.replace(kitchen, env="no_such_module_xyz:Env"))
+        make_env(with_env("no_such_module_xyz:Env"))
     with pytest.raises(ValueError, match="module:Class"):
-        dataclasses.replace(kitchen, env="NoColon")
+        with_env("NoColon")
+
+
+def test_a_spec_with_a_record_of_the_wrong_kind_is_one_line(kitchen):
+    import dataclasses
+
+    with pytest.raises(TypeError, match="rule must be a rmtl.tasks.base.RuleSpec, got function"):
+        dataclasses.replace(kitchen, rule=fk.rule)

@@ -21,6 +21,7 @@ from rmtl.tasks import (
     unregister,
 )
 from rmtl.tasks import fetch_common as fc
+from rmtl.tasks.base import Chain, Privileged, Report, RuleSpec, Starts, Success
 from rmtl.train.callbacks import TIMING_COLUMNS
 from tests.train.test_train import TINY, rows
 
@@ -267,6 +268,15 @@ def test_push_progress_by_hand():
 
 
 # -- a task added from outside the package --------------------------------------------------------
+def _with(spec: TaskSpec, record: str, **changes) -> TaskSpec:
+    """``spec`` with fields of one of its records changed."""
+    import dataclasses
+
+    return dataclasses.replace(
+        spec, **{record: dataclasses.replace(getattr(spec, record), **changes)}
+    )
+
+
 def _toy_task() -> TaskSpec:
     """Two micro-tasks on the Fetch table: reach above the cube, then touch it (success: grip
     within 3 cm of the cube centre for one step)."""
@@ -306,38 +316,40 @@ def _toy_task() -> TaskSpec:
     return TaskSpec(
         name="toy_touch",
         title="touch the cube (a toy task defined in a test file)",
-        base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
-        env=fc.FETCH_ENV,
-        state_keys=("observation",),
-        state_dim=25,
-        obs_slices=fc.FETCH_SLICES,
-        micro_tasks=(
-            MicroTask("reach", "a gripper above a red cube"),
-            MicroTask("touch", "a gripper touching a red cube"),
+        scene=fc.fetch_scene(default_views=("front", "side")),
+        chain=Chain(
+            micro_tasks=(
+                MicroTask("reach", "a gripper above a red cube"),
+                MicroTask("touch", "a gripper touching a red cube"),
+            ),
+            baseline_prompt="a gripper and a red cube",
+            single_prompt="a gripper touching a cube",
         ),
-        baseline_prompt="a gripper and a red cube",
-        single_prompt="a gripper touching a cube",
-        rule=rule,
-        rule_bins=(0.1,),
-        rule_text="d <= {0} -> touch, else reach",
-        check_bins=fc.check_increasing(1, "touch edge"),
-        outcomes=outcomes,
-        outcome_keys=("near",),
-        success_text="grip within 3 cm of the cube",
-        success_streak=1,
-        horizon=20,
-        sample_start=sample_start,
-        curriculum=fc.PAPER_STAGES[-2:],
-        progress=progress,
-        oracle_bands=((-1.0, -0.5), (-0.5, 0.0)),
-        dense=lambda b: fc.gripper_object_distance(b.states),
-        dense_text="-d",
-        report_features=lambda s, rest: [("distance (m)", fc.gripper_object_distance(s))],
-        make_expert=lambda kind: Toucher() if kind == "expert" else Lazy(),
-        failure_kinds=("lazy",),
-        cameras=fc.FETCH_CAMERAS,
-        lookat=fc.LOOKAT,
-        default_views=("front", "side"),
+        rule=RuleSpec(
+            select=rule,
+            bins=(0.1,),
+            text="d <= {0} -> touch, else reach",
+            check_bins=fc.check_increasing(1, "touch edge"),
+        ),
+        success=Success(
+            outcomes=outcomes,
+            outcome_keys=("near",),
+            text="grip within 3 cm of the cube",
+            streak=1,
+            horizon=20,
+        ),
+        starts=Starts(sample=sample_start, curriculum=fc.PAPER_STAGES[-2:]),
+        privileged=Privileged(
+            progress=progress,
+            oracle_bands=((-1.0, -0.5), (-0.5, 0.0)),
+            dense=lambda b: fc.gripper_object_distance(b.states),
+            make_expert=lambda kind: Toucher() if kind == "expert" else Lazy(),
+            failure_kinds=("lazy",),
+        ),
+        report=Report(
+            features=lambda s, rest: [("distance (m)", fc.gripper_object_distance(s))],
+            dense_text="-d",
+        ),
     )
 
 
@@ -393,11 +405,10 @@ def test_a_task_registered_in_a_test_file_trains_evaluates_and_reports(toy_task,
 def test_a_task_without_outcome_keys_trains_and_evaluates(tmp_path):
     """The README's own example declares no outcomes: its first periodic evaluation crashed and
     lost the run."""
-    import dataclasses
 
     from rmtl.train.run import run_training
 
-    spec = register(dataclasses.replace(_toy_task(), outcome_keys=()), replace=True)
+    spec = register(_with(_toy_task(), "success", outcome_keys=()), replace=True)
     try:
         cfg = load_config(
             "oracle", [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=r"]
@@ -427,9 +438,8 @@ def test_a_failing_periodic_evaluation_writes_a_checkpoint_first(tmp_path, monke
 
 def test_a_task_whose_state_dim_misfits_its_observation_is_one_line(tmp_path, capsys):
     """It trained Stage 1 and crashed Stage 2 with a shape traceback."""
-    import dataclasses
 
-    spec = register(dataclasses.replace(_toy_task(), state_dim=24), replace=True)
+    spec = register(_with(_toy_task(), "scene", state_dim=24), replace=True)
     try:
         over = [*TINY, "task=toy_touch", f"run.out_dir={tmp_path}", "run.name=r"]
         rc = cli_main(["train", "oracle", *sum((["--set", o] for o in over), [])])

@@ -9,9 +9,31 @@ from __future__ import annotations
 
 import importlib
 
-from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
+from rmtl.tasks.base import (
+    Chain,
+    MicroTask,
+    Privileged,
+    Report,
+    RuleSpec,
+    Scene,
+    Starts,
+    StartState,
+    StepContext,
+    Success,
+    TaskSpec,
+    VisualEdits,
+)
+from rmtl.tasks.vocab import JointStart
 
 __all__ = [
+    "Chain",
+    "JointStart",
+    "Privileged",
+    "Report",
+    "RuleSpec",
+    "Scene",
+    "Starts",
+    "Success",
     "DEFAULT_TASK",
     "ENTRY_POINTS",
     "TASKS_ENV",

@@ -15,17 +15,19 @@ concatenated, raw (unnormalised). ``obs_slices`` name its parts.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from rmtl.tasks.vocab import (
+    BinsCheck,
     CameraSpec,
     CurriculumStage,
     Outcomes,
     Progress,
+    ReportFeatures,
     Rule,
     StartSampler,
     StartState,
@@ -33,7 +35,21 @@ from rmtl.tasks.vocab import (
     VisualEdits,
 )
 
-__all__ = ["Expert", "MicroTask", "StartState", "StepContext", "TaskSpec", "VisualEdits"]
+__all__ = [
+    "Chain",
+    "Expert",
+    "MicroTask",
+    "Privileged",
+    "Report",
+    "RuleSpec",
+    "Scene",
+    "StartState",
+    "Starts",
+    "StepContext",
+    "Success",
+    "TaskSpec",
+    "VisualEdits",
+]
 
 
 @dataclass(frozen=True)
@@ -62,96 +78,209 @@ class Expert(Protocol):
     def __call__(self, obs: dict) -> np.ndarray: ...
 
 
+class ExpertFactory(Protocol):
+    """``make_expert(kind)`` -> an :class:`Expert`: ``"expert"`` or one of the failure kinds."""
+
+    def __call__(self, kind: str, /) -> Expert: ...
+
+
+DEFAULT_COLOURS = ("#dbe9f6", "#fde7c8", "#f6d5d5", "#d9f0d3", "#e8dcf2", "#f2f2c4")
+
+
+# -- the records a task is made of ---------------------------------------------------------------
 @dataclass(frozen=True)
-class TaskSpec:
-    """Every fact of one task.
+class Scene:
+    """Where the task runs and what its state is.
 
     Attributes:
-        name: Registry key (the config's ``task``).
-        title: One line for ``rmtl tasks``.
-        base_env: ``module:Class`` of the gymnasium-robotics MuJoCo env the task runs on.
+        base_env: ``module:Class`` of the simulation env the task runs on (gymnasium-robotics).
         env: ``module:Class`` of the rmtl env class that runs ``base_env`` for the task: a
-            :class:`rmtl.envs.task_env.TaskEnv` (the Fetch tasks':
-            ``rmtl.envs.fetch:FetchTaskEnv``; a robot of another family brings its own).
+            :class:`rmtl.envs.task_env.TaskEnv` (the Fetch tasks': ``rmtl.envs.fetch:FetchTaskEnv``;
+            a robot of another family brings its own).
         state_keys: Dict observation entries concatenated (in order) into the task state.
         state_dim: Size of the task state (the manager's input).
         obs_slices: Named slices of the task state.
-        micro_tasks: The chain, in order; K = its length.
-        baseline_prompt: The no-progress prompt b of the projection scorer.
-        single_prompt: The one global prompt of the single-prompt baseline.
-        rule: ``rule(states (n, S), bins) -> (n,)`` int micro-task per state (Stage 1's selector,
-            the BC labels and the KL anchor of Stage 2).
-        rule_bins: Default thresholds of the rule (the config's ``selector.bins``).
-        rule_text: The rule in words, with its thresholds as ``{0}``, ``{1}``, ...
-        check_bins: ``check_bins(bins)`` -> an error message, or None if the thresholds are usable.
-        outcomes: ``outcomes(state (S,), ctx)`` -> dict of this step's flags and measurements;
-            ``"success"`` (bool) is the success condition of this step (before the streak); the
-            ``outcome_keys`` are flags the evaluation reports as "ever true in the episode".
-        outcome_keys: Flags (besides success) in the evaluation breakdown, easiest first.
-        success_text: Success in words (``rmtl tasks``).
-        success_streak: Consecutive steps the success condition must hold.
-        horizon: Episode length (truncation).
-        sample_start: ``sample_start(rng, d, rest_height)`` -> :class:`StartState` at
-            curriculum difficulty ``d`` (0: easiest; 1: the full random draw).
-        curriculum: Default reverse-curriculum stages (``rmtl.tasks.vocab.CurriculumStage``).
-        progress: ``progress(batch)`` -> ``(n, K)`` privileged progress in [0, 1] of every
-            micro-task (the oracle reward and the surrogate VLM read it).
-        oracle_bands: Per micro-task ``(lo, hi)`` band of the banded oracle reward.
-        dense: ``dense(batch)`` -> ``(n,)`` distance whose negative is the dense reference reward.
-        dense_text: What ``dense`` measures, for plot labels.
-        report_features: ``report_features(states, rest_height)`` -> ``[(label, values), ...]``:
-            the state quantities the reward report plots the reward against.
-        make_expert: ``make_expert(kind)`` -> an :class:`Expert`; ``expert`` or a failure kind.
-        failure_kinds: Scripted failure variants (the reward report's failed episodes).
-        cameras: The camera bank (name -> ``rmtl.envs.cameras.CameraSpec``).
+        cameras: The camera bank (name -> :class:`~rmtl.tasks.vocab.CameraSpec`).
         lookat: Where cameras added in a config look by default.
         default_views: The views rendered by default, in order.
         visual: Task-specific appearance edits.
-        colours: One plot colour per micro-task.
     """
 
-    name: str
-    title: str
     base_env: str
     env: str
     state_keys: tuple[str, ...]
     state_dim: int
     obs_slices: Mapping[str, slice]
-    micro_tasks: tuple[MicroTask, ...]
-    baseline_prompt: str
-    single_prompt: str
-    rule: Rule
-    rule_bins: tuple[float, ...]
-    rule_text: str
-    check_bins: Callable[[tuple[float, ...]], str | None]
-    outcomes: Outcomes
-    outcome_keys: tuple[str, ...]
-    success_text: str
-    success_streak: int
-    horizon: int
-    sample_start: StartSampler
-    curriculum: tuple[CurriculumStage, ...]
-    progress: Progress
-    oracle_bands: tuple[tuple[float, float], ...]
-    dense: Progress
-    dense_text: str
-    report_features: Callable[[np.ndarray, float], list[tuple[str, np.ndarray]]]
-    make_expert: Callable[[str], Expert]
-    failure_kinds: tuple[str, ...]
     cameras: Mapping[str, CameraSpec]
     lookat: tuple[float, float, float]
     default_views: tuple[str, ...]
     visual: VisualEdits = field(default_factory=VisualEdits)
-    colours: tuple[str, ...] = ("#dbe9f6", "#fde7c8", "#f6d5d5", "#d9f0d3", "#e8dcf2", "#f2f2c4")
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The micro-tasks and the prompts the VLM scores.
+
+    Attributes:
+        micro_tasks: The chain, in order; K = its length.
+        baseline_prompt: The no-progress prompt b of the projection scorer.
+        single_prompt: The one global prompt of the single-prompt baseline.
+        colours: One plot colour per micro-task.
+    """
+
+    micro_tasks: tuple[MicroTask, ...]
+    baseline_prompt: str
+    single_prompt: str
+    colours: tuple[str, ...] = DEFAULT_COLOURS
+
+
+@dataclass(frozen=True)
+class RuleSpec:
+    """Which micro-task is active: Stage 1's selector, the BC labels and the KL anchor of Stage 2.
+
+    Attributes:
+        select: ``select(states (n, S), bins) -> (n,)`` int micro-task per state.
+        bins: Default thresholds (the config's ``selector.bins``; may be empty).
+        text: The rule in words, with its thresholds as ``{0}``, ``{1}``, ...
+        check_bins: ``check_bins(bins)`` -> an error message, or None if the thresholds are usable.
+
+    A ``RuleSpec`` is called like its ``select``: ``task.rule(states, bins)``.
+    """
+
+    select: Rule
+    bins: tuple[float, ...]
+    text: str
+    check_bins: BinsCheck
+
+    def __call__(self, states: np.ndarray, bins: tuple[float, ...]) -> np.ndarray:
+        return self.select(states, bins)
+
+
+@dataclass(frozen=True)
+class Success:
+    """When an episode succeeds, and what else a step reports.
+
+    Attributes:
+        outcomes: ``outcomes(state (S,), ctx)`` -> dict of this step's flags and measurements;
+            ``"success"`` (bool) is the success condition of this step (before the streak).
+        outcome_keys: Flags (besides success) the evaluation reports as "ever true in the
+            episode", easiest first.
+        text: Success in words (``rmtl tasks``).
+        streak: Consecutive steps the success condition must hold.
+        horizon: Episode length (truncation).
+    """
+
+    outcomes: Outcomes
+    outcome_keys: tuple[str, ...]
+    text: str
+    streak: int
+    horizon: int
+
+
+@dataclass(frozen=True)
+class Starts:
+    """Start states and the reverse curriculum over them.
+
+    Attributes:
+        sample: ``sample(rng, d, rest_height)`` -> a start state at curriculum difficulty ``d``
+            (0: easiest; 1: the full random draw), of the kind the scene's env class executes.
+        curriculum: Default reverse-curriculum stages.
+    """
+
+    sample: StartSampler
+    curriculum: tuple[CurriculumStage, ...]
+
+
+@dataclass(frozen=True)
+class Privileged:
+    """What only the simulator knows: the oracle's and the surrogate's progress, the dense
+    reference, and the scripted policies.
+
+    Attributes:
+        progress: ``progress(batch)`` -> ``(n, K)`` privileged progress in [0, 1] of every
+            micro-task (the oracle reward and the surrogate VLM read it).
+        oracle_bands: Per micro-task ``(lo, hi)`` band of the banded oracle reward.
+        dense: ``dense(batch)`` -> ``(n,)`` distance whose negative is the dense reference reward.
+        make_expert: ``make_expert(kind)`` -> an :class:`Expert`; ``expert`` or a failure kind.
+        failure_kinds: Scripted failure variants (the reward report's failed episodes).
+    """
+
+    progress: Progress
+    oracle_bands: tuple[tuple[float, float], ...]
+    dense: Progress
+    make_expert: ExpertFactory
+    failure_kinds: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Report:
+    """What the reward report and the plots show.
+
+    Attributes:
+        features: ``features(states, rest_height)`` -> ``[(label, values), ...]``: the state
+            quantities the reward report plots the reward against.
+        dense_text: What ``Privileged.dense`` measures, for plot labels.
+    """
+
+    features: ReportFeatures
+    dense_text: str
+
+
+_RECORDS = {
+    "scene": Scene,
+    "chain": Chain,
+    "rule": RuleSpec,
+    "success": Success,
+    "starts": Starts,
+    "privileged": Privileged,
+    "report": Report,
+}
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Every fact of one task, in seven typed records.
+
+    Attributes:
+        name: Registry key (the config's ``task``).
+        title: One line for ``rmtl tasks``.
+        scene: :class:`Scene` -- env classes, task state, cameras.
+        chain: :class:`Chain` -- micro-tasks and prompts.
+        rule: :class:`RuleSpec` -- the micro-task rule (callable as ``task.rule(states, bins)``).
+        success: :class:`Success` -- success, outcomes, horizon.
+        starts: :class:`Starts` -- start states and curriculum.
+        privileged: :class:`Privileged` -- progress, oracle bands, dense reference, experts.
+        report: :class:`Report` -- the reward report's features and labels.
+
+    Every field of the records reads on the spec too (``task.horizon`` is
+    ``task.success.horizon``; ``task.rule_bins`` is ``task.rule.bins``): the properties below.
+    """
+
+    name: str
+    title: str
+    scene: Scene
+    chain: Chain
+    rule: RuleSpec
+    success: Success
+    starts: Starts
+    privileged: Privileged
+    report: Report
 
     def __post_init__(self):
+        for what, cls in _RECORDS.items():
+            got = getattr(self, what)
+            if not isinstance(got, cls):
+                raise TypeError(
+                    f"task {self.name}: {what} must be a rmtl.tasks.base.{cls.__name__}, "
+                    f"got {type(got).__name__}"
+                )
         k = len(self.micro_tasks)
         if k < 1:
             raise ValueError(f"task {self.name}: at least one micro-task")
         for what in ("base_env", "env"):
-            module, _, cls = getattr(self, what).partition(":")
+            module, _, cls = getattr(self.scene, what).partition(":")
             if not module or not cls:
-                raise ValueError(f"task {self.name}: {what} must be 'module:Class'")
+                raise ValueError(f"task {self.name}: scene.{what} must be 'module:Class'")
         if len(self.oracle_bands) != k:
             raise ValueError(f"task {self.name}: one oracle band per micro-task ({k})")
         if len({m.name for m in self.micro_tasks}) != k:
@@ -159,9 +288,41 @@ class TaskSpec:
         if len(self.colours) < k:
             raise ValueError(f"task {self.name}: one colour per micro-task ({k})")
         if self.check_bins(tuple(self.rule_bins)) is not None:
-            raise ValueError(f"task {self.name}: its own rule_bins are rejected by check_bins")
+            raise ValueError(f"task {self.name}: its own rule.bins are rejected by check_bins")
         if not self.default_views or any(v not in self.cameras for v in self.default_views):
             raise ValueError(f"task {self.name}: default_views must name cameras of the bank")
+
+    # -- the records' fields, read on the spec ------------------------------------------------
+    base_env = property(lambda self: self.scene.base_env)
+    env = property(lambda self: self.scene.env)
+    state_keys = property(lambda self: self.scene.state_keys)
+    state_dim = property(lambda self: self.scene.state_dim)
+    obs_slices = property(lambda self: self.scene.obs_slices)
+    cameras = property(lambda self: self.scene.cameras)
+    lookat = property(lambda self: self.scene.lookat)
+    default_views = property(lambda self: self.scene.default_views)
+    visual = property(lambda self: self.scene.visual)
+    micro_tasks = property(lambda self: self.chain.micro_tasks)
+    baseline_prompt = property(lambda self: self.chain.baseline_prompt)
+    single_prompt = property(lambda self: self.chain.single_prompt)
+    colours = property(lambda self: self.chain.colours)
+    rule_bins = property(lambda self: self.rule.bins)
+    rule_text = property(lambda self: self.rule.text)
+    check_bins = property(lambda self: self.rule.check_bins)
+    outcomes = property(lambda self: self.success.outcomes)
+    outcome_keys = property(lambda self: self.success.outcome_keys)
+    success_text = property(lambda self: self.success.text)
+    success_streak = property(lambda self: self.success.streak)
+    horizon = property(lambda self: self.success.horizon)
+    sample_start = property(lambda self: self.starts.sample)
+    curriculum = property(lambda self: self.starts.curriculum)
+    progress = property(lambda self: self.privileged.progress)
+    oracle_bands = property(lambda self: self.privileged.oracle_bands)
+    dense = property(lambda self: self.privileged.dense)
+    make_expert = property(lambda self: self.privileged.make_expert)
+    failure_kinds = property(lambda self: self.privileged.failure_kinds)
+    report_features = property(lambda self: self.report.features)
+    dense_text = property(lambda self: self.report.dense_text)
 
     # -- derived ----------------------------------------------------------------------------
     @property

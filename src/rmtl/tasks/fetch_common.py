@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rmtl.tasks.base import MicroTask
-from rmtl.tasks.vocab import CameraSpec, CurriculumStage
+from rmtl.tasks.base import MicroTask, Scene
+from rmtl.tasks.vocab import CameraSpec, CurriculumStage, VisualEdits
 
 # -- the task state --------------------------------------------------------------------------
 FETCH_SLICES = {
@@ -107,12 +107,31 @@ FETCH_CAMERAS: dict[str, CameraSpec] = {
 PAPER_VIEWS = tuple(FETCH_CAMERAS)
 # The spec fields every Fetch task shares: TaskSpec(..., **FETCH_SCENE).
 FETCH_ENV = "rmtl.envs.fetch:FetchTaskEnv"
-FETCH_SCENE = {
-    "env": FETCH_ENV,
-    "cameras": FETCH_CAMERAS,
-    "lookat": LOOKAT,
-    "default_views": PAPER_VIEWS,
-}
+PICK_AND_PLACE_ENV = "gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv"
+
+
+def fetch_scene(
+    base_env: str = PICK_AND_PLACE_ENV,
+    goal: bool = False,
+    visual: VisualEdits | None = None,
+    default_views: tuple[str, ...] = PAPER_VIEWS,
+) -> Scene:
+    """The :class:`~rmtl.tasks.base.Scene` of a Fetch task, stating only what differs: its
+    gymnasium-robotics env (default: pick-and-place's), whether the task state appends the goal
+    (``desired_goal``: 28-D instead of 25-D), appearance edits, default views. The env class,
+    the observation layout, the camera bank and where it looks are the Fetch scene's."""
+    return Scene(
+        base_env=base_env,
+        env=FETCH_ENV,
+        state_keys=("observation", "desired_goal") if goal else ("observation",),
+        state_dim=GOAL_STATE_DIM if goal else FETCH_STATE_DIM,
+        obs_slices=GOAL_SLICES if goal else FETCH_SLICES,
+        cameras=FETCH_CAMERAS,
+        lookat=LOOKAT,
+        default_views=default_views,
+        visual=visual or VisualEdits(),
+    )
+
 
 # The paper's pick micro-tasks and prompts (the lift task's chain; pick-and-place adds transport).
 PICK_MICRO_TASKS = (

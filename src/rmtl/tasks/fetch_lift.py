@@ -12,7 +12,17 @@ import numpy as np
 
 from rmtl.tasks import fetch_common as fc
 from rmtl.tasks import register
-from rmtl.tasks.base import StartState, StepContext, TaskSpec
+from rmtl.tasks.base import (
+    Chain,
+    Privileged,
+    Report,
+    RuleSpec,
+    Starts,
+    StartState,
+    StepContext,
+    Success,
+    TaskSpec,
+)
 
 APPROACH, ALIGN, GRASP = 0, 1, 2
 SUCCESS_DISTANCE = 0.025
@@ -108,37 +118,39 @@ TASK = register(
     TaskSpec(
         name="fetch_lift",
         title="grasp the red cube and lift it (the paper's task)",
-        base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
-        state_keys=("observation",),
-        state_dim=fc.FETCH_STATE_DIM,
-        obs_slices=fc.FETCH_SLICES,
-        micro_tasks=fc.PICK_MICRO_TASKS,
-        baseline_prompt="a robot gripper and a red cube on a table",
-        single_prompt="a robot gripper lifting a red cube",
-        rule=rule,
-        rule_bins=(0.04, 0.15),
-        rule_text=(
-            "gripper-object distance d: d <= {0} -> grasp, {0} < d <= {1} -> align, "
-            "d > {1} -> approach"
+        scene=fc.fetch_scene(),
+        chain=Chain(
+            micro_tasks=fc.PICK_MICRO_TASKS,
+            baseline_prompt="a robot gripper and a red cube on a table",
+            single_prompt="a robot gripper lifting a red cube",
         ),
-        check_bins=fc.check_increasing(2, "grasp edge, align edge"),
-        outcomes=outcomes,
-        outcome_keys=("reached", "grasped", "lifted"),
-        success_text=(
-            f"grip site within {SUCCESS_DISTANCE} m of the cube centre and the cube "
-            f">= {SUCCESS_LIFT} m above its resting height"
+        rule=RuleSpec(
+            select=rule,
+            bins=(0.04, 0.15),
+            text=(
+                "gripper-object distance d: d <= {0} -> grasp, {0} < d <= {1} -> align, "
+                "d > {1} -> approach"
+            ),
+            check_bins=fc.check_increasing(2, "grasp edge, align edge"),
         ),
-        success_streak=2,
-        horizon=40,
-        sample_start=sample_start,
-        curriculum=fc.PAPER_STAGES,
-        progress=progress,
-        oracle_bands=ORACLE_BANDS,
-        dense=dense,
-        dense_text="−‖g − o‖",
-        report_features=report_features,
-        make_expert=make_expert,
-        failure_kinds=tuple(FAILURES),
-        **fc.FETCH_SCENE,
+        success=Success(
+            outcomes=outcomes,
+            outcome_keys=("reached", "grasped", "lifted"),
+            text=(
+                f"grip site within {SUCCESS_DISTANCE} m of the cube centre and the cube "
+                f">= {SUCCESS_LIFT} m above its resting height"
+            ),
+            streak=2,
+            horizon=40,
+        ),
+        starts=Starts(sample=sample_start, curriculum=fc.PAPER_STAGES),
+        privileged=Privileged(
+            progress=progress,
+            oracle_bands=ORACLE_BANDS,
+            dense=dense,
+            make_expert=make_expert,
+            failure_kinds=tuple(FAILURES),
+        ),
+        report=Report(features=report_features, dense_text="−‖g − o‖"),
     )
 )

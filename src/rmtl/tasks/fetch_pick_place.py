@@ -24,7 +24,19 @@ import numpy as np
 
 from rmtl.tasks import fetch_common as fc
 from rmtl.tasks import register
-from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
+from rmtl.tasks.base import (
+    Chain,
+    MicroTask,
+    Privileged,
+    Report,
+    RuleSpec,
+    Starts,
+    StartState,
+    StepContext,
+    Success,
+    TaskSpec,
+    VisualEdits,
+)
 
 APPROACH, ALIGN, GRASP, TRANSPORT = 0, 1, 2, 3
 GOAL_DISTANCE = 0.05  # gymnasium-robotics' distance_threshold
@@ -163,44 +175,45 @@ TASK = register(
     TaskSpec(
         name="fetch_pick_place",
         title="pick the red cube and place it at the green target (table or air)",
-        base_env="gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv",
-        state_keys=("observation", "desired_goal"),
-        state_dim=fc.GOAL_STATE_DIM,
-        obs_slices=fc.GOAL_SLICES,
-        micro_tasks=(
-            *fc.PICK_MICRO_TASKS,
-            MicroTask(
-                "transport",
-                "a robot gripper moving the red cube to the green target",
-                "carry the cube to the goal",
+        scene=fc.fetch_scene(goal=True, visual=VisualEdits(show_goal=True)),
+        chain=Chain(
+            micro_tasks=(
+                *fc.PICK_MICRO_TASKS,
+                MicroTask(
+                    "transport",
+                    "a robot gripper moving the red cube to the green target",
+                    "carry the cube to the goal",
+                ),
             ),
+            baseline_prompt="a robot gripper, a red cube and a green target on a table",
+            single_prompt="a robot gripper placing a red cube at the green target",
         ),
-        baseline_prompt="a robot gripper, a red cube and a green target on a table",
-        single_prompt="a robot gripper placing a red cube at the green target",
-        rule=rule,
-        rule_bins=(0.04, 0.15, LIFTED, NEAR_GOAL),
-        rule_text=(
-            "gripper-object distance d, cube height h above the table, cube-goal distance g: "
-            "d <= {0} and (h >= {2} or g <= {3}) -> transport, d <= {0} -> grasp, "
-            "{0} < d <= {1} -> align, d > {1} -> approach (a fifth value o: align only with the "
-            "grip horizontally within o of the cube)"
+        rule=RuleSpec(
+            select=rule,
+            bins=(0.04, 0.15, LIFTED, NEAR_GOAL),
+            text=(
+                "gripper-object distance d, cube height h above the table, cube-goal distance "
+                "g: d <= {0} and (h >= {2} or g <= {3}) -> transport, d <= {0} -> grasp, "
+                "{0} < d <= {1} -> align, d > {1} -> approach (a fifth value o: align only "
+                "with the grip horizontally within o of the cube)"
+            ),
+            check_bins=check_bins,
         ),
-        check_bins=check_bins,
-        outcomes=outcomes,
-        outcome_keys=("reached", "grasped", "lifted"),
-        success_text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
-        success_streak=2,
-        horizon=50,
-        sample_start=sample_start,
-        curriculum=fc.PAPER_STAGES,
-        progress=progress,
-        oracle_bands=ORACLE_BANDS,
-        dense=dense,
-        dense_text="−(‖g − o‖ + ‖o − goal‖)",
-        report_features=report_features,
-        make_expert=make_expert,
-        failure_kinds=tuple(FAILURES),
-        **fc.FETCH_SCENE,
-        visual=VisualEdits(show_goal=True),
+        success=Success(
+            outcomes=outcomes,
+            outcome_keys=("reached", "grasped", "lifted"),
+            text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
+            streak=2,
+            horizon=50,
+        ),
+        starts=Starts(sample=sample_start, curriculum=fc.PAPER_STAGES),
+        privileged=Privileged(
+            progress=progress,
+            oracle_bands=ORACLE_BANDS,
+            dense=dense,
+            make_expert=make_expert,
+            failure_kinds=tuple(FAILURES),
+        ),
+        report=Report(features=report_features, dense_text="−(‖g − o‖ + ‖o − goal‖)"),
     )
 )

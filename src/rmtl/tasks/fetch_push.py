@@ -21,7 +21,19 @@ import numpy as np
 
 from rmtl.tasks import fetch_common as fc
 from rmtl.tasks import register
-from rmtl.tasks.base import MicroTask, StartState, StepContext, TaskSpec, VisualEdits
+from rmtl.tasks.base import (
+    Chain,
+    MicroTask,
+    Privileged,
+    Report,
+    RuleSpec,
+    Starts,
+    StartState,
+    StepContext,
+    Success,
+    TaskSpec,
+    VisualEdits,
+)
 
 APPROACH, ALIGN, PUSH = 0, 1, 2
 GOAL_DISTANCE = 0.05
@@ -217,54 +229,59 @@ TASK = register(
     TaskSpec(
         name="fetch_push",
         title="push the red cube across the table onto the green target",
-        base_env="gymnasium_robotics.envs.fetch.push:MujocoFetchPushEnv",
-        state_keys=("observation", "desired_goal"),
-        state_dim=fc.GOAL_STATE_DIM,
-        obs_slices=fc.GOAL_SLICES,
-        micro_tasks=(
-            MicroTask(
-                "approach",
-                "a robot gripper raised above the table behind a red cube, away from the green "
-                "target",
-                "bring the gripper over the pushing pose, above the table",
-            ),
-            MicroTask(
-                "align",
-                "a robot gripper low on the table just behind a red cube, on the side away from "
-                "the green target",
-                "lower it to the pushing pose behind the cube",
-            ),
-            MicroTask(
-                "push",
-                "a robot gripper pushing a red cube onto the green target",
-                "push the cube onto the goal, staying behind it",
-            ),
+        scene=fc.fetch_scene(
+            base_env="gymnasium_robotics.envs.fetch.push:MujocoFetchPushEnv",
+            goal=True,
+            visual=VisualEdits(show_goal=True),
         ),
-        baseline_prompt="a robot gripper, a red cube and a green target on a table",
-        single_prompt="a robot gripper pushing a red cube to the green target",
-        rule=rule,
-        rule_bins=(REACHED, OVER_POSE),
-        rule_text=(
-            f"p = distance of the grip to the pushing pose ({BEHIND} m behind the cube, away from "
-            "the goal), h = its horizontal distance to it: p <= {0} -> push; h <= {1} -> align; "
-            "else approach"
+        chain=Chain(
+            micro_tasks=(
+                MicroTask(
+                    "approach",
+                    "a robot gripper raised above the table behind a red cube, away from the "
+                    "green target",
+                    "bring the gripper over the pushing pose, above the table",
+                ),
+                MicroTask(
+                    "align",
+                    "a robot gripper low on the table just behind a red cube, on the side away "
+                    "from the green target",
+                    "lower it to the pushing pose behind the cube",
+                ),
+                MicroTask(
+                    "push",
+                    "a robot gripper pushing a red cube onto the green target",
+                    "push the cube onto the goal, staying behind it",
+                ),
+            ),
+            baseline_prompt="a robot gripper, a red cube and a green target on a table",
+            single_prompt="a robot gripper pushing a red cube to the green target",
         ),
-        check_bins=check_bins,
-        outcomes=outcomes,
-        outcome_keys=("reached", "moved"),
-        success_text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
-        success_streak=2,
-        horizon=50,
-        sample_start=sample_start,
-        curriculum=fc.PAPER_STAGES,
-        progress=progress,
-        oracle_bands=ORACLE_BANDS,
-        dense=dense,
-        dense_text="−(‖g − pose‖ + ‖o − goal‖)",
-        report_features=report_features,
-        make_expert=make_expert,
-        failure_kinds=tuple(FAILURES),
-        **fc.FETCH_SCENE,
-        visual=VisualEdits(show_goal=True),
+        rule=RuleSpec(
+            select=rule,
+            bins=(REACHED, OVER_POSE),
+            text=(
+                f"p = distance of the grip to the pushing pose ({BEHIND} m behind the cube, "
+                "away from the goal), h = its horizontal distance to it: p <= {0} -> push; "
+                "h <= {1} -> align; else approach"
+            ),
+            check_bins=check_bins,
+        ),
+        success=Success(
+            outcomes=outcomes,
+            outcome_keys=("reached", "moved"),
+            text=f"the cube within {GOAL_DISTANCE} m of the goal (the environment's own)",
+            streak=2,
+            horizon=50,
+        ),
+        starts=Starts(sample=sample_start, curriculum=fc.PAPER_STAGES),
+        privileged=Privileged(
+            progress=progress,
+            oracle_bands=ORACLE_BANDS,
+            dense=dense,
+            make_expert=make_expert,
+            failure_kinds=tuple(FAILURES),
+        ),
+        report=Report(features=report_features, dense_text="−(‖g − pose‖ + ‖o − goal‖)"),
     )
 )

@@ -15,16 +15,26 @@ that importing this spec loads no engine).
 The task state (78 numbers) is the env's 59-D observation (robot joints, their velocities, the
 kitchen's joint positions and velocities, with the env's observation noise), then the subtasks
 completed so far (4, 0/1), the end effector's position (3) and the four handles' positions (12).
-There is no scripted expert: the reward report needs a policy's rollouts here (not built yet).
+The scripted expert tracks end-effector waypoints per subtask (:class:`KitchenScript`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from rmtl.errors import RmtlError
 from rmtl.tasks import register
-from rmtl.tasks.base import MicroTask, StepContext, TaskSpec
+from rmtl.tasks.base import (
+    Chain,
+    MicroTask,
+    Privileged,
+    Report,
+    RuleSpec,
+    Scene,
+    Starts,
+    StepContext,
+    Success,
+    TaskSpec,
+)
 from rmtl.tasks.vocab import CameraSpec, CurriculumStage, JointStart
 
 # -- the scene's facts (Gymnasium-Robotics' kitchen_env: OBS_ELEMENT_INDICES / _GOALS) ---------
@@ -181,11 +191,144 @@ STAGES = (
 )
 
 
-def make_expert(kind: str = "expert"):
-    raise RmtlError(
-        "task franka_kitchen has no scripted expert (joint-velocity control of four "
-        "articulated subtasks); its reward report needs a trained policy's rollouts"
-    )
+# -- the scripted expert: end-effector waypoints per subtask, tracked by resolved-rate control ---
+# Waypoints are offsets (m) from the subtask's handle where the subtask began, each held for a
+# number of steps, with the fingers open (+1) or closing (-1). The microwave's door is followed
+# along its arc about the hinge (0.03 m inside the handle's radius: the fingers, not the site).
+_MICROWAVE_HINGE = np.array([-1.128, 0.455, 1.792])
+_MICROWAVE_HANDLE = np.array([-0.642, 0.493, 1.792])
+
+
+def _door_arc(angle: float) -> tuple[float, float, float]:
+    rel = (_MICROWAVE_HANDLE - _MICROWAVE_HINGE)[:2]
+    radius, phi = float(np.linalg.norm(rel)) - 0.03, float(np.arctan2(rel[1], rel[0]))
+    p = _MICROWAVE_HINGE + np.array([radius * np.cos(phi + angle), radius * np.sin(phi + angle), 0])
+    return tuple(p - _MICROWAVE_HANDLE)
+
+
+SCRIPTS: dict[str, tuple[tuple[tuple[float, float, float], int, float], ...]] = {
+    "microwave": (
+        ((0.0, -0.12, 0.0), 15, 1.0),
+        ((0.0, 0.0, 0.0), 10, 1.0),
+        ((0.0, 0.0, 0.0), 6, -1.0),
+        *((_door_arc(a), 8, -1.0) for a in np.linspace(-0.15, -0.9, 6)),
+        ((-0.1, -0.45, 0.1), 10, 1.0),  # let go, back off
+    ),
+    "kettle": (
+        ((0.0, -0.15, 0.1), 15, 1.0),
+        ((0.0, -0.15, -0.05), 12, 1.0),
+        ((0.0, 0.1, -0.05), 15, 1.0),
+        ((0.0, 0.3, -0.05), 15, 1.0),  # pushed forward onto the back burner
+        ((0.0, 0.0, 0.15), 10, 1.0),
+    ),
+    "light switch": (
+        ((0.12, -0.1, 0.02), 15, 1.0),
+        ((0.12, 0.07, 0.02), 10, 1.0),
+        ((-0.2, 0.07, 0.02), 15, 1.0),
+        ((-0.6, 0.07, 0.02), 20, 1.0),
+        ((0.0, -0.15, 0.0), 10, 1.0),
+    ),
+    "slide cabinet": (
+        ((-0.1, -0.1, 0.0), 15, 1.0),
+        ((-0.08, 0.02, 0.0), 10, 1.0),
+        ((0.25, 0.02, 0.0), 20, 1.0),
+    ),
+}
+# failed variants for the reward report: stall short of every handle; do the first two and idle
+FAILURES = {"stall": {"reach_only": True}, "half": {"stop_after": 2}}
+
+
+class KitchenScript:
+    """The scripted expert: the next unfinished subtask's waypoints (retried from its first if
+    the script ends before the env counts it complete), tracked by damped least squares on the
+    end-effector Jacobian of the observed joint angles (its own copy of the scene's model), a
+    null-space pull towards the start posture, joint velocities as the action."""
+
+    GAIN, SPEED, POSTURE, DAMPING = 8.0, 1.0, 0.1, 0.05
+
+    def __init__(self, reach_only: bool = False, stop_after: int | None = None):
+        self.reach_only, self.stop_after = reach_only, stop_after
+        self.phase = 0
+        self._model = None
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = 0
+        self._task = None
+        self._step = 0
+        self._origin = None
+        self._posture = None
+
+    def _load(self):
+        import os
+
+        import mujoco
+        from gymnasium_robotics.envs.franka_kitchen import kitchen_env
+
+        path = os.path.join(
+            os.path.dirname(kitchen_env.__file__),
+            "../assets/kitchen_franka/kitchen_assets/kitchen_env_model.xml",
+        )
+        self._mj = mujoco
+        self._model = mujoco.MjModel.from_xml_path(path)
+        self._data = mujoco.MjData(self._model)
+        self._ee = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_SITE, END_EFFECTOR)
+
+    def _waypoint(self, obs) -> tuple[np.ndarray, float]:
+        done = np.asarray(obs["completed"]) > 0.5
+        n_done = int(done.sum())
+        if done.all() or (self.stop_after is not None and n_done >= self.stop_after):
+            return np.asarray(obs["end_effector"], dtype=np.float64), 1.0  # hold still
+        k = int(np.argmin(done))
+        if self._task != k:
+            self._task, self._step = k, 0
+            handles = np.asarray(obs["handles"], dtype=np.float64).reshape(len(SUBTASKS), 3)
+            self._origin = handles[k].copy()
+        script = SCRIPTS[SUBTASKS[k]][:1] if self.reach_only else SCRIPTS[SUBTASKS[k]]
+        total = sum(n for _, n, _ in script)
+        t = self._step % total  # retried from its first waypoint when it ends
+        self._step += 1
+        for i, (offset, n, grip) in enumerate(script):
+            if t < n:
+                self.phase = 10 * k + i
+                return self._origin + np.asarray(offset), grip
+            t -= n
+        raise AssertionError("unreachable")
+
+    def __call__(self, obs) -> np.ndarray:
+        if self._model is None:
+            self._load()
+        mj, m, d = self._mj, self._model, self._data
+        q = np.asarray(obs["observation"], dtype=np.float64)[:N_ROBOT_QPOS]
+        if self._posture is None:
+            self._posture = q[:7].copy()
+        target, grip = self._waypoint(obs)
+        d.qpos[:N_ROBOT_QPOS] = q
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        jp = np.zeros((3, m.nv))
+        mj.mj_jacSite(m, d, jp, None, self._ee)
+        J = jp[:, :7]
+        v = self.GAIN * (target - d.site_xpos[self._ee])
+        speed = float(np.linalg.norm(v))
+        if speed > self.SPEED:
+            v *= self.SPEED / speed
+        qd = J.T @ np.linalg.solve(J @ J.T + self.DAMPING**2 * np.eye(3), v)
+        null = np.eye(7) - np.linalg.pinv(J) @ J
+        qd += self.POSTURE * null @ (self._posture - q[:7])
+        action = np.empty(9)
+        action[:7] = qd / 2.0  # the env scales actions by 2 rad/s
+        action[7:] = grip
+        return np.clip(action, -1.0, 1.0)
+
+
+def make_expert(kind: str = "expert") -> KitchenScript:
+    """``expert`` or one of :data:`FAILURES`."""
+    if kind == "expert":
+        return KitchenScript()
+    if kind not in FAILURES:
+        raise ValueError(f"unknown script {kind!r}; expected expert or one of {sorted(FAILURES)}")
+    return KitchenScript(**FAILURES[kind])
 
 
 LOOKAT = (-0.35, 0.5, 2.15)
@@ -205,56 +348,67 @@ TASK = register(
     TaskSpec(
         name="franka_kitchen",
         title="Franka kitchen: microwave, kettle, light switch, slide cabinet (FrankaKitchen-v1)",
-        base_env="gymnasium_robotics.envs.franka_kitchen.kitchen_env:KitchenEnv",
-        env="rmtl.tasks.franka_kitchen_env:KitchenTaskEnv",
-        state_keys=("observation", "completed", "end_effector", "handles"),
-        state_dim=STATE_DIM,
-        obs_slices=SLICES,
-        micro_tasks=(
-            MicroTask(
-                "microwave",
-                "a robot arm pulling the microwave door open",
-                "open the microwave door",
-            ),
-            MicroTask(
-                "kettle",
-                "a robot arm moving the kettle onto the back left burner",
-                "move the kettle to the top-left burner",
-            ),
-            MicroTask(
-                "light",
-                "a robot arm sliding the light switch on",
-                "turn on the light switch",
-            ),
-            MicroTask(
-                "slide",
-                "a robot arm sliding the wall cabinet door open",
-                "open the slide cabinet",
-            ),
+        scene=Scene(
+            base_env="gymnasium_robotics.envs.franka_kitchen.kitchen_env:KitchenEnv",
+            env="rmtl.tasks.franka_kitchen_env:KitchenTaskEnv",
+            state_keys=("observation", "completed", "end_effector", "handles"),
+            state_dim=STATE_DIM,
+            obs_slices=SLICES,
+            cameras=CAMERAS,
+            lookat=LOOKAT,
+            default_views=tuple(CAMERAS),
         ),
-        baseline_prompt="a robot arm in a kitchen",
-        single_prompt="a robot arm that has opened the microwave, moved the kettle, turned on "
-        "the light and opened the cabinet",
-        rule=rule,
-        rule_bins=(),
-        rule_text="the next unfinished subtask in chain order",
-        check_bins=check_bins,
-        outcomes=outcomes,
-        outcome_keys=("microwave", "kettle", "light_switch", "slide_cabinet"),
-        success_text="all four subtasks completed in the episode (the env's own completions)",
-        success_streak=1,
-        horizon=280,
-        sample_start=sample_start,
-        curriculum=STAGES,
-        progress=progress,
-        oracle_bands=((-1.0, -0.75), (-0.75, -0.5), (-0.5, -0.25), (-0.25, 0.0)),
-        dense=dense,
-        dense_text="−(handle + joint distance of the next subtask)",
-        report_features=report_features,
-        make_expert=make_expert,
-        failure_kinds=(),
-        cameras=CAMERAS,
-        lookat=LOOKAT,
-        default_views=tuple(CAMERAS),
+        chain=Chain(
+            micro_tasks=(
+                MicroTask(
+                    "microwave",
+                    "a robot arm pulling the microwave door open",
+                    "open the microwave door",
+                ),
+                MicroTask(
+                    "kettle",
+                    "a robot arm moving the kettle onto the back left burner",
+                    "move the kettle to the top-left burner",
+                ),
+                MicroTask(
+                    "light",
+                    "a robot arm sliding the light switch on",
+                    "turn on the light switch",
+                ),
+                MicroTask(
+                    "slide",
+                    "a robot arm sliding the wall cabinet door open",
+                    "open the slide cabinet",
+                ),
+            ),
+            baseline_prompt="a robot arm in a kitchen",
+            single_prompt="a robot arm that has opened the microwave, moved the kettle, turned "
+            "on the light and opened the cabinet",
+        ),
+        rule=RuleSpec(
+            select=rule,
+            bins=(),
+            text="the next unfinished subtask in chain order",
+            check_bins=check_bins,
+        ),
+        success=Success(
+            outcomes=outcomes,
+            outcome_keys=("microwave", "kettle", "light_switch", "slide_cabinet"),
+            text="all four subtasks completed in the episode (the env's own completions)",
+            streak=1,
+            horizon=280,
+        ),
+        starts=Starts(sample=sample_start, curriculum=STAGES),
+        privileged=Privileged(
+            progress=progress,
+            oracle_bands=((-1.0, -0.75), (-0.75, -0.5), (-0.5, -0.25), (-0.25, 0.0)),
+            dense=dense,
+            make_expert=make_expert,
+            failure_kinds=tuple(FAILURES),
+        ),
+        report=Report(
+            features=report_features,
+            dense_text="−(handle + joint distance of the next subtask)",
+        ),
     )
 )

@@ -125,6 +125,20 @@ class Rule(Protocol):
     def __call__(self, states: np.ndarray, bins: tuple[float, ...], /) -> np.ndarray: ...
 
 
+class BinsCheck(Protocol):
+    """``check_bins(bins)`` -> an error message, or None if the rule's thresholds are usable."""
+
+    def __call__(self, bins: tuple[float, ...], /) -> str | None: ...
+
+
+class ReportFeatures(Protocol):
+    """``features(states (n, S), rest_height)`` -> ``[(label, (n,) values), ...]``."""
+
+    def __call__(
+        self, states: np.ndarray, rest_height: float, /
+    ) -> list[tuple[str, np.ndarray]]: ...
+
+
 class Outcomes(Protocol):
     """``outcomes(state (S,), ctx)`` -> this step's flags and measurements (``"success"`` among
     them)."""
