@@ -123,6 +123,7 @@ stage2:
   worker: null
   freeze_steps: 50000
   finetune_lr: 0.0001
+  update_every: 40
   finetune_schedule: constant
 worker:
   algo: sac
@@ -162,6 +163,7 @@ offpolicy:
   n_critics: 2
   n_quantiles: 25
   top_quantiles_to_drop_per_net: 2
+  replay_reward: stored
   log_every: 640
 eval:
   every_steps: 10000
@@ -170,7 +172,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 150000
+  total_steps: 1000000
   seed: 1
   out_dir: /work/runs/sac
   name: pp-surr-seed1

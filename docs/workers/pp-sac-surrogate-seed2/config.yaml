@@ -172,7 +172,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 150000
+  total_steps: 1000000
   seed: 2
   out_dir: /work/runs/sac
   name: pp-surr-seed2
