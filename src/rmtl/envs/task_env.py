@@ -3,7 +3,7 @@
 A task names the env class that runs it (``TaskSpec.env``, ``module:Class``; the Fetch tasks'
 is :class:`rmtl.envs.fetch.FetchTaskEnv`). Every such class is a :class:`TaskEnv`: this base
 does what rmtl's wrappers, curriculum, checkpoints and evaluation rely on, and a subclass says how
-its robot and scene do the rest (five hooks: build the simulation, execute a start state, step,
+its robot and scene do the rest (six hooks: build the simulation, execute a start state, step,
 say what a step's outcome may read beyond the task state, save and restore the scene):
 
 * start states at curriculum difficulty ``d`` (drawn from the range the curriculum sets, or
