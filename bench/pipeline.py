@@ -114,7 +114,10 @@ def transport(n_envs: int, views: int, px: int, steps: int) -> dict:
         "pickle_step_ms": out["pickle"],
         "shared_step_ms": out["shared"],
     }
-    res["ratio"] = res["pickle_ms"] / max(res["shared_ms"], 1e-3)
+    # A transport cost at or below the no-frames floor is noise (tiny frames, a busy machine):
+    # no ratio then, rather than a negative or huge one.
+    measurable = res["pickle_ms"] > 0 and res["shared_ms"] > 0
+    res["ratio"] = res["pickle_ms"] / res["shared_ms"] if measurable else None
     return res
 
 
@@ -232,7 +235,11 @@ def main(argv=None) -> int:
     print(
         f"  {tr['mb_per_step']:.1f} MB/vec-step; step floor {tr['floor_ms']:.1f} ms; transport: "
         f"pickled {tr['pickle_ms']:.1f} ms, shared memory {tr['shared_ms']:.1f} ms "
-        f"-> ratio pickled/shared {tr['ratio']:.1f}x"
+        + (
+            f"-> ratio pickled/shared {tr['ratio']:.1f}x"
+            if tr["ratio"] is not None
+            else "-> ratio pickled/shared: none (a cost within the floor's noise)"
+        )
     )
     result = {"transport": tr, "pipeline": [], "config": vars(args) | {"json": str(args.json)}}
     if not args.skip_pipeline:

@@ -69,7 +69,12 @@ def test_pipeline_bench_transport_probe(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     tr = json.loads(out.read_text())["transport"]
     assert tr["mb_per_step"] == 2 * 2 * 32 * 32 * 3 / 1e6
-    assert tr["pickle_step_ms"] > 0 and tr["shared_step_ms"] > 0 and tr["ratio"] > 0
+    assert tr["pickle_step_ms"] > 0 and tr["shared_step_ms"] > 0
+    # the ratio is reported only where both costs rise above the no-frames floor's noise
+    if tr["pickle_ms"] > 0 and tr["shared_ms"] > 0:
+        assert tr["ratio"] == pytest.approx(tr["pickle_ms"] / tr["shared_ms"])
+    else:
+        assert tr["ratio"] is None
     assert "ratio pickled/shared" in proc.stdout
 
 
