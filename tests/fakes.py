@@ -62,7 +62,10 @@ class FakeLiftEnv(gym.Env):
         success = self.success_at is not None and self.t == self.success_at
         info = {
             "rmtl/success": success,
+            # the Fetch scene's step facts (fetch_common.FETCH_FACTS)
+            "rmtl/rest_height": self.rest_height,
             "rmtl/grasped": success,
+            "rmtl/object_start": np.zeros(3),
             "rmtl/frames": self.frames(),  # rendered inside step, before any reset
             "rmtl/curriculum_stage": 0,
         }

@@ -44,9 +44,7 @@ def _actions(n_envs, steps, seed=0):
 def _rmtl_train_reward(n, mode):
     venv = DummyVecEnv([lambda: _fake_env() for _ in range(n)])
     rm = VLMRewardModel(FakeEmbedder(), PROMPTS, "baseline", 0.9)
-    return VecRewardWrapper(
-        venv, VLMTerm(rm), RuleSelector(LIFT), ShapingConfig(mode=mode), 1.0, rest_height=0.0
-    )
+    return VecRewardWrapper(venv, VLMTerm(rm), RuleSelector(LIFT), ShapingConfig(mode=mode), 1.0)
 
 
 def _run(venv, acts):

@@ -36,9 +36,7 @@ def test_truncation_bootstrap_uses_final_vlm_reward():
     gamma = 0.9
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=3, n_views=2)])
     rm = VLMRewardModel(FakeEmbedder(), ["a", "b", "c"], "base", 0.9)
-    reward = VecRewardWrapper(
-        venv, VLMTerm(rm), RuleSelector(LIFT), ShapingConfig(), rest_height=0.0
-    )
+    reward = VecRewardWrapper(venv, VLMTerm(rm), RuleSelector(LIFT), ShapingConfig())
     rec = Recorder(reward)
     model = PPO(
         "MultiInputPolicy", rec, n_steps=7, batch_size=7, gamma=gamma, gae_lambda=1.0, seed=0

@@ -17,7 +17,9 @@ def state(grip, obj, fingers=(0.05, 0.05)):
 def batch(states, phases, grasped=None):
     states = np.array(states)
     g = np.zeros(len(states), bool) if grasped is None else np.array(grasped)
-    return StepBatch(states, np.array(phases), None, 0.425, g)
+    n = len(states)
+    facts = {"rest_height": np.full(n, 0.425), "grasped": g, "object_start": np.zeros((n, 3))}
+    return StepBatch(states, np.array(phases), None, facts)
 
 
 def test_rule_bins_at_the_boundaries():

@@ -21,7 +21,7 @@ def make(n=2, term=None, **kw):
     rm = VLMRewardModel(emb, PROMPTS, "baseline", 0.9, batch_size=3)
     term = term or VLMTerm(rm)
     return (
-        VecRewardWrapper(venv, term, RuleSelector(LIFT), LITERAL, 1.0, rest_height=0.0),
+        VecRewardWrapper(venv, term, RuleSelector(LIFT), LITERAL, 1.0),
         emb,
         rm,
     )
@@ -74,7 +74,7 @@ def test_terminal_step_scores_terminal_frames_and_state():
 
 def test_dense_reward_uses_terminal_state_not_reset_state():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=2, n_views=1)])
-    w = VecRewardWrapper(venv, DenseTerm(LIFT), RuleSelector(LIFT), rest_height=0.0)
+    w = VecRewardWrapper(venv, DenseTerm(LIFT), RuleSelector(LIFT))
     w.reset()
     w.step(np.array([[-1.0, 0, 0, 0]]))
     _, rew, dones, _ = w.step(np.array([[-1.0, 0, 0, 0]]))
@@ -116,7 +116,7 @@ def test_nonfinite_scores_never_reach_ppo():
             return np.resize(vals, len(batch.states)), {}
 
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=50, n_views=1)])
-    w = VecRewardWrapper(venv, NaNTerm(), RuleSelector(LIFT), ShapingConfig(), rest_height=0.0)
+    w = VecRewardWrapper(venv, NaNTerm(), RuleSelector(LIFT), ShapingConfig())
     w.reset()
     with pytest.warns(RuntimeWarning, match="non-finite"):
         for _ in range(6):
@@ -127,9 +127,7 @@ def test_nonfinite_scores_never_reach_ppo():
 
 def test_sparse_reward_is_bonus_only():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=5, success_at=3, n_views=1)])
-    w = VecRewardWrapper(
-        venv, SparseTerm(LIFT), RuleSelector(LIFT), rest_height=0.0, success_bonus=2.5
-    )
+    w = VecRewardWrapper(venv, SparseTerm(LIFT), RuleSelector(LIFT), success_bonus=2.5)
     w.reset()
     rewards = [w.step(np.zeros((1, 4)))[1][0] for _ in range(3)]
     assert rewards == [0.0, 0.0, 2.5]
@@ -137,7 +135,7 @@ def test_sparse_reward_is_bonus_only():
 
 def test_phase_free_env_has_no_phase_key():
     venv = DummyVecEnv([lambda: FakeLiftEnv(phases=False, n_views=1)])
-    w = VecRewardWrapper(venv, SparseTerm(LIFT), RuleSelector(LIFT), rest_height=0.0)
+    w = VecRewardWrapper(venv, SparseTerm(LIFT), RuleSelector(LIFT))
     obs = w.reset()
     assert "phase" not in obs
     obs, *_ = w.step(np.zeros((1, 4)))
@@ -146,7 +144,7 @@ def test_phase_free_env_has_no_phase_key():
 
 def test_reward_change_at_micro_task_switches_is_recorded():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
-    w = VecRewardWrapper(venv, DenseTerm(LIFT), RuleSelector(LIFT), rest_height=0.0)
+    w = VecRewardWrapper(venv, DenseTerm(LIFT), RuleSelector(LIFT))
     w.reset()
     rewards = [w.step(np.array([[-1.0, 0, 0, 0]]))[1][0] for _ in range(7)]
     sw = w.pop_switches()
@@ -162,7 +160,7 @@ def test_calibrated_shaping_in_the_wrapper_is_the_shaper_with_the_acted_phase():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
     rm = VLMRewardModel(FakeEmbedder(), PROMPTS, "baseline", 0.9)
     cfg = ShapingConfig(mode="calibrated")
-    w = VecRewardWrapper(venv, VLMTerm(rm), RuleSelector(LIFT), cfg, rest_height=0.0)
+    w = VecRewardWrapper(venv, VLMTerm(rm), RuleSelector(LIFT), cfg)
     ref = RewardShaper(cfg, 1, 3)
     w.reset()
     for _ in range(8):
@@ -175,9 +173,7 @@ def test_calibrated_shaping_in_the_wrapper_is_the_shaper_with_the_acted_phase():
 
 def test_nonfinite_bonus_never_reaches_ppo():
     venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=5, success_at=2, n_views=1)])
-    w = VecRewardWrapper(
-        venv, SparseTerm(LIFT), RuleSelector(LIFT), rest_height=0.0, success_bonus=float("nan")
-    )
+    w = VecRewardWrapper(venv, SparseTerm(LIFT), RuleSelector(LIFT), success_bonus=float("nan"))
     w.reset()
     with pytest.warns(RuntimeWarning, match="non-finite"):  # nan * 0 is nan: every step
         rewards = [w.step(np.zeros((1, 4)))[1][0] for _ in range(2)]
@@ -187,7 +183,7 @@ def test_nonfinite_bonus_never_reaches_ppo():
 def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
     """Stage 2's choice-invariant return: the same term under the rule's micro-task."""
     from rmtl.phases.manager import ManagerSelector
-    from rmtl.rewards.terms import OracleTerm, StepBatch
+    from rmtl.rewards.terms import OracleTerm, StepBatch, gather_facts
     from rmtl.tasks.fetch_lift import GRASP
     from rmtl.tasks.fetch_lift import distance_phase as rule_phase
 
@@ -197,7 +193,7 @@ def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
     with torch.no_grad():  # a manager that always says grasp, far from the cube
         m.net.net[-1].weight.zero_()
         m.net.net[-1].bias.copy_(torch.tensor([0.0, 0.0, 50.0]))
-    w = VecRewardWrapper(venv, OracleTerm(LIFT), m, rest_height=0.0, rule_reward=True)
+    w = VecRewardWrapper(venv, OracleTerm(LIFT), m, rule_reward=True)
     w.reset()
     for _ in range(3):
         before = w.phaser._state.copy()
@@ -207,7 +203,7 @@ def test_rule_reward_scores_the_acted_state_under_the_rules_micro_task():
             rule = int(rule_phase(np.linalg.norm(before[i, 6:9]))[()])
             assert info["rmtl/rule_phase"] == rule != GRASP
         states = np.stack([w.venv.venv.envs[i]._obs()["observation"] for i in range(2)])
-        batch = StepBatch(states, np.array([rule, rule]), None, 0.0, np.zeros(2, bool))
+        batch = StepBatch(states, np.array([rule, rule]), None, gather_facts(LIFT.facts, infos))
         want, _ = OracleTerm(LIFT)(batch)
         got = [i["rmtl/rule_reward"] for i in infos]
         np.testing.assert_allclose(got, want, rtol=1e-6)
@@ -237,9 +233,7 @@ def test_a_single_prompt_reward_is_shaped_as_one_task_whatever_the_rule_says(mod
     def run(selector):
         venv = DummyVecEnv([lambda: FakeLiftEnv(horizon=20, n_views=1, start_x=0.32)])
         rm = VLMRewardModel(FakeEmbedder(), ["the one prompt"], "baseline", 0.9)
-        w = VecRewardWrapper(
-            venv, VLMTerm(rm, single_prompt=True, n_phases=3), selector, cfg, rest_height=0.0
-        )
+        w = VecRewardWrapper(venv, VLMTerm(rm, single_prompt=True, n_phases=3), selector, cfg)
         w.reset()
         out, raw, acted = [], [], []
         for _ in range(8):

@@ -237,7 +237,9 @@ def test_pick_place_transport_progress_by_hand():
     obj = np.array([1.3, 0.75, h + 0.1])
     gs = [0.0, 0.05, 0.1, 0.2, 0.5]
     s = np.stack([_state(obj, obj, obj + [g, 0, 0]) for g in gs])
-    batch = SimpleNamespace(states=s, grasped=np.ones(len(gs), bool), rest_height=h)
+    batch = SimpleNamespace(
+        states=s, facts={"grasped": np.ones(len(gs), bool), "rest_height": np.full(len(gs), h)}
+    )
     want = [1.0, 0.875, 0.75, 0.5, 0.0]
     np.testing.assert_allclose(pp.progress(batch)[:, 3], want, atol=1e-12)
 

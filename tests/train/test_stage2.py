@@ -61,9 +61,12 @@ def test_stage2_through_the_cli(worker, tmp_path, capsys):
         "manager_entropy",
         "manager_agreement",
         "manager_later_when_far",
+        "manager_later_than_rule",
         "segment_return_mean",
     ):
         assert key in m[-1], key
+    for r in m:  # later than the rule and equal to it are disjoint shares of the decisions
+        assert 0.0 <= r["manager_later_than_rule"] <= 1.0 - r["manager_agreement"] + 1e-12
     assert [r["worker_frozen"] for r in m] == [1, 0]  # the update at 80 frozen, at 160 not
     ev = rows(run / "eval.jsonl")
     assert ev and ev[-1]["selector"] == "ManagerSelector" and ev[-1]["agreement"] is not None

@@ -137,7 +137,7 @@ def test_surrogate_needs_no_frames_but_can_render_for_timing():
         assert term.needs_frames is render and term.privileged
         nv = len(cfg.render.views)
         venv = DummyVecEnv([lambda nv=nv: FakeLiftEnv(horizon=4, n_views=nv)])
-        w = VecRewardWrapper(venv, term, RuleSelector(LIFT), cfg.shaping, rest_height=0.0)
+        w = VecRewardWrapper(venv, term, RuleSelector(LIFT), cfg.shaping)
         w.reset()
         _, rew, _, infos = w.step(np.zeros((1, 4)))
         # scored from the state either way: frames (when rendered) are consumed, not embedded

@@ -126,12 +126,12 @@ def collect_rollout(
 
     ``images`` is how many images the teacher embedded; ``past_success``: play on to the
     horizon after the task's success."""
-    from rmtl.rewards.terms import StepBatch
+    from rmtl.rewards.terms import StepBatch, gather_facts
 
     env.set_difficulty_range(job.difficulty, job.difficulty)
     obs, _ = env.reset(seed=job.seed)
     selector.reset(1)
-    frames, tframes, states, phases, grasped = [], [], [], [], []
+    frames, tframes, states, phases, infos = [], [], [], [], []
     for _ in range(env.max_episode_steps):
         phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
         env.set_phase(phase)
@@ -141,14 +141,14 @@ def collect_rollout(
             tframes.append(teacher_renderer.render())
         states.append(task.state_of(obs))
         phases.append(phase)
-        grasped.append(bool(info["rmtl/grasped"]))
+        infos.append(info)
         if trunc or (term and not past_success):
             break
     F = np.stack(frames)
     S = np.stack(states)
     P = np.asarray(phases, dtype=np.int64)
     teacher_frames = np.stack(tframes) if tframes else F
-    batch = StepBatch(S, P, teacher_frames, env.rest_height, np.asarray(grasped))
+    batch = StepBatch(S, P, teacher_frames, gather_facts(task.facts, infos))
     emb = reward_model.embed_batch(batch).cpu().numpy().astype(np.float32)
     return F, emb, S, P, int(F.shape[0] * F.shape[1])
 

@@ -203,7 +203,11 @@ class FetchTaskEnv(TaskEnv):
         return self._base.step(action)[0]
 
     def _context(self) -> StepContext:
-        return StepContext(self.rest_height, self._grasped(), self._object_start)
+        return {
+            "rest_height": self.rest_height,
+            "grasped": self._grasped(),
+            "object_start": self._object_start.copy(),
+        }
 
     # -- exact mid-episode checkpointing --------------------------------------------------------
     def _state_spec(self) -> int:

@@ -64,6 +64,19 @@ def check_state_size(task, spaces) -> None:
         )
 
 
+def check_facts(task, ctx, env_class: str) -> None:
+    """An env class's step facts must be the names its task's ``scene.facts`` declares (what the
+    outcomes, the reward and the report read): a mismatch is one line at the first step."""
+    from rmtl.errors import RmtlError
+
+    got, want = tuple(ctx), tuple(task.facts)
+    if set(got) != set(want):
+        raise RmtlError(
+            f"task {task.name}: {env_class} reports the step facts {sorted(got)} but the task's "
+            f"scene.facts declares {sorted(want)}; make them the same"
+        )
+
+
 def import_class(path: str):
     """The class named ``module:Class``. gymnasium_robotics prints a Farama notice about Adroit
     reward versions to stderr on import; it concerns no rmtl task, and it would be the first
@@ -123,6 +136,7 @@ class TaskEnv(gym.Env):
         if render_mode is not None:
             _load_triton_before_gl()  # gymnasium's viewer makes a GL context too
         self.task = task
+        self._facts_unchecked = True
         self.n_phases = int(task.n_phases)
         self.cameras = [task.cameras[c] if isinstance(c, str) else c for c in cameras]
         self.width = int(width)
@@ -181,7 +195,8 @@ class TaskEnv(gym.Env):
         raise NotImplementedError
 
     def _context(self) -> StepContext:
-        """What the task's outcome function may read beyond the task state of this step."""
+        """The facts of this step beyond its task state: exactly the names of the task's
+        ``scene.facts`` (an empty mapping where it declares none)."""
         raise NotImplementedError
 
     def _scene_state(self) -> dict:
@@ -244,6 +259,9 @@ class TaskEnv(gym.Env):
         obs = self._base_step(action)
         self._steps += 1
         ctx = self._context()
+        if self._facts_unchecked:
+            check_facts(self.task, ctx, type(self).__name__)
+            self._facts_unchecked = False
         out = self.task.outcomes(self.task.state_of(obs), ctx)
         self._streak = self._streak + 1 if out["success"] else 0
         success = self._streak >= self.task.success_streak
@@ -251,9 +269,10 @@ class TaskEnv(gym.Env):
         terminated = success
         truncated = self._steps >= self.max_episode_steps
         obs = self._obs(obs)  # the base step's observation: nothing has moved since
-        # the fingers' contact with the object is the env's to report, for every task (the
-        # reward wrapper passes it to state-based rewards); a task's outcomes may add to it
-        info = {"is_success": success, "rmtl/success": success, "rmtl/grasped": ctx.grasped}
+        # the task's declared facts (the reward gathers them for state-based rewards), then its
+        # outcomes (which may repeat a fact: the Fetch tasks' "grasped")
+        info = {"is_success": success, "rmtl/success": success}
+        info.update({f"rmtl/{k}": v for k, v in ctx.items()})
         info.update({f"rmtl/{k}": v for k, v in out.items() if k != "success"})
         info.update(
             {

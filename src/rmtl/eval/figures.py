@@ -354,7 +354,7 @@ def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float =
 
     from rmtl.envs.make import make_env
     from rmtl.eval.evaluate import PairedSeedVecEnv, frozen_normalizer, pick_selector
-    from rmtl.rewards.terms import StepBatch
+    from rmtl.rewards.terms import StepBatch, gather_facts
     from rmtl.rewards.vec_reward import VecRewardWrapper
     from rmtl.run.build import (
         env_kwargs,
@@ -412,8 +412,8 @@ def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float =
                 obs, _, dones, infos = venv.step(action)
                 info = infos[0]
                 one = StepBatch(
-                    keep.state[None], np.zeros(1, np.int64), None, wrapper.rest_height,
-                    np.zeros(1, bool),
+                    keep.state[None], np.zeros(1, np.int64), None,
+                    gather_facts(task.facts, [info]),
                 )  # fmt: skip
                 ep["per_view"].append(np.asarray(info["rmtl/per_view"], dtype=float).tolist())
                 ep["raw"].append(float(info["rmtl/raw_reward"]))

@@ -76,7 +76,7 @@ def record_episodes(
 
     from rmtl.envs.make import make_env
     from rmtl.phases.rule import RuleSelector
-    from rmtl.rewards.terms import StepBatch, oracle_progress
+    from rmtl.rewards.terms import StepBatch, gather_facts, oracle_progress
     from rmtl.run.build import env_kwargs, render_resolution
 
     needs_frames = not reward_model.from_states
@@ -94,7 +94,6 @@ def record_episodes(
     # the report judges the Stage-1 reward path: micro-tasks from the task's rule
     selector = RuleSelector(task, cfg.selector.bins)
     selector.reset(1)
-    rest = env.rest_height
     out: list[Episode] = []
     jobs = [("expert", "expert", seed + i) for i in range(n)]
     kinds = task.failure_kinds
@@ -113,7 +112,7 @@ def record_episodes(
         for kind, picker_kind, s in bar:
             obs, _ = env.reset(seed=s)
             picker = task.make_expert(picker_kind)
-            states, phases, grasped, frames = [], [], [], []
+            states, phases, infos, frames = [], [], [], []
             success = False
             for _ in range(cfg.env.max_episode_steps):
                 phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
@@ -121,7 +120,7 @@ def record_episodes(
                 obs, _, term, trunc, info = env.step(picker(obs))
                 states.append(task.state_of(obs))
                 phases.append(phase)
-                grasped.append(bool(info["rmtl/grasped"]))
+                infos.append(info)
                 if needs_frames:
                     frames.append(info["rmtl/frames"])
                 success = success or bool(info["rmtl/success"])
@@ -130,7 +129,7 @@ def record_episodes(
             S = np.stack(states)
             P = np.asarray(phases, dtype=np.int64)
             F = np.stack(frames) if frames else None
-            batch = StepBatch(S, P, F, rest, np.asarray(grasped))
+            batch = StepBatch(S, P, F, gather_facts(task.facts, infos))
             _, prog = oracle_progress(batch, task)
             x = reward_model.embed_batch(batch).cpu().numpy()
             out.append(
@@ -143,7 +142,7 @@ def record_episodes(
                     x,
                     success,
                     np.asarray(task.dense(batch), dtype=np.float64),
-                    dict(task.report_features(S, rest)),
+                    dict(task.report_features(S, batch.facts)),
                     F if keep_frames else None,
                 )
             )

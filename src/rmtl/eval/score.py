@@ -20,7 +20,7 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from rmtl.envs.make import make_env
-    from rmtl.rewards.terms import StepBatch
+    from rmtl.rewards.terms import StepBatch, gather_facts
     from rmtl.rewards.vec_reward import VecRewardWrapper
     from rmtl.run.build import (
         env_kwargs,
@@ -68,7 +68,7 @@ def run_scored_episode(cfg, seed: int, difficulty: float, embedder=None) -> dict
                 info["terminal_observation"] if dones[0] else {k: v[0] for k, v in obs.items()}
             )
             one = StepBatch(
-                state[None], np.zeros(1, np.int64), None, wrapper.rest_height, np.zeros(1, bool)
+                state[None], np.zeros(1, np.int64), None, gather_facts(task.facts, [info])
             )
             series["per_view"].append(np.asarray(info["rmtl/per_view"]).tolist())
             series["raw"].append(info["rmtl/raw_reward"])

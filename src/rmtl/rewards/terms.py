@@ -7,10 +7,26 @@ and adds the success bonus.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
+
+class StepFactsMissing(KeyError):
+    """A task read a step fact that the step record does not hold."""
+
+    def __str__(self) -> str:  # KeyError would print the repr of the message
+        return str(self.args[0])
+
+
+class _Facts(dict):
+    def __missing__(self, name):
+        raise StepFactsMissing(
+            f"this step record has no fact {name!r} (it holds {sorted(self) or 'none'}): the "
+            "task must declare it in scene.facts and its env class report it"
+        )
 
 
 @dataclass
@@ -21,15 +37,33 @@ class StepBatch:
         states: ``(n, S)`` raw task states *after* the step (terminal states for finished envs).
         phases: ``(n,)`` active micro-task of the step (chosen on the state before it).
         frames: ``(n, V, H, W, 3)`` uint8 frames of the resulting states, or None.
-        rest_height: Table height of the object's centre at rest.
-        grasped: ``(n,)`` both fingers touching the object.
+        facts: The task's declared step facts (``scene.facts``), each stacked over the ``n``
+            envs (:func:`gather_facts`); the Fetch scene's: ``rest_height`` ``(n,)``,
+            ``grasped`` ``(n,)`` both fingers touching the object, ``object_start`` ``(n, 3)``.
     """
 
     states: np.ndarray
     phases: np.ndarray
     frames: np.ndarray | None
-    rest_height: float
-    grasped: np.ndarray
+    facts: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.facts = _Facts(self.facts)
+
+
+def gather_facts(names: Sequence[str], infos: Sequence[Mapping]) -> dict[str, np.ndarray]:
+    """The step facts ``names`` (a task's ``scene.facts``) stacked over the envs' ``infos``
+    (``info["rmtl/<name>"]``, as :class:`~rmtl.envs.task_env.TaskEnv` puts them)."""
+    out = {}
+    for name in names:
+        try:
+            out[name] = np.asarray([info[f"rmtl/{name}"] for info in infos])
+        except KeyError:
+            raise StepFactsMissing(
+                f"the step's info has no 'rmtl/{name}': the task declares the fact {name!r} "
+                "(scene.facts) but its env class does not report it"
+            ) from None
+    return out
 
 
 class RewardTerm(Protocol):

@@ -55,7 +55,7 @@ from rmtl.phases.base import Selector
 from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper
 from rmtl.rewards.overlap import OverlappedScorer
 from rmtl.rewards.shaping import RewardShaper
-from rmtl.rewards.terms import RewardTerm, StepBatch
+from rmtl.rewards.terms import RewardTerm, StepBatch, gather_facts
 
 
 def shape_rewards(
@@ -122,7 +122,6 @@ class VecRewardWrapper(VecEnvWrapper):
         selector: If given, ``venv`` is wrapped in a ``VecPhaseWrapper`` with it.
         shaping: Shaping knobs (used only when ``term.shaped``).
         success_bonus: Added to the success step's reward, after shaping.
-        rest_height: The object's resting height (None: the env's).
         rule_reward: Also report ``info["rmtl/rule_reward"]`` (see the module docstring).
         overlap: Score on a background thread while the envs keep stepping (see "Overlapped
             scoring" in the module docstring); rewards, ``info`` and every listener are final
@@ -139,7 +138,6 @@ class VecRewardWrapper(VecEnvWrapper):
         selector: Selector | None = None,
         shaping: ShapingConfig | None = None,
         success_bonus: float = 1.0,
-        rest_height: float | None = None,
         rule_reward: bool = False,
         overlap: bool = False,
         overlap_depth: int = 2,
@@ -166,9 +164,6 @@ class VecRewardWrapper(VecEnvWrapper):
             if term.shaped
             else None
         )
-        if rest_height is None:
-            rest_height = float(venv.get_attr("rest_height", [0])[0])
-        self.rest_height = rest_height
         self.nonfinite_count = 0
         self._last_finite = np.full(self.num_envs, np.nan)
         self.phase_counts = np.zeros(self.n_phases, dtype=np.int64)
@@ -282,12 +277,11 @@ class VecRewardWrapper(VecEnvWrapper):
                 info.pop("rmtl/frames", None)
                 info.pop("rmtl/frame_slot", None)
         success = np.array([bool(info.get("rmtl/success", False)) for info in infos])
-        grasped = np.array([bool(info.get("rmtl/grasped", False)) for info in infos])
         acted_phase = np.array([info["rmtl/phase"] for info in infos], dtype=np.int64)
         rule = None
         if self.rule_reward:
             rule = np.array([info["rmtl/rule_phase"] for info in infos], dtype=np.int64)
-        batch = StepBatch(states, acted_phase, frames, self.rest_height, grasped)
+        batch = StepBatch(states, acted_phase, frames, gather_facts(task.facts, infos))
         return _Step(self.step_id, batch, success, acted_phase, rule, np.array(dones), infos)
 
     def _score(self, batch: StepBatch):

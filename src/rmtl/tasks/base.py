@@ -88,6 +88,16 @@ DEFAULT_COLOURS = ("#dbe9f6", "#fde7c8", "#f6d5d5", "#d9f0d3", "#e8dcf2", "#f2f2
 
 
 # -- the records a task is made of ---------------------------------------------------------------
+# what the engine itself puts in a step's info (``rmtl/<name>``): no task fact may take these names
+_ENGINE_INFO = frozenset(
+    {
+        "success", "phase", "difficulty", "curriculum_stage", "frames", "frame_slot",
+        "rule_phase", "decision", "decision_state", "shaping", "rule_reward", "raw_reward",
+        "per_view", "episode", "reward", "logp", "env_reward",
+    }
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Scene:
     """Where the task runs and what its state is.
@@ -104,6 +114,11 @@ class Scene:
         lookat: Where cameras added in a config look by default.
         default_views: The views rendered by default, in order.
         visual: Task-specific appearance edits.
+        facts: The names of the step facts beyond the task state that the env class reports
+            each step (its ``_context()``), that the task's outcomes, progress, dense reference
+            and report features read (the Fetch scene's: ``rest_height``, ``grasped``,
+            ``object_start``; none for a scene whose state says everything). Each is in the
+            step's ``info`` as ``rmtl/<name>``.
     """
 
     base_env: str
@@ -115,6 +130,7 @@ class Scene:
     lookat: tuple[float, float, float]
     default_views: tuple[str, ...]
     visual: VisualEdits = field(default_factory=VisualEdits)
+    facts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -217,7 +233,7 @@ class Report:
     """What the reward report and the plots show.
 
     Attributes:
-        features: ``features(states, rest_height)`` -> ``[(label, values), ...]``: the state
+        features: ``features(states, facts)`` -> ``[(label, values), ...]``: the state
             quantities the reward report plots the reward against.
         dense_text: What ``Privileged.dense`` measures, for plot labels.
     """
@@ -291,6 +307,13 @@ class TaskSpec:
             raise ValueError(f"task {self.name}: its own rule.bins are rejected by check_bins")
         if not self.default_views or any(v not in self.cameras for v in self.default_views):
             raise ValueError(f"task {self.name}: default_views must name cameras of the bank")
+        facts = tuple(self.facts)
+        bad = [f for f in facts if not f.isidentifier() or f in _ENGINE_INFO]
+        if bad or len(set(facts)) != len(facts):
+            raise ValueError(
+                f"task {self.name}: scene.facts must be distinct names, none of the engine's own "
+                f"info entries ({', '.join(sorted(_ENGINE_INFO))}); got {facts}"
+            )
 
     # -- the records' fields, read on the spec ------------------------------------------------
     base_env = property(lambda self: self.scene.base_env)
@@ -302,6 +325,7 @@ class TaskSpec:
     lookat = property(lambda self: self.scene.lookat)
     default_views = property(lambda self: self.scene.default_views)
     visual = property(lambda self: self.scene.visual)
+    facts = property(lambda self: self.scene.facts)
     micro_tasks = property(lambda self: self.chain.micro_tasks)
     baseline_prompt = property(lambda self: self.chain.baseline_prompt)
     single_prompt = property(lambda self: self.chain.single_prompt)

@@ -110,6 +110,11 @@ FETCH_ENV = "rmtl.envs.fetch:FetchTaskEnv"
 PICK_AND_PLACE_ENV = "gymnasium_robotics.envs.fetch.pick_and_place:MujocoFetchPickAndPlaceEnv"
 
 
+FETCH_FACTS = ("rest_height", "grasped", "object_start")
+"""What the Fetch env class reports each step beyond the task state: the cube's resting height
+(its centre on the table), both finger pads in contact with the cube, where it started."""
+
+
 def fetch_scene(
     base_env: str = PICK_AND_PLACE_ENV,
     goal: bool = False,
@@ -130,6 +135,7 @@ def fetch_scene(
         lookat=LOOKAT,
         default_views=default_views,
         visual=visual or VisualEdits(),
+        facts=FETCH_FACTS,
     )
 
 

@@ -56,12 +56,12 @@ def success_parts(grip_pos, object_pos, rest_height: float) -> tuple[float, floa
 
 def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
     dist, lift, reached, lifted = success_parts(
-        state[_S["grip_pos"]], state[_S["object_pos"]], ctx.rest_height
+        state[_S["grip_pos"]], state[_S["object_pos"]], ctx["rest_height"]
     )
     return {
         "success": reached and lifted,
         "reached": reached,
-        "grasped": ctx.grasped,
+        "grasped": ctx["grasped"],
         "lifted": lifted,
         "distance": dist,
         "lift_height": lift,
@@ -84,17 +84,20 @@ def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> Star
 
 
 def progress(batch) -> np.ndarray:
-    return fc.pick_progress(batch.states, batch.grasped, batch.rest_height)
+    return fc.pick_progress(batch.states, batch.facts["grasped"], batch.facts["rest_height"])
 
 
 def dense(batch) -> np.ndarray:
     return fc.gripper_object_distance(batch.states)
 
 
-def report_features(states: np.ndarray, rest_height: float):
+def report_features(states: np.ndarray, facts):
     return [
         ("gripper–object distance (m)", fc.gripper_object_distance(states)),
-        ("cube lift above rest (m)", np.asarray(states)[:, _S["object_pos"]][:, 2] - rest_height),
+        (
+            "cube lift above rest (m)",
+            np.asarray(states)[:, _S["object_pos"]][:, 2] - facts["rest_height"],
+        ),
     ]
 
 

@@ -94,12 +94,12 @@ def check_bins(bins: tuple[float, ...]) -> str | None:
 def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
     grip, obj, goal = state[_S["grip_pos"]], state[_S["object_pos"]], state[_S["goal"]]
     dist = float(np.linalg.norm(grip - obj))
-    lift = float(obj[2] - ctx.rest_height)
+    lift = float(obj[2] - ctx["rest_height"])
     goal_dist = float(np.linalg.norm(obj - goal))
     return {
         "success": goal_dist < GOAL_DISTANCE,
         "reached": dist <= REACH_DISTANCE,
-        "grasped": ctx.grasped,
+        "grasped": ctx["grasped"],
         "lifted": lift >= LIFTED,
         "distance": dist,
         "lift_height": lift,
@@ -138,7 +138,7 @@ def progress(batch) -> np.ndarray:
     """approach / align / grasp as the lift task; transport: the cube's closeness to the goal,
     counted only while the grip is centred on the cube (carried, not pushed or thrown)."""
     s = np.asarray(batch.states)
-    pick = fc.pick_progress(s, batch.grasped, batch.rest_height)
+    pick = fc.pick_progress(s, batch.facts["grasped"], batch.facts["rest_height"])
     rel = np.linalg.norm(s[:, _S["object_rel_pos"]], axis=-1)
     centred = np.clip((2 * fc.CENTRE_TOL - rel) / fc.CENTRE_TOL, 0, 1)
     near = 1.0 - np.clip(fc.object_goal_distance(s) / TRANSPORT_SCALE, 0, 1)
@@ -150,7 +150,7 @@ def dense(batch) -> np.ndarray:
     return fc.gripper_object_distance(batch.states) + fc.object_goal_distance(batch.states)
 
 
-def report_features(states: np.ndarray, rest_height: float):
+def report_features(states: np.ndarray, facts):
     return [
         ("gripper–object distance (m)", fc.gripper_object_distance(states)),
         ("cube–goal distance (m)", fc.object_goal_distance(states)),

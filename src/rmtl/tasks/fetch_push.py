@@ -111,7 +111,7 @@ def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
     obj, goal = state[_S["object_pos"]], state[_S["goal"]]
     goal_dist = float(np.linalg.norm(obj - goal))
     pose = float(pose_distance(state[None])[0])
-    moved = float(np.linalg.norm(obj - ctx.object_start))
+    moved = float(np.linalg.norm(obj - ctx["object_start"]))
     return {
         "success": goal_dist < GOAL_DISTANCE,
         "reached": pose <= REACHED,
@@ -159,7 +159,7 @@ def dense(batch) -> np.ndarray:
     return pose_distance(batch.states) + fc.object_goal_distance(batch.states)
 
 
-def report_features(states: np.ndarray, rest_height: float):
+def report_features(states: np.ndarray, facts):
     return [
         ("gripper–pushing-pose distance (m)", pose_distance(states)),
         ("gripper–pushing-pose horizontal distance (m)", over_pose_distance(states)),

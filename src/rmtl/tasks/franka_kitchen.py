@@ -166,7 +166,7 @@ def dense(batch) -> np.ndarray:
     return handle_distance(s)[rows, k] + joint_distance(s)[rows, k]
 
 
-def report_features(states: np.ndarray, rest_height: float):
+def report_features(states: np.ndarray, facts):
     s = np.asarray(states)
     jd, hd = joint_distance(s), handle_distance(s)
     return [(f"{n}: joint distance to goal", jd[:, i]) for i, n in enumerate(SUBTASKS)] + [

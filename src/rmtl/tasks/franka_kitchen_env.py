@@ -115,7 +115,7 @@ class KitchenTaskEnv(TaskEnv):
         return self._observe(obs)
 
     def _context(self) -> StepContext:
-        return StepContext(0.0, False, np.zeros(3))
+        return {}  # the kitchen's state says everything its outcomes and progress read
 
     # -- exact mid-episode checkpointing --------------------------------------------------------
     def _state_spec(self) -> int:

@@ -2,8 +2,8 @@
 facts and no engine.
 
 A :class:`~rmtl.tasks.base.TaskSpec` is built from these, and the engine (:mod:`rmtl.envs`)
-executes them: the env runs a :class:`StartState`, passes a :class:`StepContext` to the task's
-outcome function, applies its :class:`VisualEdits`, renders its :class:`CameraSpec` cameras and
+executes them: the env runs a :class:`StartState`, passes the step's facts (a
+:data:`StepContext`: the names the task's ``Scene.facts`` declares) to the task's outcome function, applies its :class:`VisualEdits`, renders its :class:`CameraSpec` cameras and
 steps its :class:`CurriculumStage` levels. They live with the tasks, which import nothing of the
 engine; the engine imports them from here (``rmtl.envs.types``, ``rmtl.envs.cameras`` and
 ``rmtl.envs.curriculum`` keep the old names).
@@ -11,8 +11,9 @@ engine; the engine imports them from here (``rmtl.envs.types``, ``rmtl.envs.came
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeAlias
 
 import numpy as np
 
@@ -36,16 +37,15 @@ class JointStart:
     qpos: tuple[tuple[int, float], ...] = ()
 
 
-@dataclass(frozen=True)
-class StepContext:
-    """What a task's success/outcome function may read beyond the task state of one step."""
+StepFact: TypeAlias = float | bool | np.ndarray
+"""One fact of one step beyond the task state (the Fetch scene's: ``rest_height``, ``grasped``,
+``object_start``)."""
 
-    rest_height: float
-    """The object's resting height (centre) on the table."""
-    grasped: bool
-    """Both fingers touch the object (contacts, from the simulator)."""
-    object_start: np.ndarray
-    """Where the object started this episode."""
+StepContext: TypeAlias = Mapping[str, StepFact]
+"""What a task's outcome function reads beyond the task state of one step: the facts its
+``Scene.facts`` declares, by name, as the env adapter's ``_context()`` reports them. The engine
+also puts each in the step's ``info`` as ``rmtl/<name>``, and the reward gathers them (stacked over
+the vec env) into :attr:`StepFacts.facts` for the task's ``progress`` and ``dense``."""
 
 
 @dataclass(frozen=True)
@@ -113,10 +113,9 @@ class StepFacts(Protocol):
     """``(n, S)`` task states after the step."""
     phases: np.ndarray
     """``(n,)`` micro-task of the step."""
-    rest_height: float
-    """The object's resting height."""
-    grasped: np.ndarray
-    """``(n,)`` both fingers touch the object."""
+    facts: Mapping[str, np.ndarray]
+    """The task's declared step facts, each stacked over the ``n`` envs (``(n,)`` or ``(n, ...)``;
+    the Fetch scene's ``facts["grasped"]``: both fingers touch the object)."""
 
 
 class Rule(Protocol):
@@ -132,10 +131,11 @@ class BinsCheck(Protocol):
 
 
 class ReportFeatures(Protocol):
-    """``features(states (n, S), rest_height)`` -> ``[(label, (n,) values), ...]``."""
+    """``features(states (n, S), facts)`` -> ``[(label, (n,) values), ...]`` (``facts``: the
+    task's declared step facts of those states, each stacked to ``(n, ...)``)."""
 
     def __call__(
-        self, states: np.ndarray, rest_height: float, /
+        self, states: np.ndarray, facts: Mapping[str, np.ndarray], /
     ) -> list[tuple[str, np.ndarray]]: ...
 
 

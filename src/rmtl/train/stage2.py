@@ -264,7 +264,10 @@ class Stage2Callback(BaseCallback):
             )
         stats = t.learner.update(t.tracker.close_all())
         c, r = np.array(self._choice), np.array(self._rule)
-        far = r == 0  # the rule says the first micro-task (approach): far from the object
+        # positions in the chain, no task's meaning: "far" is where the rule says the chain's
+        # first micro-task (the Fetch chains': approach, far from the cube; the kitchen's: the
+        # microwave, nothing done yet)
+        far = r == 0
         last = t.manager.n_phases - 1
         t.metrics_extra = {
             "manager_entropy": stats.get("entropy"),
@@ -275,7 +278,10 @@ class Stage2Callback(BaseCallback):
             "segment_return_std": stats.get("segment_return_std"),
             # training decisions (epsilon-greedy): share equal to the rule's label
             "manager_agreement": float(np.mean(c == r)) if len(c) else None,
-            # the hazard: later micro-tasks chosen where the rule says approach
+            # the hazard of a reward that pays later micro-tasks more (a staircase): a micro-task
+            # later than the rule's, anywhere in the chain (on every task)
+            "manager_later_than_rule": float(np.mean(c > r)) if len(c) else None,
+            # ... where the rule says the first
             "manager_later_when_far": float(np.mean(c[far] > 0)) if far.any() else None,
             # ... and the last one (the lift task's grasp; the name is kept for its old logs)
             "manager_grasp_when_far": float(np.mean(c[far] == last)) if far.any() else None,
