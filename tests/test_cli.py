@@ -19,6 +19,19 @@ def test_help_for_every_subcommand(capsys):
         assert "usage: rmtl" in capsys.readouterr().out
 
 
+def test_sweep_help_names_the_shipped_sweeps(capsys):
+    """The list comes from the package's configs/sweeps (it read an empty folder once, after the
+    commands moved into rmtl/commands)."""
+    from rmtl.config.load import CONFIG_DIR
+
+    shipped = sorted(p.stem for p in (CONFIG_DIR / "sweeps").glob("*.yaml"))
+    assert "oracle_150k" in shipped
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps the help text
+    assert f"or a shipped one: {', '.join(shipped)})" in out
+
+
 def test_bad_argument_is_one_line_exit_2():
     r = subprocess.run(
         [sys.executable, "-m", "rmtl.cli", "render", "--difficulty", "x"],

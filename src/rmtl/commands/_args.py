@@ -26,7 +26,6 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def shipped_sweeps() -> list[str]:
-    from pathlib import Path
+    from rmtl.config.load import CONFIG_DIR
 
-    here = Path(__file__).resolve().parent / "configs" / "sweeps"
-    return sorted(p.stem for p in here.glob("*.yaml"))
+    return sorted(p.stem for p in (CONFIG_DIR / "sweeps").glob("*.yaml"))
