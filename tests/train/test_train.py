@@ -389,6 +389,17 @@ def test_resume_is_the_same_as_training_straight_through(preset, tmp_path):
         assert [r[key] for r in ma] == [r[key] for r in mb], key
 
 
+def test_a_finished_run_resumed_with_a_raised_budget_evaluates_each_step_once(tmp_path):
+    """The run's last evaluation (at its budget, an eval step) is recorded in the checkpoint, so
+    a resume with a raised budget does not write a second row for that step."""
+    run_training(tiny("oracle", tmp_path), argv=["test"])  # evaluates at 80 and 160
+    run = tmp_path / "run"
+    assert [r["env_steps"] for r in rows(run / "eval.jsonl")] == [80, 160]
+    _set_budget(run, 240)
+    run_training(resume_dir=run)
+    assert [r["env_steps"] for r in rows(run / "eval.jsonl")] == [80, 160, 240]
+
+
 def _set_budget(run, total):
     p = run / "config.yaml"
     cfg = yaml.safe_load(p.read_text())

@@ -436,7 +436,13 @@ class Stage1Trainer:
                     or self.last_eval["env_steps"] != self.model.num_timesteps
                 )
             ):
-                self.evaluate_or_checkpoint(self.model.num_timesteps)
+                step = self.model.num_timesteps
+                self.evaluate_or_checkpoint(step)
+                # as the periodic evaluation would have: this step is evaluated, so a resume
+                # with a raised budget does not evaluate it again (a duplicate eval.jsonl row)
+                every = cfg.eval.every_steps
+                if step >= self.run_state.next_eval:
+                    self.run_state.next_eval = (step // every + 1) * every
             final = self.save_checkpoint()  # under the handlers: a repeated SIGTERM waits for it
         finally:
             for s, h in old.items():
