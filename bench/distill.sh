@@ -20,7 +20,7 @@ R=${RMTL:-.venv/bin/rmtl}
 PY=${PYTHON:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p "$OUT"
-V=base,single_prompt,wide_view,shaping=banded
+V=base,single_prompt,wide_view,shaping=calibrated
 "$R" reward-report "$TEACHER" --episodes "$EPISODES" --variants "$V" --out "$OUT/teacher"
 "$R" reward-report "$TEACHER" --episodes "$EPISODES" --variants "$V" \
   --set vlm.surrogate.noise=0 --out "$OUT/teacher-noise-free"
