@@ -223,15 +223,13 @@ class RewardModel:
             raise IndexError(f"micro_task out of range [0, {self.n_micro_tasks})")
         return idx
 
-    def score_views(self, frames=None, micro_task=0, states=None, facts=None) -> np.ndarray:
+    def score_views(self, frames=None, micro_task=0, states=None) -> np.ndarray:
         """Per-view raw scores ``(N, V)`` of ``N`` steps.
 
         Args:
             frames: ``(N, V, H, W, 3)`` or ``(N, H, W, 3)`` uint8 (None for the surrogate).
             micro_task: ``(N,)`` micro-task index per step, or one int.
             states: ``(N, S)`` states (the surrogate only: what it embeds).
-            facts: The surrogate only, for a task whose progress reads step facts beyond its
-                state (its ``scene.facts``; a Fetch task's ``grasped``): name -> ``(N, ...)``.
         """
         from rmtl.rewards.terms import StepBatch
 
@@ -243,7 +241,7 @@ class RewardModel:
             idx = self._index(micro_task, len(st))
             views = ["view0"] if frames is None else [f"view{v}" for v in range(_n_views(frames))]
             self._vlm.views = views
-            batch = StepBatch(st, idx, None, dict(facts or {}))
+            batch = StepBatch(st, idx, None)  # its progress reads states only (no step facts)
             return self._vlm.score_embeddings(self._vlm.embed_batch(batch), idx)
         if frames is None:
             raise ValueError("score_views needs frames")
@@ -257,9 +255,9 @@ class RewardModel:
             )
         return self._vlm.score(x, self._index(micro_task, len(x)))
 
-    def score(self, frames=None, micro_task=0, states=None, facts=None) -> np.ndarray:
+    def score(self, frames=None, micro_task=0, states=None) -> np.ndarray:
         """Raw score ``(N,)`` per step: the mean over views of :meth:`score_views`."""
-        return self.score_views(frames, micro_task, states, facts).mean(axis=1)
+        return self.score_views(frames, micro_task, states).mean(axis=1)
 
     # -- progress ---------------------------------------------------------------------------
     def calibrate(self, frames=None, micro_task=0, states=None) -> RewardModel:

@@ -3,8 +3,9 @@ facts and no engine.
 
 A :class:`~rmtl.tasks.base.TaskSpec` is built from these, and the engine (:mod:`rmtl.envs`)
 executes them: the env runs a :class:`StartState`, passes the step's facts (a
-:data:`StepContext`: the names the task's ``Scene.facts`` declares) to the task's outcome function, applies its :class:`VisualEdits`, renders its :class:`CameraSpec` cameras and
-steps its :class:`CurriculumStage` levels. They live with the tasks, which import nothing of the
+:data:`StepContext`: the names the task's ``Scene.facts`` declares) to the task's outcome
+function, applies its :class:`VisualEdits`, renders its :class:`CameraSpec` cameras and steps
+its :class:`CurriculumStage` levels. They live with the tasks, which import nothing of the
 engine; the engine imports them from here (``rmtl.envs.types``, ``rmtl.envs.cameras`` and
 ``rmtl.envs.curriculum`` keep the old names).
 """
