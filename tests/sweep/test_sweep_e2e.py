@@ -38,7 +38,9 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
         "max_concurrent: 2\neval: {episodes: 4, n_envs: 2}\n"
         "trials:\n"
         "  - {name: short, preset: oracle, set: {run.total_steps: 320}}\n"
-        "  - {name: long, preset: oracle, set: {run.total_steps: 3000}}\n"
+        # long enough that Tune's stop (seconds after the SIGINT) lands before it ends: at 3k
+        # steps a fast CI machine (~450 steps/s) finished it first and the sweep exited 0
+        "  - {name: long, preset: oracle, set: {run.total_steps: 8000}}\n"
     )
     sweep = tmp_path / "mini"
     cmd = [sys.executable, "-m", "rmtl.cli", "sweep", str(f)]
@@ -70,7 +72,7 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     assert len(long["attempts"]) == 2 and long["attempts"][1]["resumed"]
     assert "resuming" in (sweep / "logs" / "long-seed0.log").read_text()
     metrics = (sweep / "trials" / "long-seed0" / "metrics.jsonl").read_text().splitlines()
-    assert json.loads(metrics[-1])["env_steps"] >= 3000
+    assert json.loads(metrics[-1])["env_steps"] >= 8000
     assert (sweep / "report.md").is_file() and (sweep / "success_vs_steps.png").is_file()
     assert "short (PRIVILEGED)" in res.stdout and "long (PRIVILEGED)" in res.stdout
 
