@@ -48,6 +48,31 @@ def test_the_kitchen_declares_none_and_its_info_carries_no_fetch_field():
         env.close()
 
 
+def _recording_starts(spec, seen):
+    def sample(rng, d, scene):
+        seen.append(dict(scene))
+        return spec.starts.sample(rng, d, scene)
+
+    return dataclasses.replace(spec, starts=dataclasses.replace(spec.starts, sample=sample))
+
+
+def test_a_start_sampler_gets_its_scenes_facts_and_no_other_scenes():
+    lift, kitchen = get_task("fetch_lift"), get_task("franka_kitchen")
+    seen_lift, seen_kitchen = [], []
+    for spec, seen in ((lift, seen_lift), (kitchen, seen_kitchen)):
+        env = make_env(_recording_starts(spec, seen), seed=0)
+        try:
+            env.reset(seed=0)
+            if spec is lift:
+                assert seen and all(f == {"rest_height": env.rest_height} for f in seen)
+                assert env.rest_height == pytest.approx(fc.REST_HEIGHT)
+            else:
+                assert seen and all(f == {} for f in seen)
+                assert not hasattr(env, "rest_height")  # a Fetch fact, not the engine's
+        finally:
+            env.close()
+
+
 def test_an_env_class_that_reports_other_facts_is_one_line_at_the_first_step():
     lift = get_task("fetch_lift")
     spec = _scene(lift, facts=("rest_height", "grasped"))  # object_start not declared

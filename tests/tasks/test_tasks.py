@@ -186,13 +186,13 @@ def test_pick_place_curriculum_starts_near_the_goal_and_never_on_it():
     rng = np.random.default_rng(0)
     for d in (0.0, 0.5, 1.0):
         for _ in range(200):
-            st = pp.sample_start(rng, d, fc.REST_HEIGHT)
+            st = pp.sample_start(rng, d, {"rest_height": fc.REST_HEIGHT})
             gap = np.linalg.norm(st.goal - st.object_pos)
             assert gap >= 0.08 - 1e-9
             if d == 0.0:
                 np.testing.assert_allclose(st.goal, st.object_pos + [0, 0, 0.10])
     air = [
-        pp.sample_start(rng, 1.0, fc.REST_HEIGHT).goal[2] > fc.REST_HEIGHT + 1e-6
+        pp.sample_start(rng, 1.0, {"rest_height": fc.REST_HEIGHT}).goal[2] > fc.REST_HEIGHT + 1e-6
         for _ in range(400)
     ]
     assert 0.4 < np.mean(air) < 0.6  # half the goals in the air, as gymnasium-robotics samples them
@@ -290,9 +290,9 @@ def _toy_task() -> TaskSpec:
         d = float(np.linalg.norm(state[3:6] - state[0:3]))
         return {"success": d <= 0.03, "near": d <= 0.1}
 
-    def sample_start(rng, d, rest):
+    def sample_start(rng, d, scene):
         lo, hi = fc.object_region()
-        obj = np.array([*rng.uniform(lo, hi), rest])
+        obj = np.array([*rng.uniform(lo, hi), scene["rest_height"]])
         glo, ghi = fc.gripper_region()
         grip = fc.interpolate_start(obj + [0, 0, 0.08], rng.uniform(glo, ghi), d, obj)
         return StartState(obj, obj.copy(), grip, 0.05)

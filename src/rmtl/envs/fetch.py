@@ -148,10 +148,11 @@ class FetchTaskEnv(TaskEnv):
 
     @property
     def rest_height(self) -> float:
+        """The cube's resting height on the table (the scene's ``rest_height`` fact)."""
         return float(self._base.height_offset)
 
     def _place_start(self, rng: np.random.Generator, d: float) -> None:
-        start = self.task.sample_start(rng, d, self.rest_height)
+        start = self.task.sample_start(rng, d, {"rest_height": self.rest_height})
         self._place(start)
 
     def _place(self, start) -> None:

@@ -113,7 +113,8 @@ class TaskEnv(gym.Env):
 
     A subclass implements :meth:`_make_base`, :meth:`_place_start`, :meth:`_base_step`,
     :meth:`_context`, :meth:`_scene_state` and :meth:`_restore_scene`, and may override
-    :meth:`_setup`, :meth:`_base_obs`, :meth:`_base_spaces` and :attr:`rest_height`.
+    :meth:`_setup`, :meth:`_base_obs` and :meth:`_base_spaces`. :meth:`_place_start` hands the
+    task's start sampler the built scene's facts (:data:`~rmtl.tasks.vocab.SceneFacts`).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -206,11 +207,6 @@ class TaskEnv(gym.Env):
     def _restore_scene(self, state: dict) -> None:
         """Restore :meth:`_scene_state`."""
         raise NotImplementedError
-
-    @property
-    def rest_height(self) -> float:
-        """The object's resting height (0.0 where a scene has no such object)."""
-        return 0.0
 
     # -- configuration from outside (selector, curriculum) ------------------------------------
     def set_phase(self, phase: int) -> None:

@@ -29,6 +29,7 @@ from rmtl.tasks.vocab import (
     Progress,
     ReportFeatures,
     Rule,
+    SceneFacts,
     StartSampler,
     StartState,
     StepContext,
@@ -43,6 +44,7 @@ __all__ = [
     "Report",
     "RuleSpec",
     "Scene",
+    "SceneFacts",
     "StartState",
     "Starts",
     "StepContext",
@@ -198,7 +200,7 @@ class Starts:
     """Start states and the reverse curriculum over them.
 
     Attributes:
-        sample: ``sample(rng, d, rest_height)`` -> a start state at curriculum difficulty ``d``
+        sample: ``sample(rng, d, scene)`` -> a start state at curriculum difficulty ``d``
             (0: easiest; 1: the full random draw), of the kind the scene's env class executes.
         curriculum: Default reverse-curriculum stages.
     """

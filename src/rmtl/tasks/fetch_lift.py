@@ -17,6 +17,7 @@ from rmtl.tasks.base import (
     Privileged,
     Report,
     RuleSpec,
+    SceneFacts,
     Starts,
     StartState,
     StepContext,
@@ -68,9 +69,10 @@ def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
     }
 
 
-def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> StartState:
+def sample_start(rng: np.random.Generator, d: float, scene: SceneFacts) -> StartState:
     """Cube on the table, a goal anywhere in the box (unused), the gripper interpolated between 5 cm
     above the cube (d = 0, fingers open) and a random draw (d = 1)."""
+    rest_height = float(scene["rest_height"])
     olo, ohi = fc.object_region()
     obj_xy = rng.uniform(olo, ohi)
     obj_pos = np.array([obj_xy[0], obj_xy[1], rest_height])

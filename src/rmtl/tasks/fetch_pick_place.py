@@ -30,6 +30,7 @@ from rmtl.tasks.base import (
     Privileged,
     Report,
     RuleSpec,
+    SceneFacts,
     Starts,
     StartState,
     StepContext,
@@ -114,7 +115,8 @@ def _goal_draw(rng: np.random.Generator, rest_height: float) -> np.ndarray:
     return np.array([xy[0], xy[1], z])
 
 
-def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> StartState:
+def sample_start(rng: np.random.Generator, d: float, scene: SceneFacts) -> StartState:
+    rest_height = float(scene["rest_height"])
     olo, ohi = fc.object_region()
     obj_xy = rng.uniform(olo, ohi)
     obj = np.array([obj_xy[0], obj_xy[1], rest_height])

@@ -27,6 +27,7 @@ from rmtl.tasks.base import (
     Privileged,
     Report,
     RuleSpec,
+    SceneFacts,
     Starts,
     StartState,
     StepContext,
@@ -121,7 +122,8 @@ def outcomes(state: np.ndarray, ctx: StepContext) -> dict:
     }
 
 
-def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> StartState:
+def sample_start(rng: np.random.Generator, d: float, scene: SceneFacts) -> StartState:
+    rest_height = float(scene["rest_height"])
     obj_xy = HOME_XY + rng.uniform(-RANGE, RANGE, size=2)
     obj = np.array([obj_xy[0], obj_xy[1], rest_height])
     goal_xy = HOME_XY + rng.uniform(-RANGE, RANGE, size=2)

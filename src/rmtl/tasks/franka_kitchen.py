@@ -30,6 +30,7 @@ from rmtl.tasks.base import (
     Report,
     RuleSpec,
     Scene,
+    SceneFacts,
     Starts,
     StepContext,
     Success,
@@ -174,9 +175,10 @@ def report_features(states: np.ndarray, facts):
     ]
 
 
-def sample_start(rng: np.random.Generator, d: float, rest_height: float) -> JointStart:
+def sample_start(rng: np.random.Generator, d: float, scene: SceneFacts) -> JointStart:
     """The first ``n`` subtasks of the chain already done (their joints at the goal), ``n`` from
-    3 at d = 0 down to 0 at d = 1; the robot at the env's stock start."""
+    3 at d = 0 down to 0 at d = 1; the robot at the env's stock start (``scene``: the kitchen
+    reports no facts)."""
     n = min(int(np.floor((1.0 - d) * len(SUBTASKS))), len(SUBTASKS) - 1)
     qpos = tuple((i, float(g)) for name in SUBTASKS[:n] for i, g in zip(QPOS[name], GOALS[name]))
     return JointStart(qpos)

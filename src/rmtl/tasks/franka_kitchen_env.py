@@ -90,7 +90,7 @@ class KitchenTaskEnv(TaskEnv):
             self._done[fk.SUBTASKS.index(name)] = 1.0
 
     def _place_start(self, rng: np.random.Generator, d: float) -> None:
-        start = self.task.sample_start(rng, d, self.rest_height)
+        start = self.task.sample_start(rng, d, {})
         if not isinstance(start, JointStart):
             raise TypeError(f"{type(self).__name__} executes a JointStart, got {type(start)}")
         base, data = self._base, self.data

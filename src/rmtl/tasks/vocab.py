@@ -48,6 +48,10 @@ StepContext: TypeAlias = Mapping[str, StepFact]
 also puts each in the step's ``info`` as ``rmtl/<name>``, and the reward gathers them (stacked over
 the vec env) into :attr:`StepFacts.facts` for the task's ``progress`` and ``dense``."""
 
+SceneFacts: TypeAlias = Mapping[str, StepFact]
+"""What a start sampler reads of the built scene, as its env class reports it at reset (the Fetch
+table's: ``rest_height``, the cube's resting height; a scene with nothing to say: empty)."""
+
 
 @dataclass(frozen=True)
 class VisualEdits:
@@ -148,11 +152,12 @@ class Outcomes(Protocol):
 
 
 class StartSampler(Protocol):
-    """``sample_start(rng, d, rest_height)`` -> a start state at difficulty ``d`` (the kind the
-    task's env class executes: a Fetch scene's :class:`StartState`, a :class:`JointStart`)."""
+    """``sample_start(rng, d, scene)`` -> a start state at difficulty ``d`` (the kind the task's
+    env class executes: a Fetch scene's :class:`StartState`, a :class:`JointStart`); ``scene`` is
+    the built scene's :data:`SceneFacts`."""
 
     def __call__(
-        self, rng: np.random.Generator, d: float, rest_height: float, /
+        self, rng: np.random.Generator, d: float, scene: SceneFacts, /
     ) -> StartState | JointStart: ...
 
 
