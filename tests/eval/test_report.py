@@ -57,6 +57,25 @@ def test_base_variant_scores_are_the_training_reward_path(surrogate_episodes):
     np.testing.assert_allclose(ours, series["raw"], atol=1e-6)
 
 
+def test_every_variant_scores_through_the_training_reward_constructor(surrogate_episodes):
+    import torch
+
+    from rmtl.eval.report import Rescorer
+    from rmtl.run.build import make_reward_model
+
+    cfg, emb, _ = surrogate_episodes
+    rs = Rescorer(cfg, emb)
+    for single, alpha in ((False, cfg.scorer.alpha), (True, cfg.scorer.alpha), (False, 0.25)):
+        want = cfg.model_copy(deep=True)
+        want.scorer.mode = "single_prompt" if single else "micro_task"
+        want.scorer.alpha = alpha
+        got, ref = rs.model(single, alpha), make_reward_model(want, emb)
+        assert got.prompts == ref.prompts and got.scorer.alpha == ref.scorer.alpha == alpha
+        for name in ("targets", "baseline", "axes"):
+            torch.testing.assert_close(getattr(got.scorer, name), getattr(ref.scorer, name))
+        assert rs.model(single, alpha) is got  # built once per variant
+
+
 def test_variants_are_one_factor_changes():
     from rmtl.eval.report import variants_for
 

@@ -264,47 +264,38 @@ def pick_variants(all_variants: list[Variant], names: list[str] | None) -> list[
 
 
 class Rescorer:
-    """Scores stored embeddings under any prompt set / alpha / view subset."""
+    """Scores stored embeddings under any prompt set / alpha / view subset, each through the
+    training reward's own scorer (:func:`rmtl.run.build.make_reward_model`: the same prompts,
+    baseline, negative prompt and projection)."""
 
     def __init__(self, cfg, embedder):
-        import torch
-
-        from rmtl.vlm.scorer import ProjectionScorer
-
-        sc = cfg.scorer
-        texts = [*sc.prompts, sc.single_prompt, sc.baseline_prompt]
-        if sc.negative_prompt:
-            texts.append(sc.negative_prompt)
-        emb = embedder.embed_text(texts).float().cpu()
-        self.K = len(sc.prompts)
-        self._targets, self._single, self._base = emb[: self.K], emb[self.K], emb[self.K + 1]
-        # the optional negative-prompt term, as the training scorer applies it
-        self._negative = emb[self.K + 2] if sc.negative_prompt else None
-        self._negative_weight = sc.negative_weight
-        self._cls = ProjectionScorer
-        self._torch = torch
+        self._cfg, self._embedder = cfg, embedder
+        self.K = len(cfg.scorer.prompts)
         self.views = list(cfg.render.views)
         self._cache: dict = {}
 
-    def scorer(self, single: bool, alpha: float):
+    def model(self, single: bool, alpha: float):
+        """The reward model of one (prompt set, alpha) variant (built once)."""
+        from rmtl.run.build import make_reward_model
+
         key = (single, alpha)
         if key not in self._cache:
-            t = self._single[None] if single else self._targets
-            self._cache[key] = self._cls(
-                t, self._base, alpha, self._negative, self._negative_weight
+            self._cache[key] = make_reward_model(
+                self._cfg, self._embedder, single=single, alpha=alpha
             )
         return self._cache[key]
 
     def per_view(self, ep: Episode, single: bool, alpha: float, prompt=None) -> np.ndarray:
         """``(T, V)`` scores of ``ep``; ``prompt`` forces one micro-task's prompt for every step."""
-        T, V, D = ep.embeddings.shape
+        import torch
+
+        T = len(ep.embeddings)
         if single:
             idx = np.zeros(T, dtype=np.int64)
         else:
             idx = ep.phases if prompt is None else np.full(T, prompt, dtype=np.int64)
-        x = self._torch.as_tensor(ep.embeddings.reshape(T * V, D), dtype=self._torch.float32)
-        ix = self._torch.as_tensor(np.repeat(idx, V))
-        return self.scorer(single, alpha)(x, ix).reshape(T, V).numpy().astype(np.float64)
+        x = torch.as_tensor(ep.embeddings, dtype=torch.float32)
+        return self.model(single, alpha).score_embeddings(x, idx)
 
     def view_index(self, views) -> list[int]:
         return [self.views.index(v) for v in views]
@@ -350,21 +341,21 @@ def _shape_all(shaping_cfg, K: int, episodes: list[Episode], raw: dict, phases_o
 def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n_boot, seed):
     """Every metric of one variant (``docs/reward_report.md``), and the same ranking metrics
     under the score control (:func:`shuffled_within_micro_task`)."""
+    from rmtl.rewards.shaping import shaping_phases, shaping_tasks
+
     K = rs.K
     names = cfg.task_spec.phase_names
     vix = rs.view_index(var.views)
     shaping_cfg = cfg.shaping.model_copy(update={"mode": var.shaping})
     raw = {id(e): rs.per_view(e, var.single_prompt, var.alpha)[:, vix].mean(1) for e in episodes}
 
-    def shaping_phases(e):  # a single prompt is shaped as one task, as in training
-        return np.zeros_like(e.phases) if var.single_prompt else e.phases
+    def phases_of(e):  # as in training (a single prompt is shaped as one task)
+        return shaping_phases(e.phases, var.single_prompt)
 
-    shaped_k = 1 if var.single_prompt else K  # as in training: one prompt, one band
-    shaped = _shape_all(shaping_cfg, shaped_k, episodes, raw, shaping_phases)
-    control_raw = shuffled_within_micro_task(
-        episodes, raw, shaping_phases, np.random.default_rng(seed)
-    )
-    control = _shape_all(shaping_cfg, shaped_k, episodes, control_raw, shaping_phases)
+    shaped_k = shaping_tasks(K, var.single_prompt)
+    shaped = _shape_all(shaping_cfg, shaped_k, episodes, raw, phases_of)
+    control_raw = shuffled_within_micro_task(episodes, raw, phases_of, np.random.default_rng(seed))
+    control = _shape_all(shaping_cfg, shaped_k, episodes, control_raw, phases_of)
     expert = [e for e in episodes if e.kind == "expert"]
     failed = {e.seed: e for e in episodes if e.kind == "failed"}
     rev = {e.seed: e for e in episodes if e.kind == "reversed"}
@@ -458,7 +449,7 @@ def evaluate_variant(cfg, rs: Rescorer, episodes: list[Episode], var: Variant, n
         # as much as the VLM. The same scores shaped `calibrated` (the VLM's own scale, no
         # bands) rank by the VLM alone: shown beside, so the staircase never passes for signal.
         own_cfg = shaping_cfg.model_copy(update={"mode": "calibrated"})
-        own = _shape_all(own_cfg, shaped_k, episodes, raw, shaping_phases)
+        own = _shape_all(own_cfg, shaped_k, episodes, raw, phases_of)
         res["vlm_own"] = {
             "shaping": "calibrated",
             "voc_shaped": voc_block(own)["overall"],

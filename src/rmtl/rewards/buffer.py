@@ -108,14 +108,14 @@ class DeferredReplayBuffer(DictReplayBuffer):
             self._record()
 
     def _record(self) -> None:
-        from rmtl.rewards.shaping import RELEVEL_COLUMNS, relevel_record
+        from rmtl.rewards.shaping import RELEVEL_COLUMNS, relevel_record, shaping_phases
 
         src = self.relevel_source
         cfg, bonus = src.shaper.cfg, src.success_bonus
         cols = self.columns
         for row, infos in self._records:
             for j, info in enumerate(infos):
-                phase = 0 if src.single_prompt else int(info["rmtl/phase"])
+                phase = int(shaping_phases(info["rmtl/phase"], src.single_prompt))
                 ok = bonus * float(bool(info.get("rmtl/success", False)))
                 rec = relevel_record(info["rmtl/shaping"], phase, ok, cfg)
                 for name, v in zip(RELEVEL_COLUMNS, rec):  # all but "given"

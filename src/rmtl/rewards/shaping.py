@@ -363,6 +363,20 @@ def minmax_step(state: ShapingState, r: float) -> dict[str, float]:
     return {"raw": r, "normalised": n, "shaped": n - 1.0}
 
 
+def shaping_tasks(n_phases: int, single_prompt: bool) -> int:
+    """How many micro-tasks a reward is shaped as: one prompt is one task (one calibration, one
+    band -- ``banded`` would otherwise squeeze the whole reward into the first of K bands)."""
+    return 1 if single_prompt else int(n_phases)
+
+
+def shaping_phases(phases: np.ndarray, single_prompt: bool) -> np.ndarray:
+    """The micro-task each step's reward is shaped under (:func:`shaping_tasks`): the acted one,
+    or 0 for a single-prompt reward (no switches, no carry at the rule's switches). Training and
+    the reward report both shape through this."""
+    phases = np.asarray(phases)
+    return np.zeros_like(phases) if single_prompt else phases
+
+
 class RewardShaper:
     """Shaping state for ``n_envs`` envs (per episode) and the run-level calibration.
 

@@ -54,7 +54,7 @@ from rmtl.config.schema import ShapingConfig
 from rmtl.phases.base import Selector
 from rmtl.phases.vec_phase import VecPhaseWrapper, find_phase_wrapper
 from rmtl.rewards.overlap import OverlappedScorer
-from rmtl.rewards.shaping import RewardShaper
+from rmtl.rewards.shaping import RewardShaper, shaping_phases, shaping_tasks
 from rmtl.rewards.terms import RewardTerm, StepBatch, gather_facts
 
 
@@ -156,9 +156,7 @@ class VecRewardWrapper(VecEnvWrapper):
             term.score_all = True
         self.success_bonus = float(success_bonus)
         self.n_phases = self.phaser.n_phases
-        # one prompt is one task: one calibration, one band (``banded`` would otherwise squeeze
-        # the whole reward into the first of K bands)
-        shaped_k = 1 if self.single_prompt else self.n_phases
+        shaped_k = shaping_tasks(self.n_phases, self.single_prompt)
         self.shaper = (
             RewardShaper(shaping or ShapingConfig(), self.num_envs, shaped_k)
             if term.shaped
@@ -307,9 +305,7 @@ class VecRewardWrapper(VecEnvWrapper):
         n = self.num_envs
         infos, success, acted_phase = step.infos, step.success, step.acted_phase
         raw = self._clean(np.asarray(raw, dtype=np.float64))
-        # The shaping's micro-task: the acted one, except for a single-prompt reward, which is
-        # one prompt for one task (one calibration, no switches, no carry at the rule's switches).
-        shape_phase = np.zeros_like(acted_phase) if self.single_prompt else acted_phase
+        shape_phase = shaping_phases(acted_phase, self.single_prompt)
         rewards, shaping_terms = shape_rewards(
             self.shaper, raw, shape_phase, success, self.success_bonus
         )

@@ -57,16 +57,23 @@ def make_embedder(cfg: Config):
         )
 
 
-def make_reward_model(cfg: Config, embedder):
+def make_reward_model(
+    cfg: Config, embedder, *, single: bool | None = None, alpha: float | None = None
+):
+    """The training reward's scorer over ``embedder``: the config's prompts (``single``: the single
+    prompt instead of one per micro-task; None: as ``scorer.mode`` says), baseline, ``alpha``
+    (None: the config's) and negative prompt. The reward report re-scores its variants through
+    this same constructor."""
     from rmtl.vlm.reward_model import VLMRewardModel
 
     sc = cfg.scorer
-    targets = [sc.single_prompt] if sc.mode == "single_prompt" else list(sc.prompts)
+    single = sc.mode == "single_prompt" if single is None else single
+    targets = [sc.single_prompt] if single else list(sc.prompts)
     return VLMRewardModel(
         embedder,
         targets,
         sc.baseline_prompt,
-        sc.alpha,
+        sc.alpha if alpha is None else alpha,
         batch_size=cfg.vlm.batch_size,
         negative_prompt=sc.negative_prompt,
         negative_weight=sc.negative_weight,
