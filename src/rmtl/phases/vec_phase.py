@@ -35,7 +35,7 @@ class VecPhaseWrapper(VecEnvWrapper):
     """Asks ``selector`` for every env's micro-task and shows it to the worker.
 
     Args:
-        venv: Vec env of :class:`rmtl.envs.fetch.FetchTaskEnv` (dict observations).
+        venv: Vec env of a task's :class:`rmtl.envs.task_env.TaskEnv` (dict observations).
         selector: Picks the active micro-task per env.
         rule_bins: The rule's thresholds, for ``info["rmtl/rule_phase"]`` (None: the task's).
         task: The task spec (None: the selector's).
