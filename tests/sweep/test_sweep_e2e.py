@@ -1,5 +1,5 @@
-"""`rmtl sweep` end to end on a local Ray instance: interrupted with SIGINT, resumed without
-rerunning the finished trial, reported. And its one-line errors."""
+"""`rmtl sweep` end to end on a local Ray instance: interrupted by a SIGTERM to the whole job,
+resumed without rerunning the finished trial, reported. And its one-line errors."""
 
 from __future__ import annotations
 
@@ -31,21 +31,25 @@ def _state(sweep, name):
 
 
 @pytest.mark.slow
-def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
+def test_sigterm_to_the_whole_group_interrupts_the_sweep_and_resume_skips_finished_trials(tmp_path):
+    """`timeout`/Slurm/Kubernetes (and Ctrl-C in a terminal) signal every process of the job: the
+    driver waits for its running trial to write a checkpoint, marks it interrupted and says how to
+    resume (before: the driver died at once, with no state written); `--resume` then finishes
+    that trial from its checkpoint and does not rerun the finished one."""
     f = tmp_path / "mini.yaml"
     f.write_text(
         f"out_dir: {tmp_path}\nseeds: [0]\nset: {SMALL}\nresources: {{cpu: 1}}\n"
         "max_concurrent: 2\neval: {episodes: 4, n_envs: 2}\n"
         "trials:\n"
         "  - {name: short, preset: oracle, set: {run.total_steps: 320}}\n"
-        # long enough that Tune's stop (seconds after the SIGINT) lands before it ends: at 3k
-        # steps a fast CI machine (~450 steps/s) finished it first and the sweep exited 0
-        "  - {name: long, preset: oracle, set: {run.total_steps: 8000}}\n"
+        "  - {name: long, preset: oracle, set: {run.total_steps: 5000}}\n"
     )
     sweep = tmp_path / "mini"
     cmd = [sys.executable, "-m", "rmtl.cli", "sweep", str(f)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
     deadline = time.time() + 400
     long_ck = sweep / "trials" / "long-seed0" / "checkpoints"
     while time.time() < deadline and proc.poll() is None:
@@ -55,12 +59,20 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
         time.sleep(0.5)
     assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
     assert _state(sweep, "long-seed0").get("status") == "running"
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGTERM)  # the trial gets it too: no race with its last steps
     out = proc.communicate(timeout=300)[0].decode()
     assert proc.returncode == 130, out[-3000:]
-    assert "--resume" in out
+    assert "--resume" in out and "Traceback" not in out, out[-3000:]
     assert _state(sweep, "short-seed0")["status"] == "done"
     assert _state(sweep, "long-seed0")["status"] == "interrupted"
+    log_file = sweep / "logs" / "long-seed0.log"
+    for _ in range(60):  # the run prints its summary after it let go of its folder
+        if "interrupted at" in log_file.read_text():
+            break
+        time.sleep(0.5)
+    log = log_file.read_text()
+    assert "SIGTERM received; saving a checkpoint" in log and "interrupted at" in log, log[-2000:]
+    assert "Traceback" not in log, log[-2000:]
 
     res = subprocess.run(
         [*cmd[:-1], str(sweep), "--resume"], capture_output=True, text=True, env=env, timeout=600
@@ -70,9 +82,9 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     short, long = _state(sweep, "short-seed0"), _state(sweep, "long-seed0")
     assert len(short["attempts"]) == 1  # not rerun
     assert len(long["attempts"]) == 2 and long["attempts"][1]["resumed"]
-    assert "resuming" in (sweep / "logs" / "long-seed0.log").read_text()
+    assert "resuming" in log_file.read_text()
     metrics = (sweep / "trials" / "long-seed0" / "metrics.jsonl").read_text().splitlines()
-    assert json.loads(metrics[-1])["env_steps"] >= 8000
+    assert json.loads(metrics[-1])["env_steps"] >= 5000
     assert (sweep / "report.md").is_file() and (sweep / "success_vs_steps.png").is_file()
     assert "short (PRIVILEGED)" in res.stdout and "long (PRIVILEGED)" in res.stdout
 
@@ -176,45 +188,6 @@ def test_a_relative_worker_path_means_where_the_sweep_was_started(tmp_path):
     assert res.returncode == 0, (res.stdout + res.stderr)[-2000:] + log.read_text()[-2000:]
     assert _state(tmp_path / "sweeps" / "s2", "m-seed0")["status"] == "done"
     assert (tmp_path / "sweeps" / "s2" / "trials" / "m-seed0" / "final_eval.json").is_file()
-
-
-@pytest.mark.slow
-def test_sigterm_to_the_whole_group_interrupts_the_sweep_and_its_trial_saves(tmp_path):
-    """`timeout`/Slurm/Kubernetes signal every process of the job: the driver waits for its
-    trial to write a checkpoint, marks it interrupted and says how to resume (before: the driver
-    died at once, with no state written)."""
-    f = tmp_path / "mini.yaml"
-    f.write_text(
-        f"out_dir: {tmp_path}\nseeds: [0]\nset: {SMALL}\nresources: {{cpu: 1}}\n"
-        "eval: {episodes: 4, n_envs: 2}\n"
-        "trials:\n  - {name: long, preset: oracle, set: {run.total_steps: 100000}}\n"
-    )
-    sweep = tmp_path / "mini"
-    cmd = [sys.executable, "-m", "rmtl.cli", "sweep", str(f)]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True
-    )
-    deadline = time.time() + 400
-    long_ck = sweep / "trials" / "long-seed0" / "checkpoints"
-    while time.time() < deadline and proc.poll() is None:
-        if long_ck.is_dir() and any(long_ck.iterdir()):
-            break
-        time.sleep(0.5)
-    assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
-    os.killpg(proc.pid, signal.SIGTERM)
-    out = proc.communicate(timeout=300)[0].decode()
-    assert proc.returncode == 130, out[-3000:]
-    assert "--resume" in out and "Traceback" not in out, out[-3000:]
-    assert _state(sweep, "long-seed0")["status"] == "interrupted"
-    log_file = sweep / "logs" / "long-seed0.log"
-    for _ in range(60):  # the run prints its summary after it let go of its folder
-        if "interrupted at" in log_file.read_text():
-            break
-        time.sleep(0.5)
-    log = log_file.read_text()
-    assert "SIGTERM received; saving a checkpoint" in log and "interrupted at" in log, log[-2000:]
-    assert "Traceback" not in log, log[-2000:]
 
 
 @pytest.mark.parametrize("how", ["--address", "RAY_ADDRESS"])
