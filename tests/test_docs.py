@@ -163,7 +163,9 @@ def _own_task_module() -> str:
 def test_the_readmes_own_task_runs_as_written_through_the_cli(tmp_path):
     """The README's module, written to a file and named in RMTL_TASKS: `rmtl tasks`, a tiny
     `rmtl train` (env workers in subprocesses: they import it too), `rmtl eval` of that run and
-    `rmtl reward-report` on it, each as a user would type it; without RMTL_TASKS, one line."""
+    `rmtl reward-report` on it, each as a user would type it. The run records the module: eval
+    needs no RMTL_TASKS; with the module moved away, one line."""
+    import json
     import os
     import subprocess
     import sys
@@ -198,9 +200,17 @@ def test_the_readmes_own_task_runs_as_written_through_the_cli(tmp_path):
     )  # fmt: skip
     assert rc == 0 and (tmp_path / "rep" / "report.md").is_file(), out[-2000:]
     bare = {k: v for k, v in env.items() if k != "RMTL_TASKS"}
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    assert meta["task_module"] == str(mod.resolve())
+    # the run recorded where its task came from: eval (env workers too) needs no RMTL_TASKS
+    rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", "--n-envs", "2", environ=bare)
+    assert rc == 0 and "success" in out, out[-2000:]
+    mod.rename(tmp_path / "moved.py")
     rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", environ=bare)
+    assert rc == 2 and "its task 'touch' came from" in out and str(mod) in out, out[-2000:]
+    assert "RMTL_TASKS" in out and "Traceback" not in out and len(out.strip().splitlines()) == 1
+    rc, out = rmtl("tasks", "touch", environ=bare)
     assert rc == 2 and "unknown task 'touch'" in out and "RMTL_TASKS" in out, out[-2000:]
-    assert "Traceback" not in out
     broken = tmp_path / "broken.py"
     broken.write_text("import no_such_module_here\n")
     rc, out = rmtl("tasks", environ={**bare, "RMTL_TASKS": str(broken)})

@@ -509,3 +509,51 @@ def test_the_pinned_comparison_can_fail():
     assert not _close([row], [{**row, "env_steps": 81}])
     assert not _close([row], [{**row, "approx_kl": 0.0}])
     assert not _close([row], [{k: v for k, v in row.items() if k != "ok"}])
+
+
+def test_a_run_finds_its_task_through_the_module_it_recorded(tmp_path, monkeypatch):
+    """A run of a task from RMTL_TASKS records the module (meta.json's task_module); reading the
+    run's config imports it when RMTL_TASKS does not name it, and passes it on to child processes
+    through RMTL_TASKS. A recorded module that is gone is one ConfigError naming the run."""
+    import json
+    import os
+    import sys
+
+    import rmtl.tasks as tasks
+    from rmtl.config.load import load_config, load_run_config
+    from rmtl.errors import ConfigError
+    from rmtl.train.run import write_run_files
+
+    mod = tmp_path / "rec_tasks.py"
+    mod.write_text(
+        "import dataclasses\n"
+        "from tests.tasks.test_tasks import _toy_task\n"
+        "from rmtl.tasks import register\n"
+        "register(dataclasses.replace(_toy_task(), name='rec_touch'), replace=True)\n"
+    )
+    monkeypatch.setenv(tasks.TASKS_ENV, str(mod))
+    monkeypatch.setattr(tasks, "_IMPORTED", set())
+    try:
+        cfg = load_config("oracle", ["task=rec_touch"])
+        run = tmp_path / "run"
+        run.mkdir()
+        write_run_files(cfg, run, ["rmtl", "train"])
+        assert json.loads((run / "meta.json").read_text())["task_module"] == str(mod.resolve())
+        tasks.unregister("rec_touch")  # a fresh process: RMTL_TASKS unset, nothing imported
+        monkeypatch.delenv(tasks.TASKS_ENV)
+        monkeypatch.setattr(tasks, "_IMPORTED", set())
+        assert load_run_config(run).task == "rec_touch"
+        assert str(mod.resolve()) in os.environ[tasks.TASKS_ENV].split(",")
+        tasks.unregister("rec_touch")
+        monkeypatch.delenv(tasks.TASKS_ENV)
+        monkeypatch.setattr(tasks, "_IMPORTED", set())
+        mod.unlink()
+        with pytest.raises(ConfigError, match=r"its task 'rec_touch' came from .*no such file"):
+            load_run_config(run)
+        (run / "meta.json").write_text("{damaged")  # no record: RMTL_TASKS alone, as before
+        with pytest.raises(ConfigError, match="unknown task 'rec_touch'"):
+            load_run_config(run)
+    finally:
+        tasks.unregister("rec_touch")
+        sys.modules.pop("rmtl_user_tasks_rec_tasks", None)
+    assert tasks.task_module("fetch_lift") is None  # a shipped task: nothing to record

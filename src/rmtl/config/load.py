@@ -202,6 +202,28 @@ def config_from_dict(data: dict) -> Config:
         raise ConfigError(format_validation_error(exc)) from None
 
 
+def load_run_config(run_dir: Path) -> Config:
+    """A run directory's ``config.yaml`` as a :class:`Config`. A task of your own is found through
+    the module the run recorded (``meta.json``'s ``task_module``) when ``RMTL_TASKS`` does not
+    name it; a damaged or missing ``meta.json`` leaves the lookup to ``RMTL_TASKS`` alone."""
+    import json
+
+    from rmtl.tasks import UnknownTaskError, load_recorded_task_module
+
+    run_dir = Path(run_dir)
+    data = read_yaml_with_extends(run_dir / "config.yaml")
+    try:
+        ref = json.loads((run_dir / "meta.json").read_text()).get("task_module")
+    except (OSError, ValueError, AttributeError):
+        ref = None
+    if isinstance(ref, str) and ref and isinstance(data.get("task"), str):
+        try:
+            load_recorded_task_module(data["task"], ref, where=str(run_dir))
+        except UnknownTaskError as exc:
+            raise ConfigError(str(exc)) from None
+    return config_from_dict(data)
+
+
 def load_config(name_or_path: str | Path, overrides: list[str] | None = None) -> Config:
     """Load a preset or YAML file, apply ``--set`` overrides, validate.
 

@@ -593,14 +593,14 @@ def split_at_step(target: str | Path) -> tuple[Path, int | None]:
 def at_step(target: str | Path) -> Path:
     """``RUN@STEP`` -> that run's checkpoint at env step STEP (within one rollout after it, where
     periodic checkpoints land); anything else is returned as a path."""
-    from rmtl.config.load import config_from_dict, read_yaml_with_extends
+    from rmtl.config.load import load_run_config
 
     run, step = split_at_step(target)
     if step is None:
         return run
     if not (run / "config.yaml").is_file():
         raise RmtlError(f"{target}: @STEP needs a run directory ({run} has no config.yaml)")
-    cfg = config_from_dict(read_yaml_with_extends(run / "config.yaml"))
+    cfg = load_run_config(run)
     return checkpoint_at(run, step, slack=cfg.steps_per_update)
 
 
@@ -635,7 +635,7 @@ def checkpoint_at(run_dir: Path, step: int, slack: int = 0) -> Path:
 
 def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = None):
     """Config, PPO model, normaliser statistics and checkpoint path of a run or checkpoint."""
-    from rmtl.config.load import config_from_dict, read_yaml_with_extends
+    from rmtl.config.load import load_run_config
     from rmtl.run.build import make_model, spaces_env
 
     target = Path(target)
@@ -643,7 +643,7 @@ def load_checkpoint_for_eval(target: Path, warn: Callable[[str], None] | None = 
         run_dir, ckpt = resolve_checkpoint(target, warn)
         if not hold_for_reading(ckpt):  # rotated away since it was listed: the next newest
             continue
-        cfg = config_from_dict(read_yaml_with_extends(run_dir / "config.yaml"))
+        cfg = load_run_config(run_dir)
         venv = spaces_env(cfg)
         try:
             with warnings.catch_warnings():  # a 1-env shell: SB3's batch-size advice is moot

@@ -13,12 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-from rmtl.config.load import config_from_dict, dump_config, read_yaml_with_extends
+from rmtl.config.load import dump_config, load_run_config
 from rmtl.config.schema import Config
 from rmtl.errors import FilesystemError, RmtlError
 from rmtl.run.fs import check_can_create, make_dirs, remove_created
 from rmtl.run.logs import say
 from rmtl.run.signals import SignalInterrupt, signals_interrupt
+from rmtl.tasks import task_module
 from rmtl.train.stage1 import Stage1Trainer
 
 
@@ -60,6 +61,8 @@ def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
         "command": " ".join(argv),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "python": sys.version.split()[0],
+        # where a task of the user's own came from (RMTL_TASKS): eval / --resume find it again
+        "task_module": task_module(cfg.task),
     }
     (run_dir / "meta.json").write_text(json.dumps(meta, indent=1))
 
@@ -74,7 +77,7 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
         resume_dir = Path(resume_dir)
         if not (resume_dir / "config.yaml").is_file():
             raise RmtlError(f"--resume {resume_dir}: not a run directory (no config.yaml)")
-        cfg = config_from_dict(read_yaml_with_extends(resume_dir / "config.yaml"))
+        cfg = load_run_config(resume_dir)
         run_dir = resume_dir
         created: list[Path] = []
         if not os.access(run_dir, os.W_OK | os.X_OK):

@@ -7,9 +7,9 @@ Ctrl-C/SIGTERM). ``rmtl train --resume RUN_DIR`` continues from the newest intac
 the policy, optimizer, normaliser statistics, curriculum, shaping calibration, counters, RNG
 states and the episodes in flight restored. A run directory is locked by the process using it.
 
-A run directory holds ``config.yaml`` (resolved), ``meta.json`` (package version, git commit,
-command), ``metrics.jsonl``/``metrics.csv`` (one row per PPO rollout), ``eval.jsonl``,
-``tb/`` (TensorBoard), ``checkpoints/`` and ``success_curve.png``.
+A run directory holds ``config.yaml`` (resolved), ``meta.json`` (package version, git commit, the
+command, the module of a task of your own), ``metrics.jsonl``/``metrics.csv`` (one row per
+rollout), ``eval.jsonl``, ``tb/`` (TensorBoard), ``checkpoints/`` and ``success_curve.png``.
 """
 
 from __future__ import annotations
