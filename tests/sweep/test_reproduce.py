@@ -242,6 +242,7 @@ def test_resume_says_when_it_ignores_a_changed_reward_or_seeds(tmp_path, capsys)
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # starts a local Ray instance
 def test_sigterm_to_the_whole_job_stops_reproduce_with_its_runs_saved(tmp_path):
     """`timeout`/Slurm signal every process of the job: reproduce stops its Stage-1 sweep as
     Ctrl-C does, every running trial writes a checkpoint, and it says how to continue."""

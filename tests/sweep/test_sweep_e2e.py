@@ -13,6 +13,7 @@ import time
 import pytest
 
 pytest.importorskip("ray.tune")
+pytestmark = pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 
 from rmtl.cli import main  # noqa: E402
 

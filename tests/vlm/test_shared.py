@@ -10,6 +10,7 @@ import pytest
 import torch
 
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 
 from rmtl.config.load import load_config  # noqa: E402
 from rmtl.errors import ConfigError, WeightsError  # noqa: E402
