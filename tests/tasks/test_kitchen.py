@@ -255,3 +255,28 @@ def test_a_spec_with_a_record_of_the_wrong_kind_is_one_line(kitchen):
 
     with pytest.raises(TypeError, match="rule must be a rmtl.tasks.base.RuleSpec, got function"):
         dataclasses.replace(kitchen, rule=fk.rule)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # starts a local Ray instance
+def test_kitchen_sweeps_through_ray_tune_with_its_report(tmp_path):
+    """`rmtl sweep` of a kitchen preset (a tiny SAC oracle trial on Ray Tune), reported with its
+    per-subtask rates -- nothing outside the task module, its presets and its env class."""
+    pytest.importorskip("ray.tune")
+    import json
+
+    sets = ", ".join(f"{o.split('=', 1)[0]}: {o.split('=', 1)[1]}" for o in TINY_OFF)
+    f = tmp_path / "k.yaml"
+    f.write_text(
+        f"out_dir: {tmp_path}\nseeds: [0]\nresources: {{cpu: 1}}\neval: {{episodes: 2, n_envs: 1}}\n"
+        f"set: {{{sets}, run.threads: 1, run.total_steps: 80}}\n"
+        "trials:\n  - {name: k, preset: kitchen/oracle}\n"
+    )
+    assert cli_main(["sweep", str(f)]) == 0
+    sweep = tmp_path / "k"
+    state = json.loads((sweep / "state" / "k-seed0.json").read_text())
+    assert state["status"] == "done"
+    cfg = yaml.safe_load((sweep / "trials" / "k-seed0" / "config.yaml").read_text())
+    assert cfg["task"] == "franka_kitchen" and cfg["run"]["total_steps"] == 80
+    report = (sweep / "report.md").read_text()
+    assert "k (PRIVILEGED)" in report, report[-2000:]
