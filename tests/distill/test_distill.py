@@ -122,6 +122,9 @@ def test_a_config_with_the_student_reads_it_and_labels_it(tiny_student):
     cfg = load_config("paper/stage1_rmtl", [f"vlm.pretrained={out}", "vlm.device=cpu"])
     assert cfg.vlm.is_student and cfg.vlm.model == "PE-Core-T-16-384"
     assert cfg.privileged and cfg.distilled  # its teacher read simulator state
+    assert cfg.reward_tag == " [DISTILLED reward, PRIVILEGED teacher]"  # eval, compare, plots
+    assert load_config("surrogate").reward_tag == " [PRIVILEGED reward]"
+    assert load_config("smoke").reward_tag == ""
     from rmtl.run.build import make_embedder, make_reward_model, render_resolution
 
     emb = make_embedder(cfg)

@@ -198,7 +198,7 @@ def test_a_runs_own_success_curve_draws_a_run_without_rolling_success_yet(tmp_pa
     d = _run(tmp_path, "r", 0, [(100, 0.2)], [])  # metrics rows without rolling success
     row = {"env_steps": 100, "success_rate": 0.2, "ci95": [0.1, 0.3], "episodes": 10}
     (d / "eval.jsonl").write_text(json.dumps({**row, "difficulty": 1.0}) + "\n")
-    assert plot_training(d, "r", privileged=True, levels=3).stat().st_size > 10_000
+    assert plot_training(d, "r", tag=" [PRIVILEGED reward]", levels=3).stat().st_size > 10_000
 
 
 def test_step_of_a_checkpoint_folder():

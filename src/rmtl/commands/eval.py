@@ -85,7 +85,7 @@ def run(args) -> int:
     d["checkpoint"] = str(ckpt)
     d["privileged_reward"] = cfg.privileged
     lo, hi = result.ci95
-    label = " [PRIVILEGED reward]" if cfg.privileged else ""
+    label = cfg.reward_tag
     print(f"checkpoint {ckpt}{label}")
     print(
         f"success {result.success_rate:.3f} (95% CI {lo:.3f}-{hi:.3f}) over {result.episodes} "

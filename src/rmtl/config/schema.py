@@ -1037,6 +1037,19 @@ class Config(_Section):
         return self.needs_vlm and self.vlm.is_student
 
     @property
+    def reward_tag(self) -> str:
+        """The mark every table, plot title and eval line puts after this run's name: a student
+        of a PRIVILEGED teacher reads only pixels but learned from simulator state, so it is
+        marked as both; a privileged reward (oracle, surrogate) as PRIVILEGED; else none."""
+        if self.distilled:
+            return (
+                " [DISTILLED reward, PRIVILEGED teacher]"
+                if self.privileged
+                else " [DISTILLED reward]"
+            )
+        return " [PRIVILEGED reward]" if self.privileged else ""
+
+    @property
     def n_phases(self) -> int:
         """Number of micro-tasks of the task (one target prompt each)."""
         return self.task_spec.n_phases

@@ -55,8 +55,7 @@ def row_label(cfg, run_dir: Path, selector: str) -> str:
     }[kind]
     if cfg.scorer.mode == "single_prompt" and cfg.reward.mode == "vlm":
         what = "single prompt"
-    tag = " [PRIVILEGED reward]" if cfg.privileged else ""
-    return f"{what} ({cfg.preset}, {run_dir.name}){tag}"
+    return f"{what} ({cfg.preset}, {run_dir.name}){cfg.reward_tag}"
 
 
 def compare(
@@ -111,6 +110,7 @@ def compare(
                 "checkpoint": str(ckpt),
                 "preset": cfg.preset,
                 "privileged_reward": cfg.privileged,
+                "reward_tag": cfg.reward_tag,
                 # a non-hierarchical worker (env.phases false): the rule still picks the reward's
                 # micro-task, but the policy never sees one -- shares and agreement mean nothing
                 "sees_micro_task": bool(cfg.env.phases),
@@ -166,13 +166,20 @@ def legend_label(r: dict) -> str:
     if r.get("role"):
         text = f"{r['role']} ({r['preset']}, {Path(r['checkpoint']).parent.parent.name})"
     else:
-        text = r["label"].removesuffix(" [PRIVILEGED reward]")
+        text = r["label"].removesuffix(_tag(r))
     ag = r.get("agreement")
     if not r.get("sees_micro_task", True):
         text += "; sees no micro-task"
     elif ag is not None and ag < 1.0:
         text += f"; agreement with the rule {ag:.3f}"
-    return text + (" [PRIVILEGED reward]" if r.get("privileged_reward") else "")
+    return text + _tag(r)
+
+
+def _tag(r: dict) -> str:
+    """A row's reward mark (rows written before ``reward_tag`` carry the privileged flag only)."""
+    if "reward_tag" in r:
+        return r["reward_tag"]
+    return " [PRIVILEGED reward]" if r.get("privileged_reward") else ""
 
 
 def plot(rows: list[dict], out: Path) -> Path:

@@ -444,7 +444,7 @@ def policy_rollouts(run_dir: Path, episodes: int, seed: int, difficulty: float =
 
 
 def _title(cfg, what: str) -> str:
-    tag = " [PRIVILEGED reward]" if cfg.privileged else ""
+    tag = cfg.reward_tag
     weights = "" if cfg.vlm.is_surrogate else f", weights {cfg.vlm.pretrained}"
     return f"{cfg.preset}{tag}: {what}\n(VLM {cfg.vlm.model}{weights}, α {cfg.scorer.alpha})"
 

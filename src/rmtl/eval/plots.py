@@ -18,11 +18,10 @@ def _or_nan(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def plot_training(
-    run_dir: Path, title: str = "", privileged: bool = False, levels: int = 1
-) -> Path:
+def plot_training(run_dir: Path, title: str = "", tag: str = "", levels: int = 1) -> Path:
     """Write ``success_curve.png``: eval success (with 95% CI) and training success/stage
-    (``levels``: the run's curriculum levels, the stage axis's range)."""
+    (``tag``: the reward's mark after the title, ``Config.reward_tag``; ``levels``: the run's
+    curriculum levels, the stage axis's range)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -83,8 +82,7 @@ def plot_training(
         lines = (lines[0] + more[0], lines[1] + more[1])
     legend_outside(ax, *lines, x=1.12)  # right of the stage axis
     ax.grid(alpha=0.3)
-    label = " [PRIVILEGED reward]" if privileged else ""
-    fig.suptitle(f"{title}{label}", fontsize=10)
+    fig.suptitle(f"{title}{tag}", fontsize=10)
     fig.tight_layout()
     out = run_dir / "success_curve.png"
     fig.savefig(out, dpi=110, bbox_inches="tight")

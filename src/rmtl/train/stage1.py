@@ -482,7 +482,7 @@ class Stage1Trainer:
             return plot_training(
                 self.run_dir,
                 title=self.cfg.preset,
-                privileged=self.cfg.privileged,
+                tag=self.cfg.reward_tag,
                 levels=len(self.cfg.curriculum.stages) if self.cfg.curriculum.enabled else 1,
             )
         except Exception as exc:  # noqa: BLE001 - a plot must never lose a finished run
