@@ -3,6 +3,10 @@ import os
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# One intra-op thread per test process (and the rmtl processes tests start): the tests' nets are
+# small, and two pytest-xdist workers on two cores with torch's default of a thread per core spin
+# against each other (a SAC toy test: 64 s with the default, 10 s with one thread, machine loaded).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import rmtl  # noqa: E402,F401  (sets the GL backend before mujoco is imported)
 
