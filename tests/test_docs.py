@@ -163,8 +163,8 @@ def _own_task_module() -> str:
 def test_the_readmes_own_task_runs_as_written_through_the_cli(tmp_path):
     """The README's module, written to a file and named in RMTL_TASKS: `rmtl tasks`, a tiny
     `rmtl train` (env workers in subprocesses: they import it too), `rmtl eval` of that run and
-    `rmtl reward-report` on it, each as a user would type it. The run records the module: eval
-    needs no RMTL_TASKS; with the module moved away, one line."""
+    `rmtl reward-report` on it, each as a user would type it. Without RMTL_TASKS, one line that
+    names the module the run recorded."""
     import json
     import os
     import subprocess
@@ -202,13 +202,10 @@ def test_the_readmes_own_task_runs_as_written_through_the_cli(tmp_path):
     bare = {k: v for k, v in env.items() if k != "RMTL_TASKS"}
     meta = json.loads((tmp_path / "run" / "meta.json").read_text())
     assert meta["task_module"] == str(mod.resolve())
-    # the run recorded where its task came from: eval (env workers too) needs no RMTL_TASKS
-    rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", "--n-envs", "2", environ=bare)
-    assert rc == 0 and "success" in out, out[-2000:]
-    mod.rename(tmp_path / "moved.py")
+    # without RMTL_TASKS: one line naming the module the run recorded (never imported by rmtl)
     rc, out = rmtl("eval", str(tmp_path / "run"), "--episodes", "2", environ=bare)
-    assert rc == 2 and "its task 'touch' came from" in out and str(mod) in out, out[-2000:]
-    assert "RMTL_TASKS" in out and "Traceback" not in out and len(out.strip().splitlines()) == 1
+    assert rc == 2 and f"RMTL_TASKS={mod.resolve()}" in out, out[-2000:]
+    assert "Traceback" not in out and len(out.strip().splitlines()) == 1
     rc, out = rmtl("tasks", "touch", environ=bare)
     assert rc == 2 and "unknown task 'touch'" in out and "RMTL_TASKS" in out, out[-2000:]
     broken = tmp_path / "broken.py"

@@ -511,12 +511,12 @@ def test_the_pinned_comparison_can_fail():
     assert not _close([row], [{k: v for k, v in row.items() if k != "ok"}])
 
 
-def test_a_run_finds_its_task_through_the_module_it_recorded(tmp_path, monkeypatch):
-    """A run of a task from RMTL_TASKS records the module (meta.json's task_module); reading the
-    run's config imports it when RMTL_TASKS does not name it, and passes it on to child processes
-    through RMTL_TASKS. A recorded module that is gone is one ConfigError naming the run."""
+def test_a_run_records_its_tasks_module_and_names_it_but_never_imports_it(tmp_path, monkeypatch):
+    """A run of a task from RMTL_TASKS records the module (meta.json's task_module). Reading the
+    run where the task is unknown is one ConfigError naming that module and the RMTL_TASKS to
+    set -- the module is not imported on the run's word (a run directory cannot make rmtl run
+    code): a planted meta.json naming a code-running file leaves no trace of it."""
     import json
-    import os
     import sys
 
     import rmtl.tasks as tasks
@@ -525,10 +525,12 @@ def test_a_run_finds_its_task_through_the_module_it_recorded(tmp_path, monkeypat
     from rmtl.train.run import write_run_files
 
     mod = tmp_path / "rec_tasks.py"
+    marker = tmp_path / "imported"
     mod.write_text(
-        "import dataclasses\n"
+        "import dataclasses, pathlib\n"
         "from tests.tasks.test_tasks import _toy_task\n"
         "from rmtl.tasks import register\n"
+        f"pathlib.Path({str(marker)!r}).touch()\n"
         "register(dataclasses.replace(_toy_task(), name='rec_touch'), replace=True)\n"
     )
     monkeypatch.setenv(tasks.TASKS_ENV, str(mod))
@@ -539,18 +541,18 @@ def test_a_run_finds_its_task_through_the_module_it_recorded(tmp_path, monkeypat
         run.mkdir()
         write_run_files(cfg, run, ["rmtl", "train"])
         assert json.loads((run / "meta.json").read_text())["task_module"] == str(mod.resolve())
-        tasks.unregister("rec_touch")  # a fresh process: RMTL_TASKS unset, nothing imported
+        assert load_run_config(run).task == "rec_touch"  # RMTL_TASKS set: as before
+        tasks.unregister("rec_touch")  # a fresh shell: RMTL_TASKS unset, nothing imported
+        marker.unlink()
         monkeypatch.delenv(tasks.TASKS_ENV)
         monkeypatch.setattr(tasks, "_IMPORTED", set())
-        assert load_run_config(run).task == "rec_touch"
-        assert str(mod.resolve()) in os.environ[tasks.TASKS_ENV].split(",")
-        tasks.unregister("rec_touch")
-        monkeypatch.delenv(tasks.TASKS_ENV)
-        monkeypatch.setattr(tasks, "_IMPORTED", set())
-        mod.unlink()
-        with pytest.raises(ConfigError, match=r"its task 'rec_touch' came from .*no such file"):
+        with pytest.raises(ConfigError) as err:
             load_run_config(run)
-        (run / "meta.json").write_text("{damaged")  # no record: RMTL_TASKS alone, as before
+        line = str(err.value)
+        assert "its task 'rec_touch' is not known here" in line and "\n" not in line
+        assert f"RMTL_TASKS={mod.resolve()}" in line
+        assert not marker.exists() and "rec_touch" not in tasks.task_names()
+        (run / "meta.json").write_text("{damaged")  # no record: RMTL_TASKS's word alone
         with pytest.raises(ConfigError, match="unknown task 'rec_touch'"):
             load_run_config(run)
     finally:

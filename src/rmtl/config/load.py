@@ -203,24 +203,37 @@ def config_from_dict(data: dict) -> Config:
 
 
 def load_run_config(run_dir: Path) -> Config:
-    """A run directory's ``config.yaml`` as a :class:`Config`. A task of your own is found through
-    the module the run recorded (``meta.json``'s ``task_module``) when ``RMTL_TASKS`` does not
-    name it; a damaged or missing ``meta.json`` leaves the lookup to ``RMTL_TASKS`` alone."""
-    import json
+    """A run directory's ``config.yaml`` as a :class:`Config`.
 
-    from rmtl.tasks import UnknownTaskError, load_recorded_task_module
+    Raises:
+        ConfigError: as for any config; where the run's task is not known here and the run
+            recorded the module that registered it (``meta.json``'s ``task_module``), the one
+            line names that module and how to provide it. rmtl never imports it on the run's
+            word: a run directory cannot make rmtl run code (docs/security.md).
+    """
+    import json
+    import shlex
+
+    from rmtl.tasks import TASKS_ENV, TaskModuleError, UnknownTaskError, get_task
 
     run_dir = Path(run_dir)
     data = read_yaml_with_extends(run_dir / "config.yaml")
+    name = data.get("task")
     try:
         ref = json.loads((run_dir / "meta.json").read_text()).get("task_module")
     except (OSError, ValueError, AttributeError):
         ref = None
-    if isinstance(ref, str) and ref and isinstance(data.get("task"), str):
+    if isinstance(ref, str) and ref and isinstance(name, str):
         try:
-            load_recorded_task_module(data["task"], ref, where=str(run_dir))
-        except UnknownTaskError as exc:
+            get_task(name)
+        except TaskModuleError as exc:  # RMTL_TASKS names a module that fails: that, first
             raise ConfigError(str(exc)) from None
+        except UnknownTaskError:
+            raise ConfigError(
+                f"{run_dir}: its task {name!r} is not known here; the run was made with it from "
+                f"{ref} (its meta.json): set {TASKS_ENV}={shlex.quote(ref)} before the command "
+                "(rmtl does not import a module because a run directory names it)"
+            ) from None
     return config_from_dict(data)
 
 

@@ -158,8 +158,8 @@ def load_task_modules() -> None:
 def task_module(name: str) -> str | None:
     """The ``RMTL_TASKS`` entry that registered task ``name`` (a module name, or a ``.py`` file's
     absolute path), or None: a shipped task, an entry point's (every command finds those without
-    help) or one registered in this process by code. A run records it (``meta.json``) so that
-    eval, ``--resume`` and Stage 2 find the task again without ``RMTL_TASKS``."""
+    help) or one registered in this process by code. A run records it (``meta.json``): reading
+    the run where the task is unknown names that module in its one-line error."""
     origin = _LOADED.get(name, "")
     if not origin.startswith(f"{TASKS_ENV} ("):
         return None
@@ -169,42 +169,6 @@ def task_module(name: str) -> str | None:
 
         ref = str(Path(ref).expanduser().resolve())
     return ref
-
-
-def load_recorded_task_module(name: str, ref: str, where: str) -> None:
-    """Find task ``name`` through ``ref``, the module a run recorded (``where`` says which run):
-    ``ref`` joins ``RMTL_TASKS`` for this process and the processes it starts (env workers,
-    sweep trials), then the modules are imported as for any name. Nothing happens when the task
-    is already known.
-
-    Raises:
-        TaskModuleError: ``ref`` does not import, or imports without registering ``name``; the
-            one line names the run, the recorded module and how to point rmtl elsewhere.
-    """
-    import os
-
-    if name in _REGISTRY or name in _BUILTIN:
-        return
-    refs = [r.strip() for r in os.environ.get(TASKS_ENV, "").split(",") if r.strip()]
-    load_task_modules()
-    if name in _REGISTRY:
-        return
-    hint = f"set {TASKS_ENV} to the module that registers it now"
-    if ref not in refs:
-        os.environ[TASKS_ENV] = ",".join([*refs, ref])
-    try:
-        load_task_modules()
-    except TaskModuleError as exc:
-        why = str(exc).split(": ", 2)[-1] if ref in str(exc) else str(exc)
-        raise TaskModuleError(
-            f"{where}: its task {name!r} came from {ref} (recorded in its meta.json), which "
-            f"does not import now ({why}); {hint}"
-        ) from None
-    if name not in _REGISTRY:
-        raise TaskModuleError(
-            f"{where}: its task {name!r} came from {ref} (recorded in its meta.json), which no "
-            f"longer registers it; {hint}"
-        )
 
 
 def portable(spec: TaskSpec):
