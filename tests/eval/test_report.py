@@ -321,3 +321,52 @@ def test_a_banded_variant_shows_the_vlms_own_ranking_beside_it(surrogate_episode
     }
     rp.write_markdown(report, tmp_path / "r.md")
     assert "VLM's own" in (tmp_path / "r.md").read_text()
+
+
+def test_a_policy_plays_the_expert_episodes(tmp_path, capsys):
+    """`--policy RUN`: a trained run's deterministic policy plays the expert episodes (the reward
+    judged on the states it visits), acting on the rule's micro-task of each step; the failures
+    stay scripted. A run of another task is one line."""
+    from rmtl.eval.report import policy_actor, record_episodes
+    from rmtl.run.build import make_embedder, make_reward_model
+    from rmtl.train.run import run_training
+    from tests.train.test_train import tiny
+
+    run_training(tiny("oracle", tmp_path, "eval.every_steps=0"), argv=["t"])
+    run = tmp_path / "run"
+    cfg = load_config("surrogate", ["env.max_episode_steps=12"])
+    rm = make_reward_model(cfg, make_embedder(cfg))
+    act, ckpt = policy_actor(run, cfg)
+    played = record_episodes(cfg, rm, 2, 0, 1.0, progress_bar=False, policy=act)
+    scripted = record_episodes(cfg, rm, 2, 0, 1.0, progress_bar=False)
+    for kind in ("expert", "reversed"):
+        a = [e for e in played if e.kind == kind]
+        b = [e for e in scripted if e.kind == kind]
+        assert len(a) == 2 and not all(np.array_equal(x.states, y.states) for x, y in zip(a, b))
+    # an actor sees, at each step, the micro-task the episode records for that step (one that
+    # moves through the chain: the scripted expert's actions under the spy)
+    seen, expert = [], cfg.task_spec.make_expert("expert")
+
+    def spy(obs):
+        seen.append(int(np.argmax(obs["phase"])))
+        return expert(obs)
+
+    cfg40 = load_config("surrogate")
+    spied = record_episodes(cfg40, rm, 1, 0, 1.0, progress_bar=False, policy=spy)
+    ph = next(e.phases for e in spied if e.kind == "expert")
+    assert len(set(ph.tolist())) == 3 and seen == ph.tolist()
+    fa = [e.states for e in played if e.kind == "failed"]
+    fb = [e.states for e in scripted if e.kind == "failed"]
+    assert all(np.array_equal(x, y) for x, y in zip(fa, fb))  # failures: still the scripts'
+
+    out = tmp_path / "rep"
+    args = ["reward-report", "surrogate", "--episodes", "2", "--bootstrap", "0"]
+    args += ["--variants", "base", "--policy", str(run), "--out", str(out)]
+    assert main(args) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["policy"] == str(ckpt) and "the policy of" in (out / "report.md").read_text()
+    capsys.readouterr()
+    bad = ["reward-report", "pick_place/surrogate", "--episodes", "1", "--policy", str(run)]
+    assert main([*bad, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "a fetch_lift run" in err and "fetch_pick_place" in err

@@ -39,6 +39,13 @@ def add_parser(sub) -> None:
         "model, prompts and shaping",
     )
     p.add_argument(
+        "--policy",
+        default=None,
+        metavar="RUN",
+        help="a trained Stage-1 run (or RUN@STEP) plays the expert episodes in the scripted "
+        "expert's place: the reward judged on the states that policy visits",
+    )
+    p.add_argument(
         "--save-episodes",
         default=None,
         metavar="DIR",
@@ -77,6 +84,8 @@ def run(args) -> int:
         raise RmtlError(
             "--save-episodes writes simulated episodes; --recorded reads them: not both"
         )
+    if recorded is not None and args.policy:
+        raise RmtlError("--policy plays simulated episodes; --recorded reads them: not both")
     rep = reward_report(
         cfg,
         args.episodes,
@@ -88,6 +97,7 @@ def run(args) -> int:
         args.bootstrap,
         recorded=recorded,
         save_episodes=save,
+        policy=args.policy,
     )
     b = rep["variants"]["base"]
     vocs = ", ".join(f"{k} {format_ci(v)}" for k, v in b["voc"].items() if k != "overall")

@@ -67,14 +67,55 @@ class Episode:
         )
 
 
+def policy_actor(run, cfg):
+    """The deterministic actions of a trained Stage-1 run's policy (``run``: a run directory,
+    ``RUN@STEP`` or a checkpoint) on one env's dict observation, and its checkpoint: the report's
+    "expert" episodes become that policy's rollouts, so the reward is judged on the states an RL
+    policy visits (off the scripted distribution a student was distilled on).
+
+    Raises:
+        RmtlError: a run of another task, a Stage-2 run, or one whose observation differs from
+            the report config's (``env.phases``).
+    """
+    from rmtl.eval.evaluate import normalize_obs
+    from rmtl.run.checkpoint import at_step, load_checkpoint_for_eval, load_obs_rms
+
+    rcfg, model, obs_rms, ckpt = load_checkpoint_for_eval(at_step(run))
+    if rcfg.task != cfg.task:
+        raise RmtlError(f"--policy {run}: a {rcfg.task} run; this report is on task {cfg.task}")
+    if rcfg.selector.kind != "rule":
+        raise RmtlError(f"--policy {run}: a Stage-2 run; give a Stage-1 (rule) run")
+    if rcfg.env.phases != cfg.env.phases:
+        raise RmtlError(
+            f"--policy {run}: its policy {'sees' if rcfg.env.phases else 'does not see'} the "
+            f"micro-task one-hot; set env.phases={str(rcfg.env.phases).lower()} for the report"
+        )
+    clip = load_obs_rms(ckpt)[1]
+
+    def act(obs):
+        return model.predict(normalize_obs(obs, obs_rms, clip), deterministic=True)[0]
+
+    return act, ckpt
+
+
 def record_episodes(
-    cfg, reward_model, n: int, seed: int, difficulty: float, progress_bar=True, keep_frames=False
+    cfg,
+    reward_model,
+    n: int,
+    seed: int,
+    difficulty: float,
+    progress_bar=True,
+    keep_frames=False,
+    policy=None,
 ):
     """Roll out ``n`` expert and ``n`` failed scripted episodes and embed them (once); with
-    ``keep_frames`` each episode keeps its frames (to save it)."""
+    ``keep_frames`` each episode keeps its frames (to save it). ``policy`` (an observation ->
+    action callable, :func:`policy_actor`) plays the expert episodes in the scripted expert's
+    place, acting on the observation with the rule's micro-task of that step, as in training."""
     from tqdm import tqdm
 
     from rmtl.envs.make import make_env
+    from rmtl.envs.task_env import PHASE_KEY
     from rmtl.phases.rule import RuleSelector
     from rmtl.rewards.terms import StepBatch, gather_facts, oracle_progress
     from rmtl.run.build import env_kwargs, render_resolution
@@ -95,7 +136,7 @@ def record_episodes(
     selector = RuleSelector(task, cfg.selector.bins)
     selector.reset(1)
     out: list[Episode] = []
-    jobs = [("expert", "expert", seed + i) for i in range(n)]
+    jobs = [("expert", "expert" if policy is None else "policy", seed + i) for i in range(n)]
     kinds = task.failure_kinds
     jobs += [("failed", kinds[i % len(kinds)], seed + i) for i in range(n)]
     from rmtl.run.logs import bar_interval
@@ -111,12 +152,14 @@ def record_episodes(
     try:
         for kind, picker_kind, s in bar:
             obs, _ = env.reset(seed=s)
-            picker = task.make_expert(picker_kind)
+            picker = policy if picker_kind == "policy" else task.make_expert(picker_kind)
             states, phases, infos, frames = [], [], [], []
             success = False
             for _ in range(cfg.env.max_episode_steps):
                 phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
                 env.set_phase(phase)
+                if picker is policy and PHASE_KEY in obs:  # the micro-task it acts in
+                    obs = {**obs, PHASE_KEY: np.eye(task.n_phases)[phase]}
                 obs, _, term, trunc, info = env.step(picker(obs))
                 states.append(task.state_of(obs))
                 phases.append(phase)
@@ -584,6 +627,12 @@ def write_markdown(report: dict, path: Path) -> None:
             if report.get("recorded")
             else f"Preset `{report['preset']}`; "
         )
+        + (
+            f"the expert episodes are the policy of `{report['policy']}` (deterministic actions, "
+            "the rule's micro-tasks), not the scripted expert; "
+            if report.get("policy")
+            else ""
+        )
         + f"{report['episodes']['expert']} expert, "
         f"{report['episodes']['failed']} failed, {report['episodes']['reversed']} reversed episodes "
         f"(expert success {report['episodes']['expert_success']:.2f}, failed success "
@@ -797,11 +846,13 @@ def reward_report(
     embedder=None,
     recorded: Path | None = None,
     save_episodes: Path | None = None,
+    policy: str | Path | None = None,
 ) -> dict:
     """Record, embed once, re-score every variant, write ``report.json``/``report.md``/figures.
 
     With ``recorded`` the episodes are read from that folder instead of simulated
-    (:mod:`rmtl.eval.recorded`); ``save_episodes`` writes the simulated ones in that format."""
+    (:mod:`rmtl.eval.recorded`); ``save_episodes`` writes the simulated ones in that format;
+    ``policy`` (a Stage-1 run) plays the expert episodes (:func:`policy_actor`)."""
     from rmtl.run.build import make_embedder, make_reward_model
 
     t0 = time.perf_counter()
@@ -813,6 +864,7 @@ def reward_report(
         views = load_recorded(recorded, len(cfg.scorer.prompts))[0]["views"]  # fail before loading
         cfg = cfg.model_copy(update={"render": cfg.render.model_copy(update={"views": views})})
     chosen = pick_variants(variants_for(cfg, alphas), variant_names)
+    actor, policy_ckpt = (None, None) if policy is None else policy_actor(policy, cfg)
     embedder = embedder or make_embedder(cfg)
     rm = make_reward_model(cfg, embedder)
     progress_source = "simulator (privileged progress of each micro-task)"
@@ -832,7 +884,14 @@ def reward_report(
                 "none; use a model that reads pixels"
             )
         eps = record_episodes(
-            cfg, rm, episodes, seed, difficulty, progress_bar, keep_frames=save_episodes is not None
+            cfg,
+            rm,
+            episodes,
+            seed,
+            difficulty,
+            progress_bar,
+            keep_frames=save_episodes is not None,
+            policy=actor,
         )
     out.mkdir(parents=True, exist_ok=True)
     if save_episodes is not None:
@@ -869,6 +928,7 @@ def reward_report(
         "seed": seed,
         "difficulty": difficulty,
         "recorded": None if recorded is None else str(recorded),
+        "policy": None if policy_ckpt is None else str(policy_ckpt),
         "progress": progress_source,
         "episodes": {
             **{k: len(v) for k, v in by_kind.items()},
