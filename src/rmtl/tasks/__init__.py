@@ -84,6 +84,8 @@ def register(spec: TaskSpec, replace: bool = False) -> TaskSpec:
 def unregister(name: str) -> None:
     """Remove a registered task (tests that register toy tasks clean up with this)."""
     _REGISTRY.pop(name, None)
+    _LOADED.pop(name, None)
+    _FROM_TASKS_ENV.pop(name, None)
 
 
 def task_names() -> list[str]:
@@ -104,6 +106,7 @@ the task without an environment variable (each entry point's module is imported;
 registers the task)."""
 _LOADED: dict[str, str] = {}  # task name -> where it came from (RMTL_TASKS=..., entry point ...)
 _IMPORTED: set[str] = set()  # the RMTL_TASKS entries and entry points imported (each once)
+_FROM_TASKS_ENV: dict[str, str] = {}  # task name -> the RMTL_TASKS module (file: absolute path)
 
 
 class TaskModuleError(UnknownTaskError):
@@ -116,9 +119,11 @@ def _import_task_module(ref: str, origin: str) -> None:
     from pathlib import Path
 
     before = set(_REGISTRY)
+    where = ref  # what a run records: a module name, or the file's absolute path
     try:
         if ref.endswith(".py") or "/" in ref:
             path = Path(ref).expanduser().resolve()
+            where = str(path)
             if not path.is_file():
                 raise TaskModuleError(f"{origin}: {ref}: no such file")
             mod_name = f"rmtl_user_tasks_{path.stem}"
@@ -136,6 +141,8 @@ def _import_task_module(ref: str, origin: str) -> None:
         ) from None
     for name in set(_REGISTRY) - before:
         _LOADED[name] = f"{origin} ({ref})"
+        if origin == TASKS_ENV:
+            _FROM_TASKS_ENV[name] = where
 
 
 def load_task_modules() -> None:
@@ -160,15 +167,7 @@ def task_module(name: str) -> str | None:
     absolute path), or None: a shipped task, an entry point's (every command finds those without
     help) or one registered in this process by code. A run records it (``meta.json``): reading
     the run where the task is unknown names that module in its one-line error."""
-    origin = _LOADED.get(name, "")
-    if not origin.startswith(f"{TASKS_ENV} ("):
-        return None
-    ref = origin[len(TASKS_ENV) + 2 : -1]
-    if ref.endswith(".py") or "/" in ref:
-        from pathlib import Path
-
-        ref = str(Path(ref).expanduser().resolve())
-    return ref
+    return _FROM_TASKS_ENV.get(name)
 
 
 def portable(spec: TaskSpec):

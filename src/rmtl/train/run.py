@@ -61,7 +61,7 @@ def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
         "command": " ".join(argv),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "python": sys.version.split()[0],
-        # where a task of the user's own came from (RMTL_TASKS): eval / --resume find it again
+        # where a task of the user's own came from (RMTL_TASKS): named when it is unknown later
         "task_module": task_module(cfg.task),
     }
     (run_dir / "meta.json").write_text(json.dumps(meta, indent=1))

@@ -113,7 +113,7 @@ def stage2_config(preset: str, worker, overrides: list[str]) -> tuple[Config, Pa
         raise RmtlError(f"--worker {base}: no such run directory or checkpoint")
     run_dir, ckpt = _hold_worker(worker)
     wdata = read_yaml_with_extends(run_dir / "config.yaml")
-    wcfg = load_run_config(run_dir)  # finds a task of the user's own as the run recorded it
+    wcfg = load_run_config(run_dir)  # an unknown task of the user's own: one line naming it
     if wcfg.selector.kind != "rule":
         raise RmtlError(f"--worker {worker}: a Stage-2 run; give a Stage-1 (rule) worker")
     if not wcfg.env.phases:
