@@ -226,12 +226,14 @@ def test_bad_distillations_are_one_line_and_leave_nothing(tmp_path, args, needle
     assert not out.exists()
 
 
-def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_path):
+def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_path, capsys):
     out, meta = tiny_student
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
     rc = main(["distill", "--out", str(copy), "--resume", "--no-progress"])
     assert rc == 0
+    # the command it suggests trains the teacher's preset (the student's task), not the lift's
+    assert f"use it: rmtl train surrogate --set vlm.pretrained={copy}" in capsys.readouterr().out
     again = json.loads((copy / "config.json").read_text())
     assert again["sha256"] == meta["sha256"]  # same data, same finished state: same weights
     assert again["data"]["collected_this_session"]["rollouts"] == 0

@@ -126,6 +126,7 @@ def run(args) -> int:
         print(
             f"  held-out error (standardised cosine RMSE): {v['rmse_std']:.3f}; per view: {views}"
         )
-    print(f"  use it: rmtl train paper/stage1_rmtl --set vlm.pretrained={out}")
+    # the teacher's own preset: it is of the student's task and scores the student's prompts
+    print(f"  use it: rmtl train {cfg.preset} --set vlm.pretrained={out}")
     (out / RUN_INFO).write_text(json.dumps({"argv": sys.argv, "teacher": args.teacher}) + "\n")
     return 0
