@@ -379,6 +379,41 @@ def test_past_success_plays_the_expert_on_to_the_horizon():
     assert lifts[0] < 0.1 < lifts[1]  # measured: 5.6 cm at success, 58 cm at the horizon
 
 
+def test_wander_holds_each_random_action_and_carries_the_arm_further_than_random():
+    """``wander`` rollouts exist for the states an RL policy's exploration reaches and no script
+    does: the arm far from its start. A uniform random action every step only jitters it."""
+    from rmtl.distill.collect import Job, RolloutActor, collect_rollout, plan_jobs
+    from rmtl.envs.make import make_env
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.run.build import make_embedder, make_reward_model
+
+    cfg = load_config("surrogate", ["render.views=[front]", "distill.kinds=[random,wander]"])
+    assert {j.kind for j in plan_jobs(cfg.distill)} == {"random", "wander"}
+    task = cfg.task_spec
+    env = make_env(task, cameras=cfg.camera_specs(), resolution=16)
+    space = env.action_space
+    actor = RolloutActor(task, "wander", 0.0, 0, np.random.default_rng(3), hold=4)
+    acts = np.stack([actor(None, space) for _ in range(12)])
+    assert np.all(acts >= space.low) and np.all(acts <= space.high)
+    assert all(np.array_equal(acts[k], acts[4 * (k // 4)]) for k in range(12))  # held 4 steps
+    assert not np.array_equal(acts[0], acts[4]) and not np.array_equal(acts[4], acts[8])
+
+    rm = make_reward_model(cfg, make_embedder(cfg))
+    sel = RuleSelector(task, cfg.selector.bins)
+    reach = {}
+    for kind in ("random", "wander"):
+        far = []
+        for seed in range(4):
+            actor = RolloutActor(task, kind, 0.0, 0, np.random.default_rng([seed, 1]), hold=10)
+            job = Job(seed, kind, 1.0, 100 + seed)
+            _, _, S, _, _ = collect_rollout(env, task, sel, rm, job, actor, None, True)
+            grip = S[:, task.obs_slices["grip_pos"]]
+            far.append(float(np.linalg.norm(grip - grip[0], axis=1).max()))
+        reach[kind] = np.mean(far)
+    env.close()
+    assert reach["wander"] > 2 * reach["random"], reach
+
+
 @pytest.mark.parametrize(
     "override, needle",
     [

@@ -612,11 +612,13 @@ class DistillConfig(_Section):
     """Student input size in pixels; frames are rendered at it (never above the teacher's)."""
     episodes: int = Field(150, ge=1)
     """Rollouts collected, spread evenly over ``kinds`` x ``difficulties``."""
-    kinds: list[Literal["expert", "failed", "noisy", "random"]] = Field(
+    kinds: list[Literal["expert", "failed", "noisy", "random", "wander"]] = Field(
         default_factory=lambda: ["expert", "failed", "noisy", "random"]
     )
     """Rollout sources: the task's scripted expert, its scripted failures (in turn), the expert
-    with Gaussian action noise (``noise``), and uniform random actions."""
+    with Gaussian action noise (``noise``), uniform random actions, and ``wander`` (a uniform
+    random action held for ``wander_hold`` steps, then another: the arm crosses the workspace,
+    far from the object, where an RL policy's early exploration goes and no script does)."""
     difficulties: list[float] = Field(default_factory=lambda: [0.0, 0.25, 0.5, 0.75, 1.0])
     """Start difficulties d of the rollouts (the curriculum's levels; 1 = the full start draw)."""
     past_success: bool = False
@@ -626,6 +628,8 @@ class DistillConfig(_Section):
     played on, 40 steps and 58 cm)."""
     noise: float = Field(0.5, ge=0.0, le=2.0)
     """Action noise std of ``noisy`` rollouts (actions are in [-1, 1])."""
+    wander_hold: int = Field(10, ge=1)
+    """Steps each random action of a ``wander`` rollout is held for (1: the same as ``random``)."""
     seed: int = 1_000_000
     """Seed of rollout 0 (rollout i: seed + i); far from the seeds evaluation and the reward
     report use (0, 1, ...), so distillation frames are never the held-out episodes'."""
@@ -669,7 +673,7 @@ class DistillConfig(_Section):
     @classmethod
     def _some_kind(cls, v):
         if not v:
-            raise ValueError("at least one rollout kind (expert, failed, noisy, random)")
+            raise ValueError("at least one rollout kind (expert, failed, noisy, random, wander)")
         return v
 
 

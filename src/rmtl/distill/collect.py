@@ -1,7 +1,10 @@
 """Distillation data: rendered frames of every view, paired with the teacher's embeddings.
 
 Rollouts come from the task's scripted expert, its scripted failures (in turn), the expert with
-Gaussian action noise and uniform random actions, spread evenly over start difficulties (the
+Gaussian action noise, uniform random actions, and (``wander``) random actions each held for a few
+steps, which carry the arm across the workspace as an RL policy's early exploration does (a
+uniform random action every step only jitters it near its start), spread evenly over start
+difficulties (the
 curriculum's levels), from seeds far from those evaluation and the reward report use. The task's
 rule picks the active micro-task on the state acted in, as in training, so the phase one-hot and
 the teacher's surrogate progress are what a run would see.
@@ -24,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-KIND_CODES = {"expert": 0, "failed": 1, "noisy": 2, "random": 3, "policy": 4}
+KIND_CODES = {"expert": 0, "failed": 1, "noisy": 2, "random": 3, "policy": 4, "wander": 5}
 
 
 @dataclass(frozen=True)
@@ -91,12 +94,15 @@ class PolicyActor:
 
 
 class RolloutActor:
-    """The action source of one rollout kind (``expert``, ``failed``, ``noisy``, ``random``)."""
+    """The action source of one rollout kind (``expert``, ``failed``, ``noisy``, ``random``,
+    ``wander``: a uniform random action held for ``hold`` steps, then another)."""
 
-    def __init__(self, task, kind: str, noise: float, failure_index: int, rng):
+    def __init__(self, task, kind: str, noise: float, failure_index: int, rng, hold: int = 10):
         self.kind = kind
         self.noise = float(noise)
         self.rng = rng
+        self.hold = int(hold)
+        self._held, self._left = None, 0
         if kind == "failed":
             kinds = task.failure_kinds
             self.picker = task.make_expert(kinds[failure_index % len(kinds)]) if kinds else None
@@ -107,6 +113,11 @@ class RolloutActor:
 
     def __call__(self, obs, action_space) -> np.ndarray:
         lo, hi = action_space.low, action_space.high
+        if self.kind == "wander":
+            if self._left == 0:
+                self._held, self._left = self.rng.uniform(lo, hi).astype(np.float32), self.hold
+            self._left -= 1
+            return self._held.copy()
         if self.picker is None:
             return self.rng.uniform(lo, hi).astype(np.float32)
         a = np.asarray(self.picker(obs), dtype=np.float64)
@@ -231,7 +242,7 @@ def collect(
                     policy.seed(job.seed)
                     actor = policy
                 else:
-                    actor = RolloutActor(task, job.kind, d.noise, job.variant, rng)
+                    actor = RolloutActor(task, job.kind, d.noise, job.variant, rng, d.wander_hold)
                 F, emb, S, P, images = collect_rollout(
                     env, task, selector, reward_model, job, actor, teacher_renderer, d.past_success
                 )
