@@ -193,3 +193,23 @@ def test_offpolicy_table_counts_steps_to_each_level_and_the_ratio(tmp_path):
     assert "| PPO | 0 | ppo | 100k | 200k | never | 0.92 | 0.92 (200k) | 250 s | 1,200,000 |" in out
     assert "| SAC | 0 | sac | 10k | 20k | 20k | 0.96 | 0.96 (20k) | 2000 s | 120,000 |" in out
     assert "ratio (median env steps to 90%, PPO / SAC): 10.00" in out
+
+
+def test_distill_coverage_prints_where_each_rollout_kind_goes():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "distill_coverage.py"), "--rollouts", "2"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = {
+        line.split("|")[1].strip(): [float(x) for x in line.split("|")[2:-1]]
+        for line in proc.stdout.splitlines()
+        if line.startswith("| ") and not line.startswith("| source")
+    }
+    assert set(rows) == {"expert", "failed", "noisy", "random", "wander"}
+    assert rows["expert"][1] < 0.02  # the expert reaches the cube; random actions never do
+    assert rows["wander"][0] > rows["random"][0]  # wander carries the arm further from its start
