@@ -306,6 +306,20 @@ def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tm
     assert before["sha256"] == meta["sha256"]
     StudentEmbedder(copy, device="cpu")  # the refreshed folder loads (checksum)
 
+    # another policy on the same folder would silently reuse this one's rollouts: refused
+    other = _tiny_oracle_run("oracle", tmp_path, "lift-2")
+    capsys.readouterr()
+    assert main([*args[:-1], str(other), "--set", "distill.policy_episodes=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and re.search(r"was refreshed on .*lift/checkpoints", err), err
+    assert json.loads((copy / "config.json").read_text())["sha256"] == new["sha256"]
+    # the same policy again: nothing to collect, nothing to train, the same student
+    assert (
+        main([*args, "--set", "distill.policy_episodes=2", "--set", "distill.refresh_epochs=1"])
+        == 0
+    )
+    assert json.loads((copy / "config.json").read_text())["sha256"] == new["sha256"]
+
 
 @pytest.mark.slow
 def test_a_policy_of_another_task_is_one_line(tiny_student, tmp_path):

@@ -157,6 +157,38 @@ def _load_policy(cfg, run: str):
     return PolicyActor(model, obs_rms, clip), ckpt
 
 
+POLICY_SOURCE = "policy-source.json"
+"""``data/policy-source.json``: the checkpoint whose rollouts ``data/policy-*.npz`` hold."""
+
+
+def _claim_policy_source(out: Path, ckpt, meta: dict) -> None:
+    """One folder, one refresh policy. A second ``--policy`` of another checkpoint would find the
+    first one's rollouts on disk (collection skips shards that exist) and its finished
+    fine-tuning state, and report a refresh on a policy it never saw: refused in one line. The
+    same checkpoint again resumes (a killed refresh) or does nothing (a finished one)."""
+    import json
+    import os
+
+    src = str(Path(ckpt).expanduser().resolve())
+    marker = out / "data" / POLICY_SOURCE
+    old = None
+    if marker.is_file():
+        old = json.loads(marker.read_text())["checkpoint"]
+    elif isinstance(meta.get("refresh"), dict):  # refreshed before the marker existed
+        old = str(Path(meta["refresh"]["checkpoint"]).expanduser().resolve())
+    if old is not None and old != src:
+        raise RmtlError(
+            f"--policy: {out} was refreshed on {old}, its policy rollouts and fine-tuning are that "
+            f"policy's; refresh a copy of the student before it ({out}/before-refresh as "
+            f"model.safetensors + config.json beside {out}/data/shard-*.npz and distill.yaml)"
+        )
+    if not marker.is_file():
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        tmp = marker.with_name(f".tmp-{marker.name}")
+        tmp.write_text(json.dumps({"checkpoint": src}) + "\n")
+        os.replace(tmp, marker)
+
+
 def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     """The on-policy refresh: the trained policy's rollouts, teacher-labelled, added to the data;
     the student fine-tuned on both. The student before it stays in ``before-refresh/``; the
@@ -185,6 +217,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     if cfg.run.threads:
         torch.set_num_threads(cfg.run.threads)
     policy, ckpt = _load_policy(cfg, run)
+    _claim_policy_source(out, ckpt, read_student_config(out))
     before_dir = out / "before-refresh"
     if not (before_dir / CONFIG_NAME).is_file():  # keep the student the refresh starts from
         tmp = out / ".tmp-before-refresh"
