@@ -3,9 +3,9 @@
 Rollouts come from the task's scripted expert, its scripted failures (in turn), the expert with
 Gaussian action noise, uniform random actions, and (``wander``) random actions each held for a few
 steps, which carry the arm across the workspace as an RL policy's early exploration does (a
-uniform random action every step only jitters it near its start), spread evenly over start
-difficulties (the
-curriculum's levels), from seeds far from those evaluation and the reward report use. The task's
+uniform random action every step only jitters it near its start). They are spread evenly over
+start difficulties (the curriculum's levels), from seeds far from those evaluation and the
+reward report use. The task's
 rule picks the active micro-task on the state acted in, as in training, so the phase one-hot and
 the teacher's surrogate progress are what a run would see.
 
