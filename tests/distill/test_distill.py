@@ -306,19 +306,43 @@ def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tm
     assert before["sha256"] == meta["sha256"]
     StudentEmbedder(copy, device="cpu")  # the refreshed folder loads (checksum)
 
-    # another policy on the same folder would silently reuse this one's rollouts: refused
+    # another policy: a second round, beside the first one's rollouts, fine-tuned on both
     other = _tiny_oracle_run("oracle", tmp_path, "lift-2")
-    capsys.readouterr()
-    assert main([*args[:-1], str(other), "--set", "distill.policy_episodes=2"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and re.search(r"was refreshed on .*lift/checkpoints", err), err
-    assert json.loads((copy / "config.json").read_text())["sha256"] == new["sha256"]
-    # the same policy again: nothing to collect, nothing to train, the same student
-    assert (
-        main([*args, "--set", "distill.policy_episodes=2", "--set", "distill.refresh_epochs=1"])
-        == 0
+    again = [*args[:-1], str(other), "--set", "distill.policy_episodes=2"]
+    assert main([*again, "--set", "distill.refresh_epochs=1"]) == 0
+    assert "(round 1;" in capsys.readouterr().out
+    two = json.loads((copy / "config.json").read_text())
+    assert two["refresh"]["round"] == 1 and two["refresh"]["checkpoint"].startswith(str(other))
+    assert [h["checkpoint"] for h in two["refresh_history"]] == [r["checkpoint"]]
+    assert sorted(p.name for p in (copy / "data").glob("policy1-*.npz")) == ["policy1-00000.npz"]
+    assert two["refresh"]["data"]["rollouts"] == 2  # this round's
+    assert two["refresh"]["training"]["train_frames"] > r["training"]["train_frames"]  # both
+    assert two["data"]["teacher_images_total"] == (
+        meta["data"]["teacher_images"]
+        + r["data"]["teacher_images"]
+        + two["refresh"]["data"]["teacher_images"]
     )
-    assert json.loads((copy / "config.json").read_text())["sha256"] == new["sha256"]
+    assert (
+        json.loads((copy / "before-refresh1" / "config.json").read_text())["sha256"]
+        == (new["sha256"])
+    )
+    assert two["sha256"] != new["sha256"]
+    # the first round's policy again: refused (its rollouts are there; the last round is another)
+    capsys.readouterr()
+    assert main([*args, "--set", "distill.policy_episodes=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "already (round 0)" in err, err
+    # the last round's policy again: nothing to collect, nothing to train, the same student
+    assert main([*again, "--set", "distill.refresh_epochs=1"]) == 0
+    assert json.loads((copy / "config.json").read_text())["sha256"] == two["sha256"]
+    # a new policy while a round is unfinished: refused
+    third = _tiny_oracle_run("oracle", tmp_path, "lift-3")
+    c = json.loads((copy / "config.json").read_text())
+    c["refresh"]["round"] = 0  # as if round 1 had been killed before it ended
+    (copy / "config.json").write_text(json.dumps(c))
+    assert main([*args[:-1], str(third), "--set", "distill.policy_episodes=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "round 1" in err and "did not finish" in err, err
 
 
 @pytest.mark.slow

@@ -90,14 +90,19 @@ def run(args) -> int:
         meta = refresh(cfg, out, args.policy, progress_bar=not args.no_progress)
         r = meta["refresh"]
         b, a = r["held_out_error"]["before"], r["held_out_error"]["after"]
-        print(f"student in {out} refreshed on {r['data']['rollouts']} rollouts of {args.policy}")
+        rnd = r.get("round", 0)
+        print(
+            f"student in {out} refreshed on {r['data']['rollouts']} rollouts of {args.policy}"
+            + (f" (round {rnd}; the fine-tuning saw every round's rollouts)" if rnd else "")
+        )
         print(
             "  held-out error on the policy's rollouts (standardised cosine RMSE): "
             f"{b['policy_rollouts']['rmse_std']:.3f} before, {a['policy_rollouts']['rmse_std']:.3f} "
             f"after; on the base rollouts {b['base_rollouts']['rmse_std']:.3f} -> "
             f"{a['base_rollouts']['rmse_std']:.3f}; teacher images {r['data']['teacher_images']}"
         )
-        print(f"  the student before the refresh: {out / 'before-refresh'}")
+        before = out / ("before-refresh" if not rnd else f"before-refresh{rnd}")
+        print(f"  the student before this refresh: {before}")
         return 0
     created = not out.exists()
     try:

@@ -58,11 +58,22 @@ POLICY_INDEX = 1_000_000
 pool it came from; their seeds are ``distill.seed + POLICY_INDEX + i``."""
 
 
-def plan_policy_jobs(dcfg) -> list[Job]:
-    """The on-policy refresh's rollouts: difficulties in turn, seeds apart from the base pool's."""
+ROUND_STRIDE = 100_000
+"""Refresh round r's rollouts are numbered from ``POLICY_INDEX + r * ROUND_STRIDE``."""
+
+
+def policy_prefix(round_: int) -> str:
+    """Shard prefix of refresh round ``round_``'s rollouts (round 0: ``policy``)."""
+    return "policy" if round_ == 0 else f"policy{round_}"
+
+
+def plan_policy_jobs(dcfg, round_: int = 0) -> list[Job]:
+    """The on-policy refresh's rollouts: difficulties in turn, seeds apart from the base pool's
+    and from the other rounds'."""
     ds = [float(d) for d in dcfg.difficulties]
+    base = POLICY_INDEX + round_ * ROUND_STRIDE
     return [
-        Job(POLICY_INDEX + i, "policy", ds[i % len(ds)], dcfg.seed + POLICY_INDEX + i, i)
+        Job(base + i, "policy", ds[i % len(ds)], dcfg.seed + base + i, i)
         for i in range(dcfg.policy_episodes)
     ]
 
@@ -286,7 +297,11 @@ class Dataset:
     counts: dict
 
 
-def load_dataset(folder: Path, n_shards: int, n_policy_shards: int = 0) -> Dataset:
+def load_dataset(
+    folder: Path, n_shards: int, n_policy_shards: int = 0, pools: list | None = None
+) -> Dataset:
+    """The base shards, then round 0's ``n_policy_shards`` policy shards, or, given ``pools``
+    (``(prefix, n_shards)`` per refresh round), every round's."""
     frames, emb, view, rollout, phases = [], [], [], [], []
     kinds: dict[str, int] = {}
     images = 0
@@ -294,7 +309,8 @@ def load_dataset(folder: Path, n_shards: int, n_policy_shards: int = 0) -> Datas
     n_views = 0
     steps = 0
     paths = [shard_path(folder, k) for k in range(n_shards)]
-    paths += [shard_path(folder, k, "policy") for k in range(n_policy_shards)]
+    for prefix, n in pools if pools is not None else [("policy", n_policy_shards)]:
+        paths += [shard_path(folder, k, prefix) for k in range(n)]
     for path in paths:
         with np.load(path, allow_pickle=False) as z:
             F, E = z["frames"], z["embeddings"]

@@ -158,50 +158,80 @@ def _load_policy(cfg, run: str):
 
 
 POLICY_SOURCE = "policy-source.json"
-"""``data/policy-source.json``: the checkpoint whose rollouts ``data/policy-*.npz`` hold."""
+"""``data/policy-source.json``: the refresh rounds, in order, each its policy's checkpoint and how
+many rollouts it collected (round 0's in ``data/policy-*.npz``, round r's in
+``data/policy{r}-*.npz``)."""
 
 
-def _claim_policy_source(out: Path, ckpt, meta: dict) -> None:
-    """One folder, one refresh policy. A second ``--policy`` of another checkpoint would find the
-    first one's rollouts on disk (collection skips shards that exist) and its finished
-    fine-tuning state, and report a refresh on a policy it never saw: refused in one line. The
-    same checkpoint again resumes (a killed refresh) or does nothing (a finished one)."""
+def _refresh_rounds(out: Path, meta: dict) -> list[dict]:
+    import json
+
+    marker = out / "data" / POLICY_SOURCE
+    if marker.is_file():
+        saved = json.loads(marker.read_text())
+        if "rounds" in saved:
+            return saved["rounds"]
+        return [{"checkpoint": saved["checkpoint"], "episodes": None}]
+    if isinstance(meta.get("refresh"), dict):  # refreshed before the marker existed
+        r = meta["refresh"]
+        ckpt = str(Path(r["checkpoint"]).expanduser().resolve())
+        return [{"checkpoint": ckpt, "episodes": r["data"]["rollouts"]}]
+    return []
+
+
+def _claim_round(out: Path, ckpt, meta: dict, episodes: int) -> tuple[int, list[dict]]:
+    """The refresh round this ``--policy`` is: the last round again (its checkpoint: a killed
+    refresh resumes, a finished one does nothing), or a new round after the last finished one,
+    whose fine-tuning sees the base data and every round's policy rollouts (the data aggregate,
+    as DAgger's do). An earlier round's policy, or a new policy while the last round is
+    unfinished, is refused in one line: its rollouts would be reused or mixed up."""
     import json
     import os
 
     src = str(Path(ckpt).expanduser().resolve())
-    marker = out / "data" / POLICY_SOURCE
-    old = None
-    if marker.is_file():
-        old = json.loads(marker.read_text())["checkpoint"]
-    elif isinstance(meta.get("refresh"), dict):  # refreshed before the marker existed
-        old = str(Path(meta["refresh"]["checkpoint"]).expanduser().resolve())
-    if old is not None and old != src:
+    rounds = _refresh_rounds(out, meta)
+    if rounds and rounds[-1]["checkpoint"] == src:
+        return len(rounds) - 1, rounds
+    for k, r in enumerate(rounds[:-1]):
+        if r["checkpoint"] == src:
+            raise RmtlError(
+                f"--policy: {out} was refreshed on {src} already (round {k}); its last round is "
+                f"{rounds[-1]['checkpoint']}: give a new policy, or that one to resume it"
+            )
+    done = meta.get("refresh", {}).get("round", 0 if "refresh" in meta else -1)
+    if rounds and done != len(rounds) - 1:
         raise RmtlError(
-            f"--policy: {out} was refreshed on {old}, its policy rollouts and fine-tuning are that "
-            f"policy's; refresh a copy of the student before it ({out}/before-refresh as "
-            f"model.safetensors + config.json beside {out}/data/shard-*.npz and distill.yaml)"
+            f"--policy: {out}'s refresh round {len(rounds) - 1} on {rounds[-1]['checkpoint']} did "
+            "not finish; resume it first (--policy with that checkpoint)"
         )
-    if not marker.is_file():
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        tmp = marker.with_name(f".tmp-{marker.name}")
-        tmp.write_text(json.dumps({"checkpoint": src}) + "\n")
-        os.replace(tmp, marker)
+    rounds = [*rounds, {"checkpoint": src, "episodes": int(episodes)}]
+    marker = out / "data" / POLICY_SOURCE
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    tmp = marker.with_name(f".tmp-{marker.name}")
+    tmp.write_text(json.dumps({"rounds": rounds}) + "\n")
+    os.replace(tmp, marker)
+    return len(rounds) - 1, rounds
 
 
 def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     """The on-policy refresh: the trained policy's rollouts, teacher-labelled, added to the data;
     the student fine-tuned on both. The student before it stays in ``before-refresh/``; the
-    held-out error on the policy's rollouts before and after goes in ``config.json``."""
+    held-out error on the policy's rollouts before and after goes in ``config.json``.
+
+    A refreshed folder refreshed again on another policy is a new round ``r``: its rollouts go
+    beside the earlier rounds' (``data/policy{r}-*.npz``), the student of the round before stays in
+    ``before-refresh{r}/``, and the fine-tuning sees the base data and every round's rollouts."""
     import shutil
 
     import torch
 
     from rmtl.distill.collect import (
         POLICY_INDEX,
+        ROUND_STRIDE,
         collect,
         load_dataset,
         plan_policy_jobs,
+        policy_prefix,
     )
     from rmtl.distill.train import prompt_table, train_student, validation
     from rmtl.run.build import make_embedder, make_reward_model
@@ -217,8 +247,16 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     if cfg.run.threads:
         torch.set_num_threads(cfg.run.threads)
     policy, ckpt = _load_policy(cfg, run)
-    _claim_policy_source(out, ckpt, read_student_config(out))
-    before_dir = out / "before-refresh"
+    d = cfg.distill
+    current = read_student_config(out)
+    r, rounds = _claim_round(out, ckpt, current, d.policy_episodes)
+    if rounds[r]["episodes"] is not None and rounds[r]["episodes"] != d.policy_episodes:
+        raise RmtlError(
+            f"distill.policy_episodes: round {r} on this policy collected "
+            f"{rounds[r]['episodes']}; resume it with --set distill.policy_episodes="
+            f"{rounds[r]['episodes']}"
+        )
+    before_dir = out / ("before-refresh" if r == 0 else f"before-refresh{r}")
     if not (before_dir / CONFIG_NAME).is_file():  # keep the student the refresh starts from
         tmp = out / ".tmp-before-refresh"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -226,30 +264,37 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
         for f in (WEIGHTS_NAME, CONFIG_NAME):
             shutil.copy2(out / f, tmp / f)
         tmp.rename(before_dir)
-    base_meta = read_student_config(before_dir)
+    base_meta = read_student_config(out / "before-refresh")  # the student no round has touched
+    round_meta = read_student_config(before_dir)
     init, _ = load_student(before_dir)
     embedder = make_embedder(cfg)
     reward_model = make_reward_model(cfg, embedder)
     t0 = time.perf_counter()
-    jobs = plan_policy_jobs(cfg.distill)
-    now = collect(cfg, reward_model, out, jobs, progress_bar, policy=policy, prefix="policy")
+    jobs = plan_policy_jobs(d, r)
+    prefix = policy_prefix(r)
+    now = collect(cfg, reward_model, out, jobs, progress_bar, policy=policy, prefix=prefix)
     t_collect = time.perf_counter() - t0
-    d = cfg.distill
     n_base = -(-d.episodes // d.shard_episodes)
-    n_pol = -(-d.policy_episodes // d.shard_episodes)
-    data = load_dataset(out, n_base, n_pol)
+    pools = [
+        (policy_prefix(k), -(-(x["episodes"] or d.policy_episodes) // d.shard_episodes))
+        for k, x in enumerate(rounds[: r + 1])
+    ]
+    data = load_dataset(out, n_base, pools=pools)
     texts, E, roles = prompt_table(cfg, embedder)
     role_list = [roles[t] for t in texts]
     names = {"views": list(cfg.render.views), "roles": role_list}
     val = (data.rollout % d.val_every) == (d.val_every - 1)
-    pol = data.rollout >= POLICY_INDEX
+    lo = POLICY_INDEX + r * ROUND_STRIDE
+    pol = (data.rollout >= lo) & (data.rollout < lo + ROUND_STRIDE)  # this round's
     C = data.embeddings[~val] @ E.T
     mu, sd = C.mean(0), C.std(0) + 1e-6
 
     def errors(model) -> dict:
         return {
             "policy_rollouts": validation(model, data, val & pol, E, mu, sd, names),
-            "base_rollouts": validation(model, data, val & ~pol, E, mu, sd, names),
+            "base_rollouts": validation(
+                model, data, val & (data.rollout < POLICY_INDEX), E, mu, sd, names
+            ),
         }
 
     before = errors(init)
@@ -264,17 +309,23 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
         init=init,
         epochs=d.refresh_epochs,
         lr=d.refresh_lr,
-        state_name="train-refresh",
+        state_name="train-refresh" if r == 0 else f"train-refresh{r}",
     )
     after = errors(model)
-    counts = load_dataset(out, 0, n_pol).counts
+    counts = load_dataset(out, 0, pools=pools[r:]).counts  # this round's rollouts
+    everything = load_dataset(out, 0, pools=pools).counts
     meta = {
         **{
             k: v
             for k, v in base_meta.items()
             if k not in ("format", "architecture", "resolution", "dim", "preprocess", "sha256")
         },
+        "refresh_history": [
+            *round_meta.get("refresh_history", []),
+            *([round_meta["refresh"]] if "refresh" in round_meta else []),
+        ],
         "refresh": {
+            "round": r,
             "policy": str(run),
             "checkpoint": str(ckpt),
             "data": {**counts, "collected_this_session": now},
@@ -285,7 +336,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     }
     meta["data"] = {
         **base_meta["data"],
-        "teacher_images_total": base_meta["data"]["teacher_images"] + counts["teacher_images"],
+        "teacher_images_total": base_meta["data"]["teacher_images"] + everything["teacher_images"],
     }
     save_student(out, model, meta)
     return read_student_config(out)
