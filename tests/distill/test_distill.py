@@ -322,10 +322,8 @@ def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tm
         + r["data"]["teacher_images"]
         + two["refresh"]["data"]["teacher_images"]
     )
-    assert (
-        json.loads((copy / "before-refresh1" / "config.json").read_text())["sha256"]
-        == (new["sha256"])
-    )
+    round_start = json.loads((copy / "before-refresh1" / "config.json").read_text())
+    assert round_start["sha256"] == new["sha256"]
     assert two["sha256"] != new["sha256"]
     # the first round's policy again: refused (its rollouts are there; the last round is another)
     capsys.readouterr()
