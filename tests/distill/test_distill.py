@@ -322,6 +322,11 @@ def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tm
         + r["data"]["teacher_images"]
         + two["refresh"]["data"]["teacher_images"]
     )
+    from rmtl.distill.collect import load_dataset, shard_counts
+
+    pools = [("policy", 1), ("policy1", 1)]  # the counts, read without the frames, are the same
+    n_base = len(list((copy / "data").glob("shard-*.npz")))
+    assert shard_counts(copy, n_base, pools=pools) == load_dataset(copy, n_base, pools=pools).counts
     round_start = json.loads((copy / "before-refresh1" / "config.json").read_text())
     assert round_start["sha256"] == new["sha256"]
     assert two["sha256"] != new["sha256"]

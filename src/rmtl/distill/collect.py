@@ -297,47 +297,75 @@ class Dataset:
     counts: dict
 
 
+def _dataset_paths(folder: Path, n_shards: int, n_policy_shards: int, pools: list | None):
+    paths = [shard_path(folder, k) for k in range(n_shards)]
+    for prefix, n in pools if pools is not None else [("policy", n_policy_shards)]:
+        paths += [shard_path(folder, k, prefix) for k in range(n)]
+    return paths
+
+
+class _Counter:
+    """What a dataset holds, added up shard by shard: rollouts (by kind), steps, frames and the
+    teacher images they cost."""
+
+    def __init__(self):
+        self.kinds: dict[str, int] = {}
+        self.steps = self.images = self.n_views = 0
+        self._names = {v: k for k, v in KIND_CODES.items()}
+
+    def add(self, z, T: int, V: int) -> None:
+        self.n_views = V
+        self.steps += T
+        for c in z["kind"]:
+            name = self._names[int(c)]
+            self.kinds[name] = self.kinds.get(name, 0) + 1
+        self.images += int(z["teacher_images"])
+
+    def counts(self) -> dict:
+        return {
+            "rollouts": int(sum(self.kinds.values())),
+            "rollouts_by_kind": self.kinds,
+            "steps": int(self.steps),
+            "frames": int(self.steps * self.n_views),
+            "teacher_images": self.images,
+        }
+
+
+def shard_counts(
+    folder: Path, n_shards: int, n_policy_shards: int = 0, pools: list | None = None
+) -> dict:
+    """``load_dataset(...).counts`` without loading the frames (only each shard's embeddings'
+    shape and its small per-rollout arrays are read)."""
+    counter = _Counter()
+    for path in _dataset_paths(folder, n_shards, n_policy_shards, pools):
+        with np.load(path, allow_pickle=False) as z:
+            counter.add(z, *z["embeddings"].shape[:2])
+    return counter.counts()
+
+
 def load_dataset(
     folder: Path, n_shards: int, n_policy_shards: int = 0, pools: list | None = None
 ) -> Dataset:
     """The base shards, then round 0's ``n_policy_shards`` policy shards, or, given ``pools``
     (``(prefix, n_shards)`` per refresh round), every round's."""
     frames, emb, view, rollout, phases = [], [], [], [], []
-    kinds: dict[str, int] = {}
-    images = 0
-    names = {v: k for k, v in KIND_CODES.items()}
-    n_views = 0
-    steps = 0
-    paths = [shard_path(folder, k) for k in range(n_shards)]
-    for prefix, n in pools if pools is not None else [("policy", n_policy_shards)]:
-        paths += [shard_path(folder, k, prefix) for k in range(n)]
-    for path in paths:
+    counter = _Counter()
+    for path in _dataset_paths(folder, n_shards, n_policy_shards, pools):
         with np.load(path, allow_pickle=False) as z:
             F, E = z["frames"], z["embeddings"]
             T, V = F.shape[:2]
-            n_views = V
-            steps += T
+            counter.add(z, T, V)
             frames.append(F.reshape(T * V, *F.shape[2:]))
             emb.append(E.reshape(T * V, -1))
             view.append(np.tile(np.arange(V), T))
             rollout.append(np.repeat(z["rollout"], V))
             phases.append(np.repeat(z["phases"], V))
-            for c in z["kind"]:
-                kinds[names[int(c)]] = kinds.get(names[int(c)], 0) + 1
-            images += int(z["teacher_images"])
-    counts = {
-        "rollouts": int(sum(kinds.values())),
-        "rollouts_by_kind": kinds,
-        "steps": int(steps),
-        "frames": int(steps * n_views),
-        "teacher_images": images,
-    }
     return Dataset(
         np.concatenate(frames),
         np.concatenate(emb),
         np.concatenate(view),
         np.concatenate(rollout),
         np.concatenate(phases),
-        n_views,
-        counts,
+        counter.n_views,
+        counter.counts(),
     )

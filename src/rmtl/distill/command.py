@@ -168,10 +168,7 @@ def _refresh_rounds(out: Path, meta: dict) -> list[dict]:
 
     marker = out / "data" / POLICY_SOURCE
     if marker.is_file():
-        saved = json.loads(marker.read_text())
-        if "rounds" in saved:
-            return saved["rounds"]
-        return [{"checkpoint": saved["checkpoint"], "episodes": None}]
+        return json.loads(marker.read_text())["rounds"]
     if isinstance(meta.get("refresh"), dict):  # refreshed before the marker existed
         r = meta["refresh"]
         ckpt = str(Path(r["checkpoint"]).expanduser().resolve())
@@ -232,6 +229,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
         load_dataset,
         plan_policy_jobs,
         policy_prefix,
+        shard_counts,
     )
     from rmtl.distill.train import prompt_table, train_student, validation
     from rmtl.run.build import make_embedder, make_reward_model
@@ -250,7 +248,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     d = cfg.distill
     current = read_student_config(out)
     r, rounds = _claim_round(out, ckpt, current, d.policy_episodes)
-    if rounds[r]["episodes"] is not None and rounds[r]["episodes"] != d.policy_episodes:
+    if rounds[r]["episodes"] != d.policy_episodes:
         raise RmtlError(
             f"distill.policy_episodes: round {r} on this policy collected "
             f"{rounds[r]['episodes']}; resume it with --set distill.policy_episodes="
@@ -276,7 +274,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     t_collect = time.perf_counter() - t0
     n_base = -(-d.episodes // d.shard_episodes)
     pools = [
-        (policy_prefix(k), -(-(x["episodes"] or d.policy_episodes) // d.shard_episodes))
+        (policy_prefix(k), -(-x["episodes"] // d.shard_episodes))
         for k, x in enumerate(rounds[: r + 1])
     ]
     data = load_dataset(out, n_base, pools=pools)
@@ -312,8 +310,8 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
         state_name="train-refresh" if r == 0 else f"train-refresh{r}",
     )
     after = errors(model)
-    counts = load_dataset(out, 0, pools=pools[r:]).counts  # this round's rollouts
-    everything = load_dataset(out, 0, pools=pools).counts
+    counts = shard_counts(out, 0, pools=pools[r:])  # this round's rollouts
+    everything = shard_counts(out, 0, pools=pools)
     meta = {
         **{
             k: v
