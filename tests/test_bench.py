@@ -213,3 +213,21 @@ def test_distill_coverage_prints_where_each_rollout_kind_goes():
     assert set(rows) == {"expert", "failed", "noisy", "random", "wander"}
     assert rows["expert"][1] < 0.02  # the expert reaches the cube; random actions never do
     assert rows["wander"][0] > rows["random"][0]  # wander carries the arm further from its start
+
+
+def test_worker_memory_bench_prints_both_and_the_ratio():
+    args = ["--envs", "1", "--views", "1", "--resolution", "32", "--steps", "2"]
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "worker_memory.py"), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [line for line in proc.stdout.splitlines() if line.startswith(("| sb3", "| rmtl"))]
+    assert len(rows) == 2, proc.stdout
+    ratio = [line for line in proc.stdout.splitlines() if line.startswith("ratio rmtl/sb3")]
+    private = float(ratio[0].split("private memory ")[1].split(",")[0])
+    assert private < 0.8, proc.stdout  # measured 0.41 (4 workers, 6 views at 96 px)

@@ -57,6 +57,10 @@ def ensure_gl_backend() -> None:
         ) from exc
 
 
+TORCH_FREE_PROCESS = False
+"""Set by :func:`rmtl.envs.worker.worker`: this process will not import torch."""
+
+
 def _load_triton_before_gl() -> None:
     """Import triton (if installed) before the first GL context of this process.
 
@@ -64,9 +68,15 @@ def _load_triton_before_gl() -> None:
     process with global symbols; importing triton after that -- which any later ``import
     torchvision``/``open_clip`` does, through torch's compiler stack -- segfaults. In the other
     order both coexist. Costs ~0.3 s once per rendering process.
+
+    Skipped in rmtl's env workers (:mod:`rmtl.envs.worker`), which never import torch, as long as
+    nothing has imported torch there when the first context is made: triton is ~100 MB of each
+    worker's memory.
     """
     import importlib.util
 
+    if TORCH_FREE_PROCESS and "torch" not in sys.modules:
+        return
     if "triton" not in sys.modules and importlib.util.find_spec("triton") is not None:
         with contextlib.suppress(Exception):
             import triton  # noqa: F401

@@ -83,7 +83,8 @@ def make_vec_env(
     frame_ring=None,
     **env_kwargs,
 ):
-    """``n_envs`` envs seeded ``seed, seed + 1, ...`` in a SubprocVecEnv (or DummyVecEnv).
+    """``n_envs`` envs seeded ``seed, seed + 1, ...`` in a SubprocVecEnv whose workers do not
+    import torch (:mod:`rmtl.envs.worker`), or a DummyVecEnv.
 
     Args:
         n_envs: Number of envs.
@@ -93,7 +94,9 @@ def make_vec_env(
             (``info["rmtl/frame_slot"]``) instead of returning frames in ``info``.
         **env_kwargs: Passed to :func:`make_env` (``task`` among them).
     """
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from rmtl.envs.worker import lean_subproc_vec_env
 
     use_subproc = uses_subprocesses(kind, n_envs)
 
@@ -103,6 +106,7 @@ def make_vec_env(
         )
 
     fns = [functools.partial(_env_fn, kwargs(i), use_subproc) for i in range(n_envs)]
-    venv = SubprocVecEnv(fns, start_method="forkserver") if use_subproc else DummyVecEnv(fns)
+    # Workers without torch (rmtl.envs.worker): SB3's own import it, ~470 MB each.
+    venv = lean_subproc_vec_env(fns) if use_subproc else DummyVecEnv(fns)
     venv.seed(seed)
     return venv
