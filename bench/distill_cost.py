@@ -9,8 +9,10 @@ student's on this machine (fp32, one torch thread and all threads, a batch of 96
 envs x 6 views); with CUDA also on the GPU (bf16). The whole-run figure is
 
     paper:   steps x views x teacher FLOPs
-    student: teacher_images x teacher FLOPs              (labelling the distillation frames)
-             + 3 x train_frames x epochs x student FLOPs  (training: forward + backward ~ 3x)
+    student: teacher_images x teacher FLOPs              (labelling the distillation frames,
+                                                          every refresh round's included)
+             + 3 x train_frames x epochs x student FLOPs  (training: forward + backward ~ 3x;
+                                                          the base training and each refresh's)
              + steps x views x student FLOPs             (the run itself)
 
 and the ratio paper / student is what the brief judges (target: >= 100). The teacher images are the
@@ -62,6 +64,29 @@ def img_per_s(model, device: str, batch: int, iters: int, dtype=None) -> float:
     return batch * iters / (time.perf_counter() - t0)
 
 
+def whole_run(meta: dict, s_flops: float, t_flops: float, steps: int, views: int) -> dict:
+    """The whole-run VLM compute of a student folder's ``config.json`` (``meta``) against the
+    paper's ``steps`` x ``views`` teacher calls. Every refresh round's teacher labels and
+    fine-tuning count (a refreshed student's ``teacher_images_total``)."""
+    data, tr = meta["data"], meta["training"]
+    teacher_images = int(data.get("teacher_images_total", data["teacher_images"]))
+    rounds = [*meta.get("refresh_history", []), *([meta["refresh"]] if "refresh" in meta else [])]
+    seen = [tr] + [r["training"] for r in rounds]
+    train = sum(3.0 * t["train_frames"] * t["epochs"] * s_flops for t in seen)
+    run = float(steps) * views * s_flops
+    paper = float(steps) * views * t_flops
+    labelling = teacher_images * t_flops
+    return {
+        "steps": steps,
+        "views": views,
+        "paper_flop": paper,
+        "student_flop": {"labelling": labelling, "training": train, "run": run},
+        "ratio_paper_over_student": paper / (labelling + train + run),
+        "teacher_images": teacher_images,
+        "refresh_rounds": len(rounds),
+    }
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("student", nargs="?", help="a student folder (rmtl distill --out)")
@@ -108,22 +133,8 @@ def main(argv=None) -> dict:
             },
         }
         model = gm.to("cpu")
-    data = meta.get("data", {})
-    tr = meta.get("training", {})
-    if data:
-        teacher_images = int(data["teacher_images"])
-        train = 3.0 * tr["train_frames"] * tr["epochs"] * s_flops
-        run = float(args.steps) * args.views * s_flops
-        paper = float(args.steps) * args.views * t_flops
-        labelling = teacher_images * t_flops
-        out["whole_run"] = {
-            "steps": args.steps,
-            "views": args.views,
-            "paper_flop": paper,
-            "student_flop": {"labelling": labelling, "training": train, "run": run},
-            "ratio_paper_over_student": paper / (labelling + train + run),
-            "teacher_images": teacher_images,
-        }
+    if meta.get("data"):
+        out["whole_run"] = whole_run(meta, s_flops, t_flops, args.steps, args.views)
     print(
         f"per image: student {out['gflop_per_image']['student']:.3f} GFLOP "
         f"({model.architecture} at {model.resolution} px), teacher "
@@ -145,7 +156,8 @@ def main(argv=None) -> dict:
         s = w["student_flop"]
         print(
             f"a {w['steps']:,}-step Stage-1 run, {w['views']} views: paper {w['paper_flop']:.2e} "
-            f"FLOP; student {s['labelling']:.2e} (labelling {w['teacher_images']:,} frames) + "
+            f"FLOP; student {s['labelling']:.2e} (labelling {w['teacher_images']:,} frames"
+            f"{', ' + str(w['refresh_rounds']) + ' refresh round(s) included' if w['refresh_rounds'] else ''}) + "
             f"{s['training']:.2e} (training) + {s['run']:.2e} (the run) -> ratio "
             f"{w['ratio_paper_over_student']:,.0f}x"
         )

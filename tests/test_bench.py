@@ -231,3 +231,26 @@ def test_worker_memory_bench_prints_both_and_the_ratio():
     ratio = [line for line in proc.stdout.splitlines() if line.startswith("ratio rmtl/sb3")]
     private = float(ratio[0].split("private memory ")[1].split(",")[0])
     assert private < 0.8, proc.stdout  # measured 0.41 (4 workers, 6 views at 96 px)
+
+
+def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from distill_cost import whole_run
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    base = {"data": {"teacher_images": 100}, "training": {"train_frames": 90, "epochs": 2}}
+    w = whole_run(base, s_flops=1.0, t_flops=10.0, steps=50, views=2)
+    assert w["student_flop"] == {"labelling": 1000.0, "training": 540.0, "run": 100.0}
+    assert w["paper_flop"] == 1000.0 and w["refresh_rounds"] == 0
+    assert w["ratio_paper_over_student"] == 1000.0 / 1640.0
+    refreshed = {
+        "data": {"teacher_images": 100, "teacher_images_total": 160},
+        "training": {"train_frames": 90, "epochs": 2},
+        "refresh_history": [{"training": {"train_frames": 120, "epochs": 1}}],
+        "refresh": {"training": {"train_frames": 150, "epochs": 1}},
+    }
+    w = whole_run(refreshed, s_flops=1.0, t_flops=10.0, steps=50, views=2)
+    assert w["teacher_images"] == 160 and w["refresh_rounds"] == 2
+    assert w["student_flop"]["labelling"] == 1600.0
+    assert w["student_flop"]["training"] == 3.0 * (180 + 120 + 150)
