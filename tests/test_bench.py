@@ -13,6 +13,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _bench(script: str, *args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    """``python bench/SCRIPT ARGS`` from the repository root, headless GL."""
+    return subprocess.run(
+        [sys.executable, str(ROOT / "bench" / script), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+
+
 @pytest.mark.slow
 def test_gpu_bench_dry_run_writes_every_figure(tmp_path):
     out = tmp_path / "gpu.json"
@@ -196,14 +208,7 @@ def test_offpolicy_table_counts_steps_to_each_level_and_the_ratio(tmp_path):
 
 
 def test_distill_coverage_prints_where_each_rollout_kind_goes():
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "distill_coverage.py"), "--rollouts", "2"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
-    )
+    proc = _bench("distill_coverage.py", "--rollouts", "2")
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = {
         line.split("|")[1].strip(): [float(x) for x in line.split("|")[2:-1]]
@@ -217,14 +222,7 @@ def test_distill_coverage_prints_where_each_rollout_kind_goes():
 
 def test_worker_memory_bench_prints_both_and_the_ratio():
     args = ["--envs", "1", "--views", "1", "--resolution", "32", "--steps", "2"]
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "worker_memory.py"), *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
-    )
+    proc = _bench("worker_memory.py", *args)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = [line for line in proc.stdout.splitlines() if line.startswith(("| sb3", "| rmtl"))]
     assert len(rows) == 2, proc.stdout
