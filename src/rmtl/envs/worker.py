@@ -8,10 +8,12 @@ private memory per worker on this package's CPU build (torch 2.14), before the e
 :class:`LeanSubprocVecEnv` is SB3's ``SubprocVecEnv`` (same pipes, same commands, same auto-reset
 and ``terminal_observation``) whose workers run :func:`worker` from this module, which imports
 only the standard library, numpy and cloudpickle; the env factory it unpickles brings in the
-task's own modules. Nor does such a worker load triton before its first GL context (only a
-process that will import torch needs that order: ``rmtl.envs.cameras._load_triton_before_gl``). This module must not import torch or stable_baselines3 at module level, and
-neither may anything a task env imports (``tests/envs/test_worker.py`` checks a worker's memory
-maps).
+task's own modules. Nor does such a worker load triton before its first GL context: only a
+process that will import torch needs that order (``rmtl.envs.cameras._load_triton_before_gl``).
+
+This module must not import torch or stable_baselines3 at module level. A task env that imports
+torch still works, but brings torch (and triton) back into every worker
+(``tests/envs/test_worker.py`` checks rmtl's tasks through the workers' memory maps).
 """
 
 from __future__ import annotations
@@ -56,10 +58,10 @@ def _is_wrapped(env, wrapper: str) -> bool:
 
 
 def worker(remote, parent_remote, factory: PickledFactory) -> None:  # noqa: C901
-    """SB3's worker protocol (``step`` with auto-reset, ``reset``, ``render``, ``close``,
-    ``get_spaces``, ``env_method``, ``get_attr``, ``has_attr``, ``set_attr``, ``is_wrapped``, this one
-    given the wrapper's ``module:name``) for one gymnasium env. The env must follow the gymnasium API (rmtl's task envs do; SB3's patch
-    for old ``gym`` envs is not applied)."""
+    """SB3's worker protocol for one gymnasium env: ``step`` (with auto-reset), ``reset``,
+    ``render``, ``close``, ``get_spaces``, ``env_method``, ``get_attr``, ``has_attr``, ``set_attr``
+    and ``is_wrapped`` (this one given the wrapper's ``module:name``). The env must follow the
+    gymnasium API (rmtl's task envs do; SB3's patch for old ``gym`` envs is not applied)."""
     from rmtl.envs import cameras
 
     cameras.TORCH_FREE_PROCESS = True  # no triton before GL here (cameras._load_triton_before_gl)
