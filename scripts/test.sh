@@ -8,6 +8,5 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 .venv/bin/ruff check src tests bench
 .venv/bin/ruff format --check src tests bench
 # Two pytest-xdist workers (RMTL_TEST_WORKERS; 0 runs in one process), a whole file per worker
-# (tests/conftest.py): a module's fixtures are built once; the Ray files share one worker. The
-# files go out longest first, by tests/durations.json (scripts/test_durations.py writes it).
-.venv/bin/python -m pytest -n "${RMTL_TEST_WORKERS:-2}" --dist loadgroup --no-loadscope-reorder "$@"
+# (tests/conftest.py): a module's fixtures are built once; the Ray files share one worker.
+.venv/bin/python -m pytest -n "${RMTL_TEST_WORKERS:-2}" --dist loadgroup "$@"
