@@ -334,8 +334,8 @@ class _Counter:
 def shard_counts(
     folder: Path, n_shards: int, n_policy_shards: int = 0, pools: list | None = None
 ) -> dict:
-    """``load_dataset(...).counts`` without loading the frames (only each shard's embeddings'
-    shape and its small per-rollout arrays are read)."""
+    """``load_dataset(...).counts`` without loading the frames (each shard's embeddings and its
+    small per-rollout arrays are read; the frames are most of a shard)."""
     counter = _Counter()
     for path in _dataset_paths(folder, n_shards, n_policy_shards, pools):
         with np.load(path, allow_pickle=False) as z:

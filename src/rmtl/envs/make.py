@@ -96,7 +96,7 @@ def make_vec_env(
     """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from rmtl.envs.worker import lean_subproc_vec_env
+    from rmtl.envs.subproc import LeanSubprocVecEnv
 
     use_subproc = uses_subprocesses(kind, n_envs)
 
@@ -107,6 +107,6 @@ def make_vec_env(
 
     fns = [functools.partial(_env_fn, kwargs(i), use_subproc) for i in range(n_envs)]
     # Workers without torch (rmtl.envs.worker): SB3's own import it, ~470 MB each.
-    venv = lean_subproc_vec_env(fns) if use_subproc else DummyVecEnv(fns)
+    venv = LeanSubprocVecEnv(fns) if use_subproc else DummyVecEnv(fns)
     venv.seed(seed)
     return venv

@@ -5,20 +5,21 @@ unpickling that function imports ``stable_baselines3``, which imports torch: abo
 private memory per worker on this package's CPU build (torch 2.14), before the env exists. A
 16-env training run carried 16 such copies (7.5 GB) for envs that never touch a tensor.
 
-:class:`LeanSubprocVecEnv` is SB3's ``SubprocVecEnv`` (same pipes, same commands, same auto-reset
-and ``terminal_observation``) whose workers run :func:`worker` from this module, which imports
-only the standard library, numpy and cloudpickle; the env factory it unpickles brings in the
-task's own modules. Nor does such a worker load triton before its first GL context: only a
-process that will import torch needs that order (``rmtl.envs.cameras._load_triton_before_gl``).
+:class:`rmtl.envs.subproc.LeanSubprocVecEnv` is SB3's ``SubprocVecEnv`` (same pipes, same
+commands, same auto-reset and ``terminal_observation``) whose workers run :func:`worker` from this
+module, which imports only the standard library, numpy and cloudpickle; the env factory it
+unpickles brings in the task's own modules. Nor does such a worker load triton before its first
+GL context: only a process that will import torch needs that order
+(``rmtl.envs.cameras._load_triton_before_gl``).
 
-This module must not import torch or stable_baselines3 at module level. A task env that imports
-torch still works, but brings torch (and triton) back into every worker
-(``tests/envs/test_worker.py`` checks rmtl's tasks through the workers' memory maps).
+This module must not import torch or stable_baselines3 (the learner's side, which does, is
+:mod:`rmtl.envs.subproc`). A task env that imports torch still works, but brings torch (and
+triton) back into every worker (``tests/envs/test_worker.py`` checks rmtl's tasks through the
+workers' memory maps).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Callable
 
 
@@ -111,53 +112,3 @@ def worker(remote, parent_remote, factory: PickledFactory) -> None:  # noqa: C90
                 raise NotImplementedError(f"`{cmd}` is not implemented in the worker")
         except (EOFError, KeyboardInterrupt):
             break
-
-
-def lean_subproc_vec_env(env_fns: list[Callable], start_method: str = "forkserver"):
-    """A :class:`LeanSubprocVecEnv` over ``env_fns`` (one worker process each)."""
-    return _lean_class()(env_fns, start_method)
-
-
-def _lean_class():
-    # The class derives from SB3's, which imports torch: defined on first use, in the learner
-    # process only, so that importing this module (as every worker does) stays torch-free.
-    global _LEAN
-    if _LEAN is None:
-        from stable_baselines3.common.vec_env import SubprocVecEnv
-        from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-
-        class LeanSubprocVecEnv(SubprocVecEnv):
-            """SB3's ``SubprocVecEnv`` whose workers run :func:`rmtl.envs.worker.worker`: no
-            torch in the worker processes."""
-
-            def __init__(self, env_fns: list[Callable], start_method: str = "forkserver"):
-                self.waiting = False
-                self.closed = False
-                ctx = mp.get_context(start_method)
-                pipes = [ctx.Pipe() for _ in env_fns]
-                self.remotes = tuple(p[0] for p in pipes)
-                self.work_remotes = tuple(p[1] for p in pipes)
-                self.processes = []
-                for work_remote, remote, fn in zip(self.work_remotes, self.remotes, env_fns):
-                    args = (work_remote, remote, PickledFactory(fn))
-                    # daemon: a crashed learner does not leave its workers behind
-                    process = ctx.Process(target=worker, args=args, daemon=True)
-                    process.start()
-                    self.processes.append(process)
-                    work_remote.close()
-                self.remotes[0].send(("get_spaces", None))
-                observation_space, action_space = self.remotes[0].recv()
-                VecEnv.__init__(self, len(env_fns), observation_space, action_space)
-
-            def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-                # by the class's name: a class object sent would be imported by the worker
-                target = self._get_target_remotes(indices)
-                for remote in target:
-                    remote.send(("is_wrapped", class_path(wrapper_class)))
-                return [remote.recv() for remote in target]
-
-        _LEAN = LeanSubprocVecEnv
-    return _LEAN
-
-
-_LEAN = None
