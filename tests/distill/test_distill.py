@@ -163,6 +163,9 @@ def test_a_preset_with_the_student_trains_a_few_hundred_steps(tiny_student, tmp_
     assert rows and rows[-1]["env_steps"] >= 320
     saved = (tmp_path / "stu" / "config.yaml").read_text()
     assert str(out) in saved and "privileged: true" in saved
+    err = capsys.readouterr().err  # the run's notes say what the reward reads: pixels
+    assert "DISTILLED from a PRIVILEGED teacher" in err
+    assert "reads simulator state)" not in err
 
 
 def _cli(*args):

@@ -118,8 +118,13 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
                 ) from None
             raise
         if cfg.privileged:  # after setup: a failed setup stays a one-line error
+            reads = (
+                "its reward reads pixels through a student DISTILLED from a PRIVILEGED teacher"
+                if cfg.distilled
+                else "its reward reads simulator state"
+            )
             say(
-                f"note: preset {cfg.preset} is PRIVILEGED (its reward reads simulator state); its "
+                f"note: preset {cfg.preset} is PRIVILEGED ({reads}); its "
                 "numbers measure the machinery, not a VLM method"
             )
         if trainer.resumed_from is not None:
