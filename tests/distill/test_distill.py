@@ -423,6 +423,48 @@ def test_past_success_plays_the_expert_on_to_the_horizon():
     assert lifts[0] < 0.1 < lifts[1]  # measured: 5.6 cm at success, 58 cm at the horizon
 
 
+def test_label_every_keeps_every_nth_step_of_the_same_rollout_and_counts_its_labels(tmp_path):
+    """``distill.label_every=3``: the rollout is played as before (same seed, same actions), its
+    steps 0, 3, 6, ... are kept and labelled, and the shard and the counts say so."""
+    from rmtl.distill.collect import (
+        Job,
+        RolloutActor,
+        collect_rollout,
+        load_dataset,
+        shard_counts,
+        write_shard,
+    )
+    from rmtl.envs.make import make_env
+    from rmtl.phases.rule import RuleSelector
+    from rmtl.run.build import make_embedder, make_reward_model
+
+    cfg = load_config("surrogate", ["render.views=[front,side]"])
+    task = cfg.task_spec
+    rm = make_reward_model(cfg, make_embedder(cfg))
+    env = make_env(task, cameras=cfg.camera_specs(), resolution=16)
+    sel = RuleSelector(task, cfg.selector.bins)
+    job = Job(0, "noisy", 1.0, 11)
+    out = {}
+    for every in (1, 3):
+        actor = RolloutActor(task, "noisy", 0.5, 0, np.random.default_rng(5))
+        out[every] = collect_rollout(env, task, sel, rm, job, actor, None, True, every)
+    env.close()
+    F1, _, S1, P1, n1 = out[1]
+    F3, E3, S3, P3, n3 = out[3]
+    assert len(S1) == task.horizon and len(S3) == -(-task.horizon // 3)
+    np.testing.assert_array_equal(F3, F1[::3])
+    np.testing.assert_array_equal(S3, S1[::3])
+    np.testing.assert_array_equal(P3, P1[::3])
+    assert n1 == len(S1) * 2 and n3 == len(S3) * 2 and E3.shape[:2] == (len(S3), 2)
+
+    rollout = {"frames": F3, "embeddings": E3, "states": S3, "phases": P3, "images": n3}
+    rollout |= {"kind": "noisy", "difficulty": 1.0, "seed": 11, "index": 0, "label_every": 3}
+    write_shard(tmp_path / "data" / "shard-00000.npz", [rollout])
+    counts = load_dataset(tmp_path, 1).counts
+    assert counts == shard_counts(tmp_path, 1)
+    assert counts["label_every"] == [3] and counts["teacher_images"] == n3 == counts["frames"]
+
+
 def test_wander_holds_each_random_action_and_carries_the_arm_further_than_random():
     """``wander`` rollouts exist for the states an RL policy's exploration reaches and no script
     does: the arm far from its start. A uniform random action every step only jitters it."""

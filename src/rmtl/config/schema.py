@@ -628,6 +628,10 @@ class DistillConfig(_Section):
     played on, 40 steps and 58 cm)."""
     noise: float = Field(0.5, ge=0.0, le=2.0)
     """Action noise std of ``noisy`` rollouts (actions are in [-1, 1])."""
+    label_every: int = Field(1, ge=1)
+    """Keep, and have the teacher label, env steps 0, n, 2n, ... of each rollout (the refresh's
+    policy rollouts too). Consecutive frames differ little, and teacher labels are most of a
+    distilled run's VLM compute (``bench/distill_cost.py``): 2 halves them. 1: every step."""
     wander_hold: int = Field(10, ge=1)
     """Steps each random action of a ``wander`` rollout is held for (1: the same as ``random``)."""
     seed: int = 1_000_000

@@ -14,6 +14,10 @@ time). A teacher that reads pixels at another input size gets its own frames of 
 from a second renderer at its size; the PRIVILEGED surrogate embeds the state. Every image the
 teacher embeds is counted.
 
+With ``distill.label_every`` n > 1 only env steps 0, n, 2n, ... of each rollout are kept and
+labelled: consecutive frames of a rollout differ little, and the teacher's labels are most of a
+distilled run's cost.
+
 Rollouts are written in shards of ``distill.shard_episodes`` (``data/shard-00000.npz``, written
 to a temporary name and renamed): a killed collection resumes at the first missing shard, and
 the same seeds give the same rollouts.
@@ -142,28 +146,38 @@ def teacher_needs_frames(reward_model) -> bool:
 
 
 def collect_rollout(
-    env, task, selector, reward_model, job: Job, actor, teacher_renderer=None, past_success=False
+    env,
+    task,
+    selector,
+    reward_model,
+    job: Job,
+    actor,
+    teacher_renderer=None,
+    past_success=False,
+    label_every: int = 1,
 ):
     """One rollout: ``(frames (T, V, H, W, 3), embeddings (T, V, D), states, phases, images)``.
 
     ``images`` is how many images the teacher embedded; ``past_success``: play on to the
-    horizon after the task's success."""
+    horizon after the task's success; ``label_every``: keep (and label) env steps 0, n, 2n, ...
+    of the rollout only (the rollout itself is played step by step as before)."""
     from rmtl.rewards.terms import StepBatch, gather_facts
 
     env.set_difficulty_range(job.difficulty, job.difficulty)
     obs, _ = env.reset(seed=job.seed)
     selector.reset(1)
     frames, tframes, states, phases, infos = [], [], [], [], []
-    for _ in range(env.max_episode_steps):
+    for t in range(env.max_episode_steps):
         phase = int(selector.select(task.state_of(obs)[None], np.ones(1, bool))[0])
         env.set_phase(phase)
         obs, _, term, trunc, info = env.step(actor(obs, env.action_space))
-        frames.append(info["rmtl/frames"])
-        if teacher_renderer is not None:
-            tframes.append(teacher_renderer.render())
-        states.append(task.state_of(obs))
-        phases.append(phase)
-        infos.append(info)
+        if t % label_every == 0:
+            frames.append(info["rmtl/frames"])
+            if teacher_renderer is not None:
+                tframes.append(teacher_renderer.render())
+            states.append(task.state_of(obs))
+            phases.append(phase)
+            infos.append(info)
         if trunc or (term and not past_success):
             break
     F = np.stack(frames)
@@ -189,6 +203,7 @@ def write_shard(path: Path, rollouts: list[dict]) -> None:
         "seed": np.array([r["seed"] for r in rollouts], dtype=np.int64),
         "index": np.array([r["index"] for r in rollouts], dtype=np.int64),
         "teacher_images": np.array(sum(r["images"] for r in rollouts), dtype=np.int64),
+        "label_every": np.array(rollouts[0]["label_every"], dtype=np.int64),
     }
     tmp = path.with_name(f".tmp-{path.name}")
     with open(tmp, "wb") as f:
@@ -255,7 +270,15 @@ def collect(
                 else:
                     actor = RolloutActor(task, job.kind, d.noise, job.variant, rng, d.wander_hold)
                 F, emb, S, P, images = collect_rollout(
-                    env, task, selector, reward_model, job, actor, teacher_renderer, d.past_success
+                    env,
+                    task,
+                    selector,
+                    reward_model,
+                    job,
+                    actor,
+                    teacher_renderer,
+                    d.past_success,
+                    d.label_every,
                 )
                 rollouts.append(
                     {
@@ -268,6 +291,7 @@ def collect(
                         "difficulty": job.difficulty,
                         "seed": job.seed,
                         "index": job.index,
+                        "label_every": d.label_every,
                     }
                 )
                 done_now["rollouts"] += 1
@@ -311,11 +335,14 @@ class _Counter:
     def __init__(self):
         self.kinds: dict[str, int] = {}
         self.steps = self.images = self.n_views = 0
+        self.label_every: set[int] = set()
         self._names = {v: k for k, v in KIND_CODES.items()}
 
     def add(self, z, T: int, V: int) -> None:
         self.n_views = V
         self.steps += T
+        # shards written before ``distill.label_every`` existed kept every step
+        self.label_every.add(int(z["label_every"]) if "label_every" in z.files else 1)
         for c in z["kind"]:
             name = self._names[int(c)]
             self.kinds[name] = self.kinds.get(name, 0) + 1
@@ -328,6 +355,7 @@ class _Counter:
             "steps": int(self.steps),
             "frames": int(self.steps * self.n_views),
             "teacher_images": self.images,
+            "label_every": sorted(self.label_every),
         }
 
 
