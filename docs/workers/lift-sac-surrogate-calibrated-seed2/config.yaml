@@ -169,7 +169,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 30000
+  total_steps: 60000
   seed: 2
   out_dir: /work/runs/s5
   name: teacher-seed2
