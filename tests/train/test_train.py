@@ -53,6 +53,30 @@ def rows(path):
     return [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
 
 
+def test_a_run_records_edits_beyond_its_commit(tmp_path):
+    """meta.json's git_changes: a clean checkout says so; an uncommitted edit is marked dirty
+    with a hash of the diff, and another edit gives another hash. Outside a checkout: None."""
+    import subprocess
+
+    from rmtl.train.run import git_changes, git_commit
+
+    def git(*a):
+        subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+
+    assert git_changes(tmp_path) is None and git_commit(tmp_path) is None
+    git("init", "-q")
+    (tmp_path / "f.py").write_text("x = 1\n")
+    git("add", "f.py")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    assert len(git_commit(tmp_path)) == 40
+    assert git_changes(tmp_path) == {"dirty": False, "diff_sha1": None}
+    (tmp_path / "f.py").write_text("x = 2\n")
+    one = git_changes(tmp_path)
+    (tmp_path / "f.py").write_text("x = 3\n")
+    two = git_changes(tmp_path)
+    assert one["dirty"] and two["dirty"] and one["diff_sha1"] != two["diff_sha1"]
+
+
 def test_smoke_preset_through_the_cli(tmp_path, capsys):
     over = [*TINY, *TINY_VLM, f"run.out_dir={tmp_path}", "run.name=run", "env.vec_env=subproc"]
     rc = cli_main(["train", "smoke", *sum((["--set", o] for o in over), [])])
@@ -71,6 +95,15 @@ def test_smoke_preset_through_the_cli(tmp_path, capsys):
         assert (run / name).exists(), name
     meta = json.loads((run / "meta.json").read_text())
     assert meta["rmtl_version"] and "command" in meta
+    # what can change a run's numbers besides its commit: edits not committed, package versions
+    from importlib.metadata import version
+
+    assert meta["packages"]["torch"] == version("torch")
+    assert meta["packages"]["stable-baselines3"] == version("stable-baselines3")
+    changes = meta["git_changes"]
+    if meta["git_commit"] is not None:
+        assert isinstance(changes["dirty"], bool)
+        assert (changes["diff_sha1"] is None) == (not changes["dirty"])
     m = rows(run / "metrics.jsonl")
     assert [r["env_steps"] for r in m] == [80, 160]
     for key in (

@@ -5,6 +5,7 @@ the command's summary. It sits above both stages, so neither imports the other t
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -23,18 +24,61 @@ from rmtl.tasks import task_module
 from rmtl.train.stage1 import Stage1Trainer
 
 
-def git_commit() -> str | None:
+def _git(*args: str, cwd: Path | None = None) -> str | None:
+    """``git ARGS`` in the checkout rmtl runs from (None where it is not one, or git is absent)."""
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
+            ["git", *args],
+            cwd=cwd or Path(__file__).resolve().parent,
             capture_output=True,
             text=True,
             timeout=5,
         )
-        return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         return None
+    return out.stdout if out.returncode == 0 else None
+
+
+def git_commit(cwd: Path | None = None) -> str | None:
+    out = _git("rev-parse", "HEAD", cwd=cwd)
+    if out is None:
+        return None
+    return out.strip() or None
+
+
+def git_changes(cwd: Path | None = None) -> dict | None:
+    """What the checkout runs beyond its commit: whether tracked files differ from it, and a
+    SHA-1 of that diff (two runs of one commit ran the same code only if both agree). A run
+    started with uncommitted edits is otherwise indistinguishable from its commit."""
+    diff = _git("diff", "HEAD", "--no-ext-diff", "--binary", cwd=cwd)
+    if diff is None:
+        return None
+    sha1 = hashlib.sha1(diff.encode()).hexdigest() if diff else None
+    return {"dirty": bool(diff), "diff_sha1": sha1}
+
+
+RECORDED_PACKAGES = (
+    "torch",
+    "numpy",
+    "mujoco",
+    "gymnasium",
+    "gymnasium-robotics",
+    "stable-baselines3",
+    "open_clip_torch",
+)
+"""Packages whose versions a run records (any of them can change a run's numbers)."""
+
+
+def package_versions() -> dict[str, str | None]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def new_run_dir(cfg: Config) -> tuple[Path, list[Path]]:
@@ -58,6 +102,8 @@ def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
     meta = {
         "rmtl_version": __version__,
         "git_commit": git_commit(),
+        "git_changes": git_changes(),
+        "packages": package_versions(),
         "command": " ".join(argv),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "python": sys.version.split()[0],
