@@ -64,6 +64,10 @@ def img_per_s(model, device: str, batch: int, iters: int, dtype=None) -> float:
     return batch * iters / (time.perf_counter() - t0)
 
 
+TARGET_RATIO = 100
+"""The whole-run ratio paper / student the brief asks for."""
+
+
 def whole_run(meta: dict, s_flops: float, t_flops: float, steps: int, views: int) -> dict:
     """The whole-run VLM compute of a student folder's ``config.json`` (``meta``) against the
     paper's ``steps`` x ``views`` teacher calls. Every refresh round's teacher labels and
@@ -76,6 +80,9 @@ def whole_run(meta: dict, s_flops: float, t_flops: float, steps: int, views: int
     run = float(steps) * views * s_flops
     paper = float(steps) * views * t_flops
     labelling = teacher_images * t_flops
+    # the most teacher labels a student of this size and training may cost for the ratio to
+    # reach the target, at this run length (training and the run itself held as they are)
+    budget = (paper / TARGET_RATIO - train - run) / t_flops
     return {
         "steps": steps,
         "views": views,
@@ -84,6 +91,7 @@ def whole_run(meta: dict, s_flops: float, t_flops: float, steps: int, views: int
         "ratio_paper_over_student": paper / (labelling + train + run),
         "teacher_images": teacher_images,
         "refresh_rounds": len(rounds),
+        f"teacher_images_for_ratio_{TARGET_RATIO}": max(0, int(budget)),
     }
 
 
@@ -160,6 +168,11 @@ def main(argv=None) -> dict:
             f"{', ' + str(w['refresh_rounds']) + ' refresh round(s) included' if w['refresh_rounds'] else ''}) + "
             f"{s['training']:.2e} (training) + {s['run']:.2e} (the run) -> ratio "
             f"{w['ratio_paper_over_student']:,.0f}x"
+        )
+        print(
+            f"  for {TARGET_RATIO}x at this run length the labels may number at most "
+            f"{w[f'teacher_images_for_ratio_{TARGET_RATIO}']:,} (this student: "
+            f"{w['teacher_images']:,}; distill.label_every and distill.episodes set them)"
         )
     if args.json:
         with open(args.json, "w") as f:

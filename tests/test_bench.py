@@ -242,6 +242,15 @@ def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
     assert w["student_flop"] == {"labelling": 1000.0, "training": 540.0, "run": 100.0}
     assert w["paper_flop"] == 1000.0 and w["refresh_rounds"] == 0
     assert w["ratio_paper_over_student"] == 1000.0 / 1640.0
+    assert w["teacher_images_for_ratio_100"] == 0  # training and the run alone cost > 1/100
+    # paper: 5e5 steps x 2 views x 10 = 1e7 FLOP, 1/100 of it 1e5; training 0.54, the run 1000
+    cheap = whole_run(base, s_flops=0.001, t_flops=10.0, steps=500_000, views=2)
+    budget = cheap["teacher_images_for_ratio_100"]
+    assert budget == int((1e5 - 0.54 - 1000.0) / 10.0)
+    at_budget = {**base, "data": {"teacher_images": budget}}
+    over = {**base, "data": {"teacher_images": budget + 1}}
+    assert whole_run(at_budget, 0.001, 10.0, 500_000, 2)["ratio_paper_over_student"] >= 100
+    assert whole_run(over, 0.001, 10.0, 500_000, 2)["ratio_paper_over_student"] < 100
     refreshed = {
         "data": {"teacher_images": 100, "teacher_images_total": 160},
         "training": {"train_frames": 90, "epochs": 2},
