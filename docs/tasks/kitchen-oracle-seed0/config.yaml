@@ -163,7 +163,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 60000
+  total_steps: 2000000
   seed: 0
   out_dir: /work/runs/kitchen
   name: oracle-seed0
