@@ -393,3 +393,60 @@ def test_relevel_of_a_reward_without_a_calibration_is_one_line(capsys):
     assert cli_main(["config", "sac/oracle", "--set", "offpolicy.replay_reward=relevel"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "offpolicy.replay_reward" in err[0] and "oracle" in err[0]
+
+
+def test_resume_with_a_larger_budget_from_the_command_line(tmp_path, capsys):
+    """``rmtl train --resume RUN --set run.total_steps=N`` runs a finished run on to N: the same
+    run as one with that budget from the start, config.yaml saying N, and meta.json recording
+    the resume (env step, code, old and new budget)."""
+    import json
+
+    run_training(tiny_off("sac/oracle", tmp_path / "a", "run.total_steps=240"), argv=["t"])
+    run_training(tiny_off("sac/oracle", tmp_path / "b", "run.total_steps=160"), argv=["t"])
+    a, b = tmp_path / "a" / "run", tmp_path / "b" / "run"
+    capsys.readouterr()
+    assert cli_main(["train", "--resume", str(b), "--set", "run.total_steps=240"]) == 0
+    assert "run.total_steps: 160 -> 240" in capsys.readouterr().err
+    _assert_same(_weights(a), _weights(b))
+    assert _metrics(a) == _metrics(b)
+    assert yaml.safe_load((b / "config.yaml").read_text())["run"]["total_steps"] == 240
+    rec = json.loads((b / "meta.json").read_text())["resumes"]
+    assert len(rec) == 1 and rec[0]["env_step"] == 160 and rec[0]["total_steps"] == [160, 240]
+    assert "git_commit" in rec[0] and "git_changes" in rec[0]
+    # a plain resume of the finished run: nothing to train, recorded without a budget change
+    assert cli_main(["train", "--resume", str(b)]) == 0
+    rec = json.loads((b / "meta.json").read_text())["resumes"]
+    assert len(rec) == 2 and rec[1]["env_step"] == 240 and "total_steps" not in rec[1]
+
+
+@pytest.mark.parametrize(
+    "over, says",
+    [
+        (["run.total_steps=100"], "below env step 160"),
+        (["run.seed=3"], "takes only run.total_steps=N"),
+        (["run.total_steps=1.5e5"], "whole number"),
+        (["run.total_steps=240", "offpolicy.batch_size=64"], "takes only run.total_steps=N"),
+    ],
+)
+def test_resume_refuses_other_settings_and_a_budget_below_its_step(tmp_path, capsys, over, says):
+    run_training(tiny_off("sac/oracle", tmp_path, "run.total_steps=160"), argv=["t"])
+    run = tmp_path / "run"
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    capsys.readouterr()
+    sets = [x for o in over for x in ("--set", o)]
+    assert cli_main(["train", "--resume", str(run), *sets]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert says in err[-1] and "Traceback" not in "\n".join(err)
+    after = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    assert after == before  # config.yaml, meta.json, metrics untouched
+
+
+def test_a_new_budget_says_which_schedules_it_moves():
+    from rmtl.train.run import _linear_schedules
+
+    assert _linear_schedules(load_config("sac/oracle")) == []
+    cfg = load_config("sac/oracle", ["offpolicy.lr_schedule=linear"])
+    assert _linear_schedules(cfg) == ["offpolicy.lr_schedule"]
+    assert _linear_schedules(load_config("oracle", ["ppo.lr_schedule=linear"])) == [
+        "ppo.lr_schedule"
+    ]

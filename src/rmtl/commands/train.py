@@ -23,7 +23,8 @@ def add_parser(sub) -> None:
         "--resume",
         metavar="RUN_DIR",
         default=None,
-        help="continue a run from its latest checkpoint",
+        help="continue a run from its latest checkpoint, with its saved config; "
+        "--set run.total_steps=N runs it on to a larger budget",
     )
     p.add_argument(
         "--worker",
@@ -36,17 +37,38 @@ def add_parser(sub) -> None:
     )
 
 
+def resume_budget(overrides: list[str]) -> int | None:
+    """``--set run.total_steps=N`` with ``--resume``: run on past the saved budget. The only
+    ``--set`` a resume takes: anything else would make the run's second half another run's."""
+    from rmtl.config.load import parse_override
+
+    total = None
+    for text in overrides:
+        path, value = parse_override(text)
+        if path != ["run", "total_steps"]:
+            raise RmtlError(
+                f"--set {text}: --resume continues a run with its saved config; of --set it "
+                "takes only run.total_steps=N (to run on past the saved budget)"
+            )
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise RmtlError(f"--set {text}: run.total_steps takes a whole number of env steps >= 1")
+        total = value
+    return total
+
+
 def run(args) -> int:
     from rmtl.config.load import load_config
     from rmtl.train.run import run_training
 
     worker = getattr(args, "worker", None)
     if args.resume:
-        if args.overrides or args.config != "smoke" or worker:
+        if args.config != "smoke" or worker:
             raise RmtlError(
-                "--resume continues a run with its saved config; drop CONFIG, --set and --worker"
+                "--resume continues a run with its saved config; drop CONFIG and --worker"
             )
-        summary = run_training(resume_dir=Path(args.resume))
+        summary = run_training(
+            resume_dir=Path(args.resume), total_steps=resume_budget(args.overrides)
+        )
     elif worker:
         from rmtl.train.stage2 import stage2_config
 

@@ -202,8 +202,9 @@ def config_from_dict(data: dict) -> Config:
         raise ConfigError(format_validation_error(exc)) from None
 
 
-def load_run_config(run_dir: Path) -> Config:
-    """A run directory's ``config.yaml`` as a :class:`Config`.
+def load_run_config(run_dir: Path, overrides: list[str] | None = None) -> Config:
+    """A run directory's ``config.yaml`` as a :class:`Config` (``overrides``: ``--set`` texts on
+    top, e.g. a resumed run's new ``run.total_steps``).
 
     Raises:
         ConfigError: as for any config; where the run's task is not known here and the run
@@ -234,6 +235,7 @@ def load_run_config(run_dir: Path) -> Config:
                 f"{ref} (its meta.json): set {TASKS_ENV}={shlex.quote(ref)} before the command "
                 "(rmtl does not import a module because a run directory names it)"
             ) from None
+    data = apply_overrides(data, overrides or [])
     return config_from_dict(data)
 
 

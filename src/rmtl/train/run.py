@@ -117,13 +117,67 @@ class SetupInterrupted(SignalInterrupt):
     """A job signal while a run is being set up (before its first env step): nothing to save."""
 
 
-def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv=None) -> dict:
-    """Train (or resume) one run and return a summary dict."""
+def _linear_schedules(cfg: Config) -> list[str]:
+    """The learning-rate schedules that end at ``run.total_steps`` (a new budget moves their end)."""
+    names = []
+    if cfg.on_policy and cfg.ppo.lr_schedule == "linear":
+        names.append("ppo.lr_schedule")
+    if not cfg.on_policy and cfg.offpolicy.lr_schedule == "linear":
+        names.append("offpolicy.lr_schedule")
+    if cfg.selector.kind == "manager" and cfg.stage2.finetune_schedule == "linear":
+        names.append("stage2.finetune_schedule")
+    return names
+
+
+def record_resume(run_dir: Path, step: int, budget: tuple[int, int] | None) -> None:
+    """Append this resume to ``meta.json``'s ``resumes``: when, from which env step, the code it
+    ran (commit, uncommitted edits; a run resumed under other code is otherwise indistinguishable
+    from one that never stopped) and, where the budget was raised, old and new
+    ``run.total_steps``."""
+    path = run_dir / "meta.json"
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError):
+        meta = {}
+    if not isinstance(meta, dict):
+        meta = {}
+    rec = {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "env_step": int(step),
+        "git_commit": git_commit(),
+        "git_changes": git_changes(),
+    }
+    if budget is not None:
+        rec["total_steps"] = list(budget)
+    meta.setdefault("resumes", []).append(rec)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, path)
+
+
+def run_training(
+    cfg: Config | None = None,
+    resume_dir: Path | None = None,
+    argv=None,
+    total_steps: int | None = None,
+) -> dict:
+    """Train (or resume) one run and return a summary dict.
+
+    ``total_steps`` (with ``resume_dir`` only): run on to this budget instead of the saved one
+    (``rmtl train --resume RUN --set run.total_steps=N``); the run's ``config.yaml`` then says N."""
+    budget = None
     if resume_dir is not None:
         resume_dir = Path(resume_dir)
         if not (resume_dir / "config.yaml").is_file():
             raise RmtlError(f"--resume {resume_dir}: not a run directory (no config.yaml)")
         cfg = load_run_config(resume_dir)
+        if total_steps is not None and int(total_steps) != cfg.run.total_steps:
+            budget = (cfg.run.total_steps, int(total_steps))
+            over = [f"run.total_steps={budget[1]}"]
+            if cfg.selector.kind == "manager" and not cfg.on_policy:
+                # a manager over an off-policy worker keeps that worker frozen throughout
+                over.append(f"stage2.freeze_steps={budget[1]}")
+            cfg = load_run_config(resume_dir, over)
         run_dir = resume_dir
         created: list[Path] = []
         if not os.access(run_dir, os.W_OK | os.X_OK):
@@ -131,6 +185,8 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
                 f"--resume {run_dir}: the run directory is read-only; copy it somewhere writable "
                 f"(cp -r {run_dir} NEW_DIR) and resume the copy"
             )
+    elif total_steps is not None:
+        raise RmtlError("total_steps= goes with resume_dir=; a new run takes run.total_steps")
     else:
         run_dir, created = new_run_dir(cfg)
     from rmtl.run.lock import RunLock
@@ -173,6 +229,23 @@ def run_training(cfg: Config | None = None, resume_dir: Path | None = None, argv
                 f"note: preset {cfg.preset} is PRIVILEGED ({reads}); its "
                 "numbers measure the machinery, not a VLM method"
             )
+        if resume_dir is not None:
+            step = int(trainer.model.num_timesteps)
+            if budget is not None:
+                if budget[1] < step:
+                    raise RmtlError(
+                        f"run.total_steps={budget[1]}: below env step {step}, where {run_dir} "
+                        f"resumes; give at least {step} (its saved budget is {budget[0]})"
+                    )
+                (run_dir / "config.yaml").write_text(dump_config(cfg))
+                say(f"run.total_steps: {budget[0]} -> {budget[1]} (saved in config.yaml)")
+                for name in _linear_schedules(cfg):
+                    say(
+                        f"note: {name} is linear: from here the learning rate anneals to 0 at "
+                        f"{budget[1]}, not {budget[0]}, so this is not the run a budget of "
+                        f"{budget[1]} from the start makes"
+                    )
+            record_resume(run_dir, step, budget)
         if trainer.resumed_from is not None:
             say(
                 f"resuming {run_dir} from {trainer.resumed_from.name} "
