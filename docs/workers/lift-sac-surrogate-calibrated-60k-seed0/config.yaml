@@ -169,7 +169,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 60000
+  total_steps: 100000
   seed: 0
   out_dir: /work/runs/s8
   name: teacher-seed0
