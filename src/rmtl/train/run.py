@@ -129,6 +129,13 @@ def _linear_schedules(cfg: Config) -> list[str]:
     return names
 
 
+def _replace_text(path: Path, text: str) -> None:
+    """Write ``path`` whole or not at all (a kill mid-write leaves the old file)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def record_resume(run_dir: Path, step: int, budget: tuple[int, int] | None) -> None:
     """Append this resume to ``meta.json``'s ``resumes``: when, from which env step, the code it
     ran (commit, uncommitted edits; a run resumed under other code is otherwise indistinguishable
@@ -150,9 +157,7 @@ def record_resume(run_dir: Path, step: int, budget: tuple[int, int] | None) -> N
     if budget is not None:
         rec["total_steps"] = list(budget)
     meta.setdefault("resumes", []).append(rec)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(meta, indent=1))
-    os.replace(tmp, path)
+    _replace_text(path, json.dumps(meta, indent=1))
 
 
 def run_training(
@@ -237,7 +242,7 @@ def run_training(
                         f"run.total_steps={budget[1]}: below env step {step}, where {run_dir} "
                         f"resumes; give at least {step} (its saved budget is {budget[0]})"
                     )
-                (run_dir / "config.yaml").write_text(dump_config(cfg))
+                _replace_text(run_dir / "config.yaml", dump_config(cfg))
                 say(f"run.total_steps: {budget[0]} -> {budget[1]} (saved in config.yaml)")
                 for name in _linear_schedules(cfg):
                     say(
