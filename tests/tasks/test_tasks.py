@@ -40,10 +40,10 @@ def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_p
     cfg = load_config(preset, [*TINY, f"run.out_dir={tmp_path}", "run.name=run", *shaping])
     run_training(cfg, argv=["test"])
     # one pin per CPU seen: on a second CPU the first rows differ by 1e-9 and the surrogate
-    # run's trajectory forks at one rule switch (tests/data/pin_tiny_runs_cpu2.json, _note)
-    pins = [
-        json.loads(f.read_text())[preset] for f in (PIN, PIN.with_name(PIN.stem + "_cpu2.json"))
-    ]
+    # run's trajectory forks at one rule switch; on a third the surrogate's noise (keyed on the
+    # state's bytes) is drawn anew from the first frame (each file's _note says which CPU)
+    pins = [json.loads(f.read_text())[preset] for f in sorted(PIN.parent.glob(PIN.stem + "*.json"))]
+    assert len(pins) >= 3
     got = [
         {k: v for k, v in r.items() if k not in TIMING_COLUMNS}
         for r in rows(tmp_path / "run" / "metrics.jsonl")
@@ -53,7 +53,13 @@ def test_lift_runs_match_the_metrics_pinned_before_tasks_were_data(preset, tmp_p
     # vector paths on other machines: 1e-9 relative seen between two of this project's hosts, and
     # 3e-9 absolute on an approx-KL of 1.6e-5, a difference of near-equal log-probabilities).
     evals = rows(tmp_path / "run" / "eval.jsonl")
-    assert any(_close(got, w["metrics"]) and _close(evals, w["eval"]) for w in pins)
+    from rmtl.train.run import machine_facts
+
+    assert any(_close(got, w["metrics"]) and _close(evals, w["eval"]) for w in pins), (
+        f"no pin matches on this machine ({machine_facts()}); on a CPU not seen before, run "
+        "these tiny runs at the pinning commit e1945f2 and at HEAD: where the two agree, the "
+        "refactor kept the numbers, and their rows are this CPU's pin (tests/data, with a _note)"
+    )
 
 
 def _close(a, b) -> bool:

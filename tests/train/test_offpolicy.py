@@ -412,7 +412,7 @@ def test_resume_with_a_larger_budget_from_the_command_line(tmp_path, capsys):
     assert yaml.safe_load((b / "config.yaml").read_text())["run"]["total_steps"] == 240
     rec = json.loads((b / "meta.json").read_text())["resumes"]
     assert len(rec) == 1 and rec[0]["env_step"] == 160 and rec[0]["total_steps"] == [160, 240]
-    assert "git_commit" in rec[0] and "git_changes" in rec[0]
+    assert "git_commit" in rec[0] and "git_changes" in rec[0] and "machine" in rec[0]
     # a plain resume of the finished run: nothing to train, recorded without a budget change
     assert cli_main(["train", "--resume", str(b)]) == 0
     rec = json.loads((b / "meta.json").read_text())["resumes"]

@@ -100,6 +100,12 @@ def test_smoke_preset_through_the_cli(tmp_path, capsys):
 
     assert meta["packages"]["torch"] == version("torch")
     assert meta["packages"]["stable-baselines3"] == version("stable-baselines3")
+    # and the machine: floats differ in their last bits between CPUs
+    import torch
+
+    machine = meta["machine"]
+    assert machine["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert machine["arch"] and machine["cpus"] >= 1 and "gpu" in machine
     changes = meta["git_changes"]
     if meta["git_commit"] is not None:
         assert isinstance(changes["dirty"], bool)

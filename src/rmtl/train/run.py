@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -81,6 +82,37 @@ def package_versions() -> dict[str, str | None]:
     return out
 
 
+def _cpu_model() -> str | None:
+    """The CPU's name as the OS gives it (``/proc/cpuinfo`` on Linux), or None."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip() or None
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def machine_facts() -> dict:
+    """The machine a run ran on, as far as it can change the run's numbers. Floats differ in
+    their last bits between CPUs (MuJoCo, numpy and torch take other vector paths), and the
+    surrogate's per-frame noise is keyed on the state's bytes, so a surrogate run forks from its
+    first steps on another CPU; a run's numbers are reproducible on a machine like the one
+    named here."""
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return {
+        "cpu": _cpu_model(),
+        "arch": platform.machine() or None,
+        # the vector instruction set torch dispatches its CPU kernels to (AVX512, AVX2, ...)
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "gpu": gpu,
+        "mujoco_gl": os.environ.get("MUJOCO_GL"),
+    }
+
+
 def new_run_dir(cfg: Config) -> tuple[Path, list[Path]]:
     """The new run's directory, created, and the folders that were made for it (outermost
     first: removed again if the run fails before it starts)."""
@@ -104,6 +136,7 @@ def write_run_files(cfg: Config, run_dir: Path, argv: list[str]) -> None:
         "git_commit": git_commit(),
         "git_changes": git_changes(),
         "packages": package_versions(),
+        "machine": machine_facts(),
         "command": " ".join(argv),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "python": sys.version.split()[0],
@@ -153,6 +186,7 @@ def record_resume(run_dir: Path, step: int, budget: tuple[int, int] | None) -> N
         "env_step": int(step),
         "git_commit": git_commit(),
         "git_changes": git_changes(),
+        "machine": machine_facts(),
     }
     if budget is not None:
         rec["total_steps"] = list(budget)
