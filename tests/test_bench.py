@@ -261,3 +261,21 @@ def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
     assert w["teacher_images"] == 160 and w["refresh_rounds"] == 2
     assert w["student_flop"]["labelling"] == 1600.0
     assert w["student_flop"]["training"] == 3.0 * (180 + 120 + 150)
+
+
+def test_student_precision_bench_compares_fp32_and_bf16_on_expert_frames(tmp_path):
+    """bench/student_precision.py on the shipped lift student: both speeds and their ratio, and
+    bf16 really runs (its scores move, by less than the fp32 scores' spread over frames)."""
+    out = tmp_path / "p.json"
+    proc = _bench(
+        "student_precision.py",
+        "docs/distill/students/lift-s96-refresh0",
+        *("--episodes", "1", "--every", "10", "--batch", "12", "--blocks", "1"),
+        *("--json", str(out)),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "ratio bf16/fp32" in proc.stdout
+    got = json.loads(out.read_text())
+    assert got["img_per_s"]["fp32"] > 0 and got["img_per_s"]["bf16"] > 0
+    diff, spread = got["per_view_score"]["max_abs_diff"], got["per_view_score"]["fp32_spread"]
+    assert len(diff) == 3 and all(0 < d < s for d, s in zip(diff, spread))
