@@ -102,12 +102,13 @@ def machine_facts() -> dict:
     import torch
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    affinity = getattr(os, "sched_getaffinity", None)
     return {
         "cpu": _cpu_model(),
         "arch": platform.machine() or None,
         # the vector instruction set torch dispatches its CPU kernels to (AVX512, AVX2, ...)
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "cpus": len(affinity(0)) if affinity else os.cpu_count(),
         "gpu": gpu,
         "mujoco_gl": os.environ.get("MUJOCO_GL"),
     }
