@@ -1,14 +1,14 @@
 """Benchmark: a distilled student's reward in fp32 against bf16 autocast on this CPU.
 
-A pixel run on the CPU waits for its student (PE-Core-T at 96 px scores ~130 images/s on one
+A pixel run on the CPU waits for its student (PE-Core-T at 96 px scores ~120 images/s on one
 core; six views per env step). ``vlm.precision=bf16`` runs the student under bf16 autocast
 (``auto`` keeps fp32 on the CPU). This bench measures, side by side in one run, what it buys and
 what it costs: images/s of both, interleaved in blocks so machine noise hits both alike, and
-the ratio; and, on real frames (the task's scripted expert at the student's resolution and
-views), how far bf16 moves each frame's per-micro-task scores, against the spread of the fp32
-scores over the frames (the signal the reward is made of).
+the ratio; and, on the reward report's own episodes (its scripted expert and failures, seeds
+0..), how far bf16 moves each step's reward -- the active micro-task's score per view, through
+the training reward's scorer -- against the spread of the fp32 rewards (the signal).
 
-    python bench/student_precision.py STUDENT_DIR [--episodes 3] [--blocks 3] [--json OUT]
+    python bench/student_precision.py STUDENT_DIR [--preset surrogate] [--episodes 3] [--json OUT]
 
 The reward's quality under bf16 is measured by the reward report:
 ``rmtl reward-report PRESET --set vlm.pretrained=STUDENT_DIR --set vlm.precision=bf16``.
@@ -26,39 +26,7 @@ import torch
 import rmtl  # noqa: F401  (sets MUJOCO_GL=egl)
 
 
-def expert_frames(meta: dict, episodes: int, every: int) -> np.ndarray:
-    """``(n, V, H, W, 3)`` uint8: every ``every``-th step of ``episodes`` scripted expert episodes."""
-    from rmtl.envs.fetch import FetchTaskEnv
-    from rmtl.tasks import get_task
-
-    task = get_task(meta["task"])
-    env = FetchTaskEnv(task, cameras=list(meta["views"]), width=int(meta["resolution"]))
-    expert = task.make_expert("expert")
-    out = []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=ep)
-        expert.reset()
-        t, done = 0, False
-        while not done:
-            obs, _, term, trunc, _ = env.step(expert(obs))
-            done = term or trunc
-            if t % every == 0:
-                out.append(env.render_views().copy())
-            t += 1
-    env.close()
-    return np.stack(out)
-
-
-def scores(embedder, scorer, frames: np.ndarray) -> np.ndarray:
-    """``(n, V, K)`` per-view scores of every micro-task's target."""
-    n, v = frames.shape[:2]
-    emb = embedder.embed_images(frames.reshape(n * v, *frames.shape[2:]))
-    k = scorer.targets.shape[0]
-    out = [scorer(emb, torch.full((n * v,), j, dtype=torch.long)) for j in range(k)]
-    return torch.stack(out, -1).reshape(n, v, k).cpu().numpy()
-
-
-def img_per_s(embedder, batch: torch.Tensor) -> float:
+def img_per_s(embedder, batch: np.ndarray) -> float:
     t0 = time.perf_counter()
     embedder.embed_images(batch)
     return batch.shape[0] / (time.perf_counter() - t0)
@@ -67,80 +35,83 @@ def img_per_s(embedder, batch: torch.Tensor) -> float:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("student", help="a student folder (rmtl distill --out)")
-    ap.add_argument("--episodes", type=int, default=3, help="scripted expert episodes")
-    ap.add_argument("--every", type=int, default=2, help="keep every n-th step's views")
+    ap.add_argument("--preset", default="surrogate", help="the preset whose reward it scores")
+    ap.add_argument("--episodes", type=int, default=3, help="expert and failed episodes each")
     ap.add_argument("--batch", type=int, default=96, help="images per timed call")
     ap.add_argument("--blocks", type=int, default=3, help="interleaved timed blocks per precision")
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--alpha", type=float, default=None, help="scorer alpha (default: rmtl's)")
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    from rmtl.config.schema import ScorerConfig
-    from rmtl.vlm.scorer import ProjectionScorer
-    from rmtl.vlm.student import StudentEmbedder
+    from rmtl.config.load import load_config
+    from rmtl.eval.report import record_episodes
+    from rmtl.run.build import make_embedder, make_reward_model
 
-    fp32 = StudentEmbedder(args.student, device="cpu", precision="fp32")
-    bf16 = StudentEmbedder(args.student, device="cpu", precision="bf16")
-    meta = fp32.meta
-    roles = dict(zip(meta["prompt_roles"], meta["prompts"]))
-    targets = [roles[r] for r in sorted(r for r in roles if r.startswith("target"))]
-    alpha = ScorerConfig().alpha if args.alpha is None else args.alpha
-    scorer = ProjectionScorer(
-        fp32.embed_text(targets), fp32.embed_text([roles["baseline"]])[0], alpha=alpha
+    models = {}
+    for p in ("fp32", "bf16"):
+        cfg = load_config(args.preset, [f"vlm.pretrained={args.student}", f"vlm.precision={p}"])
+        models[p] = make_reward_model(cfg, make_embedder(cfg))
+    # the report's episodes, embedded once in fp32 as they are recorded
+    eps = record_episodes(cfg, models["fp32"], args.episodes, 0, 1.0, False, keep_frames=True)
+    eps = [e for e in eps if e.kind != "reversed"]  # the expert's frames again, backwards
+    a = np.concatenate(
+        [models["fp32"].score_embeddings(torch.as_tensor(e.embeddings), e.phases) for e in eps]
     )
+    b = np.concatenate(
+        [
+            models["bf16"].score_embeddings(models["bf16"].embed_views(e.frames), e.phases)
+            for e in eps
+        ]
+    )
+    diff = np.abs(b - a)  # (steps, V): per view
+    mean_diff = np.abs(b.mean(1) - a.mean(1))  # the six-view mean, which the reward reads
+    spread, mean_spread = float(a.std()), float(a.mean(1).std())
 
-    frames = expert_frames(meta, args.episodes, args.every)
-    a, b = scores(fp32, scorer, frames), scores(bf16, scorer, frames)
-    spread = a.reshape(-1, a.shape[-1]).std(0)  # fp32 scores' spread over frames and views
-    diff = np.abs(b - a).reshape(-1, a.shape[-1])
-    # the multi-view mean is what the reward reads
-    mean_diff = np.abs(b.mean(1) - a.mean(1))
-    mean_spread = a.mean(1).std(0)
-
-    pool = torch.as_tensor(frames.reshape(-1, *frames.shape[2:]))
-    batch = pool[torch.arange(args.batch) % pool.shape[0]]
-    img_per_s(fp32, batch), img_per_s(bf16, batch)  # warm-up
-    t32, t16 = [], []
+    frames = np.concatenate([e.frames for e in eps])
+    pool = frames.reshape(-1, *frames.shape[2:])
+    batch = pool[np.arange(args.batch) % len(pool)]
+    emb = {p: m.embedder for p, m in models.items()}
+    img_per_s(emb["fp32"], batch), img_per_s(emb["bf16"], batch)  # warm-up
+    t = {"fp32": [], "bf16": []}
     for _ in range(args.blocks):
-        t32.append(img_per_s(fp32, batch))
-        t16.append(img_per_s(bf16, batch))
-    r32, r16 = float(np.median(t32)), float(np.median(t16))
+        for p in t:
+            t[p].append(img_per_s(emb[p], batch))
+    r32, r16 = float(np.median(t["fp32"])), float(np.median(t["bf16"]))
+    meta = emb["fp32"].meta
     out = {
         "student": args.student,
         "architecture": meta["architecture"],
         "resolution": meta["resolution"],
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "threads": args.threads,
-        "frames": int(frames.shape[0]),
-        "views": int(frames.shape[1]),
+        "episodes": len(eps),
+        "steps": int(a.shape[0]),
+        "views": int(a.shape[1]),
         "img_per_s": {"fp32": r32, "bf16": r16},
         "speedup_bf16": r16 / r32,
-        "per_view_score": {
-            "max_abs_diff": diff.max(0).tolist(),
-            "mean_abs_diff": diff.mean(0).tolist(),
-            "fp32_spread": spread.tolist(),
+        "per_view_reward": {
+            "mean_abs_diff": float(diff.mean()),
+            "max_abs_diff": float(diff.max()),
+            "fp32_spread": spread,
         },
-        "view_mean_score": {
-            "max_abs_diff": mean_diff.max(0).tolist(),
-            "fp32_spread": mean_spread.tolist(),
-            "diff_over_spread": (mean_diff.max(0) / mean_spread).tolist(),
+        "view_mean_reward": {
+            "max_abs_diff": float(mean_diff.max()),
+            "fp32_spread": mean_spread,
+            "max_diff_over_spread": float(mean_diff.max() / mean_spread),
         },
     }
     print(
         f"{meta['architecture']} at {meta['resolution']} px, {args.threads} thread(s), "
-        f"{torch.backends.cpu.get_cpu_capability()}: fp32 {r32:.0f} img/s, bf16 {r16:.0f} img/s "
+        f"{out['cpu_capability']}: fp32 {r32:.0f} img/s, bf16 {r16:.0f} img/s "
         f"-> ratio bf16/fp32 {r16 / r32:.2f}x"
     )
-    for j, _ in enumerate(targets):
-        print(
-            f"  micro-task {j} ({meta['prompt_roles'][1 + j]}): per-view score |bf16 - fp32| "
-            f"mean {diff[:, j].mean():.2e}, max {diff[:, j].max():.2e} against an fp32 spread "
-            f"of {spread[j]:.2e}; six-view mean max {mean_diff[:, j].max():.2e} "
-            f"({mean_diff[:, j].max() / mean_spread[j]:.1%} of its spread)"
-        )
-    print(f"  on {frames.shape[0]} expert steps x {frames.shape[1]} views")
+    print(
+        f"  reward per view |bf16 - fp32|: mean {diff.mean():.2e}, max {diff.max():.2e}, against "
+        f"an fp32 spread of {spread:.2e}; six-view mean: max {mean_diff.max():.2e} "
+        f"({mean_diff.max() / mean_spread:.1%} of its spread {mean_spread:.2e})"
+    )
+    print(f"  on {a.shape[0]} steps x {a.shape[1]} views of {len(eps)} expert and failed episodes")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)

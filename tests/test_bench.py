@@ -265,17 +265,17 @@ def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
 
 def test_student_precision_bench_compares_fp32_and_bf16_on_expert_frames(tmp_path):
     """bench/student_precision.py on the shipped lift student: both speeds and their ratio, and
-    bf16 really runs (its scores move, by less than the fp32 scores' spread over frames)."""
+    bf16 really runs (its rewards move, by less than the fp32 rewards' spread over steps)."""
     out = tmp_path / "p.json"
     proc = _bench(
         "student_precision.py",
         "docs/distill/students/lift-s96-refresh0",
-        *("--episodes", "1", "--every", "10", "--batch", "12", "--blocks", "1"),
-        *("--json", str(out)),
+        *("--episodes", "1", "--batch", "12", "--blocks", "1", "--json", str(out)),
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "ratio bf16/fp32" in proc.stdout
     got = json.loads(out.read_text())
     assert got["img_per_s"]["fp32"] > 0 and got["img_per_s"]["bf16"] > 0
-    diff, spread = got["per_view_score"]["max_abs_diff"], got["per_view_score"]["fp32_spread"]
-    assert len(diff) == 3 and all(0 < d < s for d, s in zip(diff, spread))
+    assert got["episodes"] == 2 and got["views"] == 6  # one expert, one failed
+    per_view = got["per_view_reward"]
+    assert 0 < per_view["max_abs_diff"] < per_view["fp32_spread"]
