@@ -267,6 +267,10 @@ def test_sigterm_saves_a_checkpoint_and_resume_continues(tmp_path):
     assert state["env_steps"] >= 240  # it stops within a rollout, at whatever step it was
     res = _resume(run, state["env_steps"] + 80)
     assert f"env step {state['env_steps']}" in res.stdout
+    # the message counts stages from 1 and names the 0-based index metrics.jsonl logs
+    stage = state["curriculum"]["stage_index"]
+    n = len(state["curriculum"]["stages"])
+    assert f"curriculum stage {stage + 1} of {n}, curriculum_stage {stage} in" in res.stdout
     assert ck.read_state(ck.latest_checkpoint(run))["env_steps"] > state["env_steps"]
 
 

@@ -290,7 +290,8 @@ def run_training(
             say(
                 f"resuming {run_dir} from {trainer.resumed_from.name} "
                 f"(env step {trainer.model.num_timesteps}, curriculum stage "
-                f"{trainer.curriculum.stage_index + 1})",
+                f"{trainer.curriculum.stage_index + 1} of {len(trainer.curriculum.stages)}, "
+                f"curriculum_stage {trainer.curriculum.stage_index} in metrics.jsonl)",
                 out=True,
             )
         return trainer.train()
