@@ -260,6 +260,28 @@ def test_a_killed_collection_resumes_at_the_missing_shard(tiny_student, tmp_path
     assert again["data"]["teacher_images"] == meta["data"]["teacher_images"]
 
 
+def test_run_progress_false_silences_the_bars_and_applies_on_resume(tiny_student, tmp_path, capsys):
+    """Logs of background jobs: `--set run.progress=false` turns the bars off as `--no-progress`
+    does, on a resume too (it changes only what the terminal shows, so it is not 'ignored')."""
+    out, meta = tiny_student
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "data" / "shard-00001.npz").unlink()
+    shutil.rmtree(copy / "train")
+    for f in ("config.json", "model.safetensors"):
+        (copy / f).unlink()
+    capsys.readouterr()
+    assert main(["distill", "--out", str(copy), "--resume", "--set", "run.progress=false"]) == 0
+    err = capsys.readouterr().err
+    assert "collect:" not in err and "ignored" not in err, err
+    assert json.loads((copy / "config.json").read_text())["sha256"] == meta["sha256"]
+    # and the bars are there without it (the test can fail)
+    (copy / "data" / "shard-00001.npz").unlink()
+    shutil.rmtree(copy / "train")
+    assert main(["distill", "--out", str(copy), "--resume"]) == 0
+    assert "collect:" in capsys.readouterr().err
+
+
 def test_an_existing_out_is_refused_without_resume(tiny_student):
     out, _ = tiny_student
     rc, err = _cli(

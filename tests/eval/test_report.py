@@ -118,7 +118,16 @@ def test_cli_report_on_the_surrogate(tmp_path, capsys):
     # the literal formula's defect is visible: clipped on every step at this score scale
     assert rep["variants"]["shaping=literal"]["clipped_fraction"] == 1.0
     assert b["clipped_fraction"] < 0.2
-    assert "VOC" in capsys.readouterr().out
+    got = capsys.readouterr()
+    assert "VOC" in got.out and "reward-report:" in got.err  # the bar, by default
+
+
+@pytest.mark.parametrize("flag", [["--no-progress"], ["--set", "run.progress=false"]])
+def test_cli_report_without_bars(tmp_path, capsys, flag):
+    rc = main(["reward-report", "surrogate", "--episodes", "1", "--bootstrap", "0"]
+              + ["--variants", "base", "--out", str(tmp_path / "r"), *flag])  # fmt: skip
+    assert rc == 0
+    assert "reward-report:" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -45,7 +45,9 @@ def add_parser(sub) -> None:
         "(distill.policy_episodes), label the frames with the teacher, fine-tune the student on "
         "all the data (distill.refresh_epochs); the student before it stays in DIR/before-refresh",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bars (as --set run.progress=false)"
+    )
 
 
 def run(args) -> int:
@@ -66,8 +68,12 @@ def run(args) -> int:
         if not saved.is_file():
             raise RmtlError(f"--resume: {out} holds no distillation ({CONFIG_COPY} missing)")
         refresh_keys = [o for o in args.overrides if o.split("=", 1)[0] in REFRESH_KEYS]
-        cfg = load_config(saved, refresh_keys if args.policy else [])
-        ignored = [o for o in args.overrides if not (args.policy and o in refresh_keys)]
+        # run.progress changes only what the terminal shows: it applies on every resume
+        shown = [o for o in args.overrides if o.split("=", 1)[0] == "run.progress"]
+        cfg = load_config(saved, (refresh_keys if args.policy else []) + shown)
+        ignored = [
+            o for o in args.overrides if o not in shown and not (args.policy and o in refresh_keys)
+        ]
         if ignored:
             print(
                 f"note: --resume uses the config saved in {saved}; ignored: "
@@ -81,13 +87,14 @@ def run(args) -> int:
             raise RmtlError(f"--out: {out} exists and is not empty; choose another or --resume it")
         check_teacher(cfg)
         check_can_create(out, "--out")
+    bars = not args.no_progress and cfg.run.progress
     if args.policy:
         if not args.resume:
             raise RmtlError(
                 "--policy refreshes an existing student: rmtl distill --out DIR --resume "
                 "--policy RUN"
             )
-        meta = refresh(cfg, out, args.policy, progress_bar=not args.no_progress)
+        meta = refresh(cfg, out, args.policy, progress_bar=bars)
         r = meta["refresh"]
         b, a = r["held_out_error"]["before"], r["held_out_error"]["after"]
         rnd = r.get("round", 0)
@@ -106,7 +113,7 @@ def run(args) -> int:
         return 0
     created = not out.exists()
     try:
-        meta = distill(cfg, out, resume=args.resume, progress_bar=not args.no_progress)
+        meta = distill(cfg, out, resume=args.resume, progress_bar=bars)
     except RmtlError:
         if created and out.exists() and not any((out / "data").glob("shard-*.npz")):
             import shutil

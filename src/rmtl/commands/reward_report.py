@@ -52,6 +52,9 @@ def add_parser(sub) -> None:
         help="also write the simulated episodes (frames, micro-tasks, progress) to DIR in the "
         "recorded format",
     )
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bars (as --set run.progress=false)"
+    )
 
 
 def run(args) -> int:
@@ -98,6 +101,7 @@ def run(args) -> int:
         recorded=recorded,
         save_episodes=save,
         policy=args.policy,
+        progress_bar=not args.no_progress and cfg.run.progress,
     )
     b = rep["variants"]["base"]
     vocs = ", ".join(f"{k} {format_ci(v)}" for k, v in b["voc"].items() if k != "overall")
