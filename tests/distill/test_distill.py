@@ -242,14 +242,19 @@ def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_p
     assert again["data"]["collected_this_session"]["rollouts"] == 0
 
 
-def test_a_killed_collection_resumes_at_the_missing_shard(tiny_student, tmp_path):
-    out, meta = tiny_student
-    copy = tmp_path / "copy"
-    shutil.copytree(out, copy)
+def _as_if_killed_in_collection(copy):
+    """Leave a copied student folder as a distillation killed before its last shard was written."""
     (copy / "data" / "shard-00001.npz").unlink()
     shutil.rmtree(copy / "train")
     for f in ("config.json", "model.safetensors"):
         (copy / f).unlink()
+
+
+def test_a_killed_collection_resumes_at_the_missing_shard(tiny_student, tmp_path):
+    out, meta = tiny_student
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    _as_if_killed_in_collection(copy)
     rc = main(["distill", "--out", str(copy), "--resume", "--no-progress"])
     assert rc == 0
     again = json.loads((copy / "config.json").read_text())
@@ -266,10 +271,7 @@ def test_run_progress_false_silences_the_bars_and_applies_on_resume(tiny_student
     out, meta = tiny_student
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    (copy / "data" / "shard-00001.npz").unlink()
-    shutil.rmtree(copy / "train")
-    for f in ("config.json", "model.safetensors"):
-        (copy / f).unlink()
+    _as_if_killed_in_collection(copy)
     capsys.readouterr()
     assert main(["distill", "--out", str(copy), "--resume", "--set", "run.progress=false"]) == 0
     err = capsys.readouterr().err
