@@ -41,7 +41,7 @@ def main() -> None:
         env.close()
     air = np.asarray(heights) > a.air
     ok = np.asarray(res.episode_success)
-    label = " [PRIVILEGED reward]" if cfg.privileged else ""
+    label = cfg.reward_tag  # DISTILLED and/or PRIVILEGED, as rmtl eval marks it
     lo, hi = res.ci95
     print(
         f"{ckpt}{label}: success {res.success_rate:.3f} [{lo:.3f}, {hi:.3f}] over {a.episodes} "
