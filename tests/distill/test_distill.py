@@ -277,11 +277,15 @@ def test_run_progress_false_silences_the_bars_and_applies_on_resume(tiny_student
     err = capsys.readouterr().err
     assert "collect:" not in err and "ignored" not in err, err
     assert json.loads((copy / "config.json").read_text())["sha256"] == meta["sha256"]
-    # and the bars are there without it (the test can fail)
+    # and the bars are there without it (the test can fail); a key a resume does not take is
+    # named as ignored, and is: the same weights again
     (copy / "data" / "shard-00001.npz").unlink()
     shutil.rmtree(copy / "train")
-    assert main(["distill", "--out", str(copy), "--resume"]) == 0
-    assert "collect:" in capsys.readouterr().err
+    assert main(["distill", "--out", str(copy), "--resume", "--set", "distill.epochs=3"]) == 0
+    err = capsys.readouterr().err
+    assert "collect:" in err
+    assert "ignored: --set distill.epochs=3 (only run.progress apply" in err, err
+    assert json.loads((copy / "config.json").read_text())["sha256"] == meta["sha256"]
 
 
 def test_an_existing_out_is_refused_without_resume(tiny_student):

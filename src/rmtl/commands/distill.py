@@ -55,6 +55,7 @@ def run(args) -> int:
     from rmtl.distill.command import (
         CONFIG_COPY,
         REFRESH_KEYS,
+        RESUME_KEYS,
         RUN_INFO,
         check_teacher,
         distill,
@@ -67,18 +68,16 @@ def run(args) -> int:
         saved = out / CONFIG_COPY
         if not saved.is_file():
             raise RmtlError(f"--resume: {out} holds no distillation ({CONFIG_COPY} missing)")
-        refresh_keys = [o for o in args.overrides if o.split("=", 1)[0] in REFRESH_KEYS]
-        # run.progress changes only what the terminal shows: it applies on every resume
-        shown = [o for o in args.overrides if o.split("=", 1)[0] == "run.progress"]
-        cfg = load_config(saved, (refresh_keys if args.policy else []) + shown)
-        ignored = [
-            o for o in args.overrides if o not in shown and not (args.policy and o in refresh_keys)
-        ]
+        takes = RESUME_KEYS + (REFRESH_KEYS if args.policy else ())
+        applied = [o for o in args.overrides if o.split("=", 1)[0] in takes]
+        cfg = load_config(saved, applied)
+        ignored = [o for o in args.overrides if o not in applied]
         if ignored:
             print(
                 f"note: --resume uses the config saved in {saved}; ignored: "
                 + " ".join(f"--set {o}" for o in ignored)
-                + (f" (with --policy only {', '.join(REFRESH_KEYS)} apply)" if args.policy else ""),
+                + f" (only {', '.join(takes)} apply"
+                + (")" if args.policy else "; with --policy also the refresh's keys)"),
                 file=sys.stderr,
             )
     else:

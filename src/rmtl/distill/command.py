@@ -22,6 +22,8 @@ REFRESH_KEYS = (
     "distill.standardise",
     "run.threads",
 )
+# keys every resume takes from --set: they change only what the terminal shows
+RESUME_KEYS = ("run.progress",)
 RUN_INFO = "distill.json"
 
 
