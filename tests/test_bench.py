@@ -239,7 +239,12 @@ def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
         sys.path.remove(str(ROOT / "bench"))
     base = {"data": {"teacher_images": 100}, "training": {"train_frames": 90, "epochs": 2}}
     w = whole_run(base, s_flops=1.0, t_flops=10.0, steps=50, views=2)
-    assert w["student_flop"] == {"labelling": 1000.0, "training": 540.0, "run": 100.0}
+    assert w["student_flop"] == {
+        "labelling": 1000.0,
+        "training": 540.0,
+        "run": 100.0,
+        "refresh_policies": 0.0,
+    }
     assert w["paper_flop"] == 1000.0 and w["refresh_rounds"] == 0
     assert w["ratio_paper_over_student"] == 1000.0 / 1640.0
     assert w["teacher_images_for_ratio_100"] == 0  # training and the run alone cost > 1/100
@@ -261,6 +266,21 @@ def test_distill_cost_counts_every_refresh_rounds_labels_and_training():
     assert w["teacher_images"] == 160 and w["refresh_rounds"] == 2
     assert w["student_flop"]["labelling"] == 1600.0
     assert w["student_flop"]["training"] == 3.0 * (180 + 120 + 150)
+    # at the same success: a 50-step student run against a 300-step paper run, and the 40 steps
+    # that trained the refresh's policy count through the student
+    w = whole_run(base, 1.0, 10.0, steps=50, views=2, paper_steps=300, policy_steps=40)
+    assert w["paper_flop"] == 6000.0
+    assert w["student_flop"] == {
+        "labelling": 1000.0,
+        "training": 540.0,
+        "run": 100.0,
+        "refresh_policies": 80.0,
+    }
+    assert w["ratio_paper_over_student"] == 6000.0 / 1720.0
+    assert whole_run(base, 1.0, 10.0, 50, 2)["paper_steps"] == 50  # default: the run's own length
+    # the allowance shrinks by what the policies cost: 200k steps x 2 views x 0.001 = 400 FLOP
+    cheap = whole_run(base, 0.001, 10.0, 500_000, 2, policy_steps=200_000)
+    assert cheap["teacher_images_for_ratio_100"] == int((1e5 - 0.54 - 1000.0 - 400.0) / 10.0)
 
 
 def test_student_precision_bench_compares_fp32_and_bf16_on_expert_frames(tmp_path):
