@@ -68,6 +68,57 @@ def test_distillation_recovers_a_known_pixel_teacher(tmp_path):
     np.testing.assert_allclose(got, trained, atol=1e-4)
 
 
+def test_the_signal_check_reads_within_view_correlation_not_the_views_offsets():
+    """A student of a teacher without signal agrees with it only on the cameras' fixed offsets: its
+    pooled correlation is high, within a view it is zero, and the check says it follows nothing.
+    One whose contrast follows the teacher's frame to frame in every view passes."""
+    from rmtl.distill.train import signal_check, within_view_corr
+
+    rng = np.random.default_rng(0)
+    n, V = 3000, 6
+    views = np.arange(n) % V
+    offset = np.array([-6.0, -3.0, -1.0, 1.0, 3.0, 6.0])[
+        views
+    ]  # each camera's fixed offset, shared
+    teacher = offset + rng.normal(0, 1, n)
+    noise_student = offset + rng.normal(0, 1, n)  # the offsets, and noise of its own
+    follower = offset + 0.3 * (teacher - offset) + rng.normal(0, 1, n)
+    assert np.corrcoef(noise_student, teacher)[0, 1] > 0.8  # pooled: looks like agreement
+    assert abs(within_view_corr(noise_student, teacher, views)) < 0.05
+    r = within_view_corr(follower, teacher, views)
+    assert 0.2 < r < 0.4  # 0.3 / sqrt(1.09) = 0.29 in expectation
+    per_prompt = {
+        "baseline": {"corr": 0.9},
+        "target0": {"within_view_corr": within_view_corr(noise_student, teacher, views)},
+        "target1": {"within_view_corr": r},
+    }
+    sig = signal_check(per_prompt, n)
+    assert sig["threshold"] == pytest.approx(3 / np.sqrt(n))
+    assert sig["follows"] == ["target1"] and set(sig["within_view_corr"]) == {"target0", "target1"}
+    assert signal_check({"target0": per_prompt["target0"]}, n)["follows"] == []
+
+
+def test_a_student_that_follows_nothing_is_warned_of_at_training():
+    from rmtl.vlm.student_folder import signal_warning
+
+    def sig(follows):
+        return {"threshold": 0.05, "within_view_corr": {"target0": 0.01}, "follows": follows}
+
+    def meta(base, after=None):
+        m = {"training": {"validation": {"signal": base}}}
+        if after is not None:
+            m["refresh"] = {"held_out_error": {"after": {"policy_rollouts": {"signal": after}}}}
+        return m
+
+    w = signal_warning(meta(sig([])))
+    assert w.startswith("warning: this student follows its teacher within a view on no prompt")
+    assert "target0 +0.01" in w and "0.050" in w
+    assert signal_warning(meta(sig(["target0"]))) is None
+    assert signal_warning(meta(sig([]), after=sig(["target1"]))) is None  # the refresh taught it
+    assert signal_warning(meta(sig([]), after=sig([]))) is not None
+    assert signal_warning({"training": {"validation": {"rmse_std": 1.0}}}) is None  # older folder
+
+
 def test_save_load_round_trip_is_exact(tmp_path):
     torch.manual_seed(0)
     m = StudentEncoder("PE-Core-T-16-384", 32, 16)
@@ -137,7 +188,7 @@ def test_a_config_with_the_student_reads_it_and_labels_it(tiny_student):
 
 @pytest.mark.slow
 def test_a_preset_with_the_student_trains_a_few_hundred_steps(tiny_student, tmp_path, capsys):
-    out, _ = tiny_student
+    out, meta = tiny_student
     rc = main(
         [
             "train",
@@ -166,6 +217,8 @@ def test_a_preset_with_the_student_trains_a_few_hundred_steps(tiny_student, tmp_
     err = capsys.readouterr().err  # the run's notes say what the reward reads: pixels
     assert "DISTILLED from a PRIVILEGED teacher" in err
     assert "reads simulator state)" not in err
+    follows = meta["training"]["validation"]["signal"]["follows"]
+    assert ("within a view on no prompt" in err) == (not follows)
 
 
 def _cli(*args):
@@ -236,7 +289,14 @@ def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_p
     rc = main(["distill", "--out", str(copy), "--resume", "--no-progress"])
     assert rc == 0
     # the command it suggests trains the teacher's preset (the student's task), not the lift's
-    assert f"use it: rmtl train surrogate --set vlm.pretrained={copy}" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"use it: rmtl train surrogate --set vlm.pretrained={copy}" in printed
+    # what the student follows of its teacher within a view, per target prompt, is said and kept
+    sig = meta["training"]["validation"]["signal"]
+    assert set(sig["within_view_corr"]) >= {"target0", "target1", "target2"}
+    assert "baseline" not in sig["within_view_corr"]
+    assert "within-view correlation with the teacher (held out;" in printed
+    assert ("warning: within no view" in printed) == (not sig["follows"])
     again = json.loads((copy / "config.json").read_text())
     assert again["sha256"] == meta["sha256"]  # same data, same finished state: same weights
     assert again["data"]["collected_this_session"]["rollouts"] == 0
@@ -325,7 +385,9 @@ def test_the_on_policy_refresh_fine_tunes_on_a_policys_rollouts(tiny_student, tm
     args = ["distill", "--out", str(copy), "--resume", "--no-progress", "--policy", str(run)]
     rc = main([*args, "--set", "distill.policy_episodes=2", "--set", "distill.refresh_epochs=1"])
     assert rc == 0
-    assert "refreshed on 2 rollouts" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "refreshed on 2 rollouts" in printed
+    assert "within-view correlation with the teacher (on the policy's rollouts;" in printed
     new = json.loads((copy / "config.json").read_text())
     r = new["refresh"]
     assert r["data"]["rollouts_by_kind"] == {"policy": 2}

@@ -50,6 +50,28 @@ def add_parser(sub) -> None:
     )
 
 
+def signal_lines(v: dict, where: str) -> list[str]:
+    """What the student follows of its teacher within a view (``validation``'s ``signal``), and a
+    warning where it follows it on no prompt."""
+    sig = v.get("signal")
+    if not sig or not sig["within_view_corr"]:
+        return []
+    rs = ", ".join(f"{k} {x:+.2f}" for k, x in sig["within_view_corr"].items())
+    th = sig["threshold"]
+    lines = [
+        f"  within-view correlation with the teacher ({where}; a prompt's cosine minus the "
+        f"baseline's): {rs}; above {th:.3f} (3 standard errors): "
+        + (", ".join(sig["follows"]) or "none")
+    ]
+    if not sig["follows"]:
+        lines.append(
+            "  warning: within no view does this student follow its teacher: its reward would be "
+            "its own function of the image, not the teacher's (a student of the zero-signal "
+            "surrogate looks like this); check the teacher, or distil with more data"
+        )
+    return lines
+
+
 def run(args) -> int:
     from rmtl.config.load import load_config
     from rmtl.distill.command import (
@@ -107,6 +129,8 @@ def run(args) -> int:
             f"after; on the base rollouts {b['base_rollouts']['rmse_std']:.3f} -> "
             f"{a['base_rollouts']['rmse_std']:.3f}; teacher images {r['data']['teacher_images']}"
         )
+        for line in signal_lines(a["policy_rollouts"], "on the policy's rollouts"):
+            print(line)
         before = out / ("before-refresh" if not rnd else f"before-refresh{rnd}")
         print(f"  the student before this refresh: {before}")
         return 0
@@ -137,6 +161,8 @@ def run(args) -> int:
         print(
             f"  held-out error (standardised cosine RMSE): {v['rmse_std']:.3f}; per view: {views}"
         )
+        for line in signal_lines(v, "held out"):
+            print(line)
     # the teacher's own preset: it is of the student's task and scores the student's prompts
     print(f"  use it: rmtl train {cfg.preset} --set vlm.pretrained={out}")
     (out / RUN_INFO).write_text(json.dumps({"argv": sys.argv, "teacher": args.teacher}) + "\n")

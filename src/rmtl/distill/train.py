@@ -133,9 +133,47 @@ def embed_all(model, frames: np.ndarray, batch: int = 256) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, model.dim), np.float32)
 
 
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else float("nan")
+
+
+def within_view_corr(a: np.ndarray, b: np.ndarray, views: np.ndarray) -> float:
+    """The mean over views of corr(a, b) within each view (views where either is constant are
+    left out): what the student follows of its teacher from frame to frame in one camera, with
+    the cameras' fixed offsets (which a pooled correlation counts as agreement) taken out."""
+    rs = [_corr(a[views == v], b[views == v]) for v in np.unique(views)]
+    rs = [r for r in rs if np.isfinite(r)]
+    return float(np.mean(rs)) if rs else float("nan")
+
+
+SIGNAL_SE = 3.0
+"""How many standard errors (1/sqrt(frames)) a prompt's within-view correlation must reach for
+the student to count as following its teacher on it."""
+
+
+def signal_check(per_prompt: dict, frames: int) -> dict:
+    """Which prompts the student follows its teacher on within a view: the score's contrast
+    (target minus baseline cosine) correlates, within a view, above ``SIGNAL_SE`` standard errors
+    of zero. A student of a teacher without signal (the zero-signal surrogate) fails it on every
+    prompt, though its pooled ``corr`` can be as high as a real student's (the views' offsets)."""
+    threshold = SIGNAL_SE / float(np.sqrt(max(frames, 1)))
+    rs = {
+        role: p["within_view_corr"]
+        for role, p in per_prompt.items()
+        if role != "baseline" and "within_view_corr" in p
+    }
+    return {
+        "threshold": threshold,
+        "within_view_corr": rs,
+        "follows": sorted(r for r, x in rs.items() if np.isfinite(x) and x > threshold),
+    }
+
+
 def validation(model, data, val: np.ndarray, E: np.ndarray, mu, sd, names) -> dict:
-    """Held-out error: RMSE of the standardised cosines per view and per prompt, and the
-    correlation of the student's cosines with the teacher's per prompt."""
+    """Held-out error: RMSE of the standardised cosines per view and per prompt, the correlation
+    of the student's cosines with the teacher's per prompt (pooled over views), and per prompt
+    the within-view correlation of the score's contrast (its cosine minus the baseline's), which
+    ``signal`` reads: whether the student follows its teacher at all."""
     s = embed_all(model, data.frames[val])
     cs = s @ E.T
     ct = data.embeddings[val] @ E.T
@@ -146,16 +184,24 @@ def validation(model, data, val: np.ndarray, E: np.ndarray, mu, sd, names) -> di
         for v in range(data.n_views)
         if (views == v).any()
     }
+    roles = list(names["roles"])
+    base = roles.index("baseline") if "baseline" in roles else None
     per_prompt = {}
-    for j, role in enumerate(names["roles"]):
-        a, b = cs[:, j], ct[:, j]
-        r = float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else float("nan")
-        per_prompt[role] = {"rmse_std": float(np.sqrt(np.mean(z[:, j] ** 2))), "corr": r}
+    for j, role in enumerate(roles):
+        per_prompt[role] = {
+            "rmse_std": float(np.sqrt(np.mean(z[:, j] ** 2))),
+            "corr": _corr(cs[:, j], ct[:, j]),
+        }
+        if base is not None and j != base:
+            per_prompt[role]["within_view_corr"] = within_view_corr(
+                cs[:, j] - cs[:, base], ct[:, j] - ct[:, base], views
+            )
     return {
         "frames": int(val.sum()),
         "rmse_std": float(np.sqrt(np.mean(z**2))),
         "per_view_rmse_std": per_view,
         "per_prompt": per_prompt,
+        "signal": signal_check(per_prompt, int(val.sum())),
     }
 
 

@@ -269,6 +269,12 @@ def run_training(
                 f"note: preset {cfg.preset} is PRIVILEGED ({reads}); its "
                 "numbers measure the machinery, not a VLM method"
             )
+        if cfg.distilled:
+            from rmtl.vlm.student_folder import read_student_config, signal_warning
+
+            warning = signal_warning(read_student_config(cfg.vlm.pretrained))
+            if warning:
+                say(warning)
         if resume_dir is not None:
             step = int(trainer.model.num_timesteps)
             if budget is not None:

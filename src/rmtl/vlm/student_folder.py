@@ -22,6 +22,7 @@ __all__ = [
     "is_student_dir",
     "missing_prompts",
     "read_student_config",
+    "signal_warning",
     "student_facts",
 ]
 
@@ -89,3 +90,23 @@ def student_facts(path) -> StudentFacts:
 def missing_prompts(facts: StudentFacts, prompts: list[str]) -> list[str]:
     have = set(facts.prompts)
     return [p for p in prompts if p not in have]
+
+
+def signal_warning(meta: dict) -> str | None:
+    """A one-line warning where a student follows its teacher within a view on no prompt, on
+    every held-out set its folder measured it on (``rmtl distill``'s signal check: the base
+    validation and, after a refresh, the latest round's base and policy rollouts); None where it
+    follows it on some prompt, or where the folder predates the check."""
+    checks = [((meta.get("training") or {}).get("validation") or {}).get("signal")]
+    after = ((meta.get("refresh") or {}).get("held_out_error") or {}).get("after") or {}
+    checks += [(after.get(k) or {}).get("signal") for k in ("base_rollouts", "policy_rollouts")]
+    checks = [c for c in checks if c and c.get("within_view_corr")]
+    if not checks or any(c.get("follows") for c in checks):
+        return None
+    rs = ", ".join(f"{k} {x:+.2f}" for k, x in checks[-1]["within_view_corr"].items())
+    return (
+        "warning: this student follows its teacher within a view on no prompt (held-out "
+        f"within-view correlations {rs}, none above {checks[-1]['threshold']:.3f}): its reward "
+        "is its own function of the image, not the teacher's, so what this run learns is no "
+        "evidence of the teacher's signal"
+    )
