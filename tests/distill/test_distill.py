@@ -95,7 +95,26 @@ def test_the_signal_check_reads_within_view_correlation_not_the_views_offsets():
     sig = signal_check(per_prompt, n)
     assert sig["threshold"] == pytest.approx(3 / np.sqrt(n))
     assert sig["follows"] == ["target1"] and set(sig["within_view_corr"]) == {"target0", "target1"}
+    assert sig["reversed"] == []
+    backwards = {"target0": {"within_view_corr": within_view_corr(-follower, teacher, views)}}
+    assert signal_check(backwards, n)["reversed"] == ["target0"]
     assert signal_check({"target0": per_prompt["target0"]}, n)["follows"] == []
+
+
+def test_distill_prints_what_is_followed_reversed_or_nothing():
+    from rmtl.commands.distill import signal_lines
+
+    def v(rs, follows, reversed_):
+        sig = {"threshold": 0.05, "within_view_corr": rs, "follows": follows}
+        return {"signal": {**sig, "reversed": reversed_}}
+
+    lines = signal_lines(v({"target0": 0.3, "target2": -0.2}, ["target0"], ["target2"]), "held out")
+    assert len(lines) == 1 and "target0 +0.30, target2 -0.20" in lines[0]
+    assert "above 0.050 (3 standard errors): target0; below -0.050 (reversed): target2" in lines[0]
+    lines = signal_lines(v({"target0": 0.01}, [], []), "held out")
+    assert len(lines) == 2 and ": none" in lines[0] and "reversed" not in lines[0]
+    assert lines[1].startswith("  warning: within no view does this student follow its teacher")
+    assert signal_lines({"rmse_std": 1.0}, "held out") == []  # a folder from before the check
 
 
 def test_a_student_that_follows_nothing_is_warned_of_at_training():

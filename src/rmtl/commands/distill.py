@@ -62,6 +62,11 @@ def signal_lines(v: dict, where: str) -> list[str]:
         f"  within-view correlation with the teacher ({where}; a prompt's cosine minus the "
         f"baseline's): {rs}; above {th:.3f} (3 standard errors): "
         + (", ".join(sig["follows"]) or "none")
+        + (
+            f"; below -{th:.3f} (reversed): {', '.join(sig['reversed'])}"
+            if sig.get("reversed")
+            else ""
+        )
     ]
     if not sig["follows"]:
         lines.append(

@@ -154,8 +154,9 @@ the student to count as following its teacher on it."""
 def signal_check(per_prompt: dict, frames: int) -> dict:
     """Which prompts the student follows its teacher on within a view: the score's contrast
     (target minus baseline cosine) correlates, within a view, above ``SIGNAL_SE`` standard errors
-    of zero. A student of a teacher without signal (the zero-signal surrogate) fails it on every
-    prompt, though its pooled ``corr`` can be as high as a real student's (the views' offsets)."""
+    of zero (``reversed``: below minus that). A student of a teacher without signal (the
+    zero-signal surrogate) fails it on every prompt, though its pooled ``corr`` can be as high as
+    a real student's (the views' offsets)."""
     threshold = SIGNAL_SE / float(np.sqrt(max(frames, 1)))
     rs = {
         role: p["within_view_corr"]
@@ -166,6 +167,8 @@ def signal_check(per_prompt: dict, frames: int) -> dict:
         "threshold": threshold,
         "within_view_corr": rs,
         "follows": sorted(r for r, x in rs.items() if np.isfinite(x) and x > threshold),
+        # it tracks its teacher backwards there: a reward that pushes the wrong way
+        "reversed": sorted(r for r, x in rs.items() if np.isfinite(x) and x < -threshold),
     }
 
 
