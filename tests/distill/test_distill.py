@@ -113,7 +113,7 @@ def test_distill_prints_what_is_followed_reversed_or_nothing():
     assert "above 0.050 (3 standard errors): target0; below -0.050 (reversed): target2" in lines[0]
     lines = signal_lines(v({"target0": 0.01}, [], []), "held out")
     assert len(lines) == 2 and ": none" in lines[0] and "reversed" not in lines[0]
-    assert lines[1].startswith("  warning: within no view does this student follow its teacher")
+    assert lines[1].startswith("  warning: held out, this student follows its teacher within a")
     assert signal_lines({"rmse_std": 1.0}, "held out") == []  # a folder from before the check
 
 
@@ -315,7 +315,7 @@ def test_resume_of_a_finished_distillation_keeps_the_student(tiny_student, tmp_p
     assert set(sig["within_view_corr"]) >= {"target0", "target1", "target2"}
     assert "baseline" not in sig["within_view_corr"]
     assert "within-view correlation with the teacher (held out;" in printed
-    assert ("warning: within no view" in printed) == (not sig["follows"])
+    assert ("follows its teacher within a view on no prompt" in printed) == (not sig["follows"])
     again = json.loads((copy / "config.json").read_text())
     assert again["sha256"] == meta["sha256"]  # same data, same finished state: same weights
     assert again["data"]["collected_this_session"]["rollouts"] == 0

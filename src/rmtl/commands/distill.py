@@ -70,9 +70,10 @@ def signal_lines(v: dict, where: str) -> list[str]:
     ]
     if not sig["follows"]:
         lines.append(
-            "  warning: within no view does this student follow its teacher: its reward would be "
-            "its own function of the image, not the teacher's (a student of the zero-signal "
-            "surrogate looks like this); check the teacher, or distil with more data"
+            f"  warning: {where}, this student follows its teacher within a view on no prompt: "
+            "its reward would be its own function of the image, not the teacher's (a student of "
+            "the zero-signal surrogate looks like this); check the teacher, or distil with more "
+            "data"
         )
     return lines
 
