@@ -53,14 +53,15 @@ def add_parser(sub) -> None:
 def signal_lines(v: dict, where: str) -> list[str]:
     """What the student follows of its teacher within a view (``validation``'s ``signal``), and a
     warning where it follows it on no prompt."""
+    from rmtl.vlm.student_folder import signal_figures
+
     sig = v.get("signal")
     if not sig or not sig["within_view_corr"]:
         return []
-    rs = ", ".join(f"{k} {x:+.2f}" for k, x in sig["within_view_corr"].items())
     th = sig["threshold"]
     lines = [
         f"  within-view correlation with the teacher ({where}; a prompt's cosine minus the "
-        f"baseline's): {rs}; above {th:.3f} (3 standard errors): "
+        f"baseline's): {signal_figures(sig)}; above {th:.3f} (3 standard errors): "
         + (", ".join(sig["follows"]) or "none")
         + (
             f"; below -{th:.3f} (reversed): {', '.join(sig['reversed'])}"

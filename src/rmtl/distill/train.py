@@ -158,11 +158,7 @@ def signal_check(per_prompt: dict, frames: int) -> dict:
     zero-signal surrogate) fails it on every prompt, though its pooled ``corr`` can be as high as
     a real student's (the views' offsets)."""
     threshold = SIGNAL_SE / float(np.sqrt(max(frames, 1)))
-    rs = {
-        role: p["within_view_corr"]
-        for role, p in per_prompt.items()
-        if role != "baseline" and "within_view_corr" in p
-    }
+    rs = {role: p["within_view_corr"] for role, p in per_prompt.items() if "within_view_corr" in p}
     return {
         "threshold": threshold,
         "within_view_corr": rs,

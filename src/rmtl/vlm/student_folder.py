@@ -22,6 +22,7 @@ __all__ = [
     "is_student_dir",
     "missing_prompts",
     "read_student_config",
+    "signal_figures",
     "signal_warning",
     "student_facts",
 ]
@@ -92,6 +93,11 @@ def missing_prompts(facts: StudentFacts, prompts: list[str]) -> list[str]:
     return [p for p in prompts if p not in have]
 
 
+def signal_figures(sig: dict) -> str:
+    """A signal check's within-view correlations, one ``role +0.00`` per prompt."""
+    return ", ".join(f"{k} {x:+.2f}" for k, x in sig["within_view_corr"].items())
+
+
 def signal_warning(meta: dict) -> str | None:
     """A one-line warning where a student follows its teacher within a view on no prompt, on
     every held-out set its folder measured it on (``rmtl distill``'s signal check: the base
@@ -103,10 +109,10 @@ def signal_warning(meta: dict) -> str | None:
     checks = [c for c in checks if c and c.get("within_view_corr")]
     if not checks or any(c.get("follows") for c in checks):
         return None
-    rs = ", ".join(f"{k} {x:+.2f}" for k, x in checks[-1]["within_view_corr"].items())
     return (
         "warning: this student follows its teacher within a view on no prompt (held-out "
-        f"within-view correlations {rs}, none above {checks[-1]['threshold']:.3f}): its reward "
+        f"within-view correlations {signal_figures(checks[-1])}, none above "
+        f"{checks[-1]['threshold']:.3f}): its reward "
         "is its own function of the image, not the teacher's, so what this run learns is no "
         "evidence of the teacher's signal"
     )
