@@ -176,6 +176,44 @@ def test_tiny_student_folder_counts_every_teacher_call(tiny_student):
     assert set(meta["views"]) == set(meta["training"]["validation"]["per_view_rmse_std"])
 
 
+def test_signal_check_bench_reproduces_the_folders_own_validation(tiny_student, tmp_path):
+    """bench/signal_check.py scores a data folder's held-out rollouts with the same function and
+    split as the distillation: on the student's own folder it gives the figures in its
+    config.json; a folder with no shards, or of other views, is one line."""
+    from pathlib import Path
+
+    out, meta = tiny_student
+    bench = str(Path(__file__).resolve().parents[2] / "bench")
+    sys.path.insert(0, bench)
+    try:
+        from signal_check import check
+    finally:
+        sys.path.remove(bench)
+    got = check(out, [out])["students"][str(out)]
+    want = meta["training"]["validation"]
+    assert got["frames"] == want["frames"] > 0
+    assert got["rmse_std"] == pytest.approx(want["rmse_std"], rel=1e-5)
+    assert set(got["per_prompt"]) == set(want["per_prompt"])
+    for role, p in want["per_prompt"].items():
+        assert got["per_prompt"][role]["corr"] == pytest.approx(p["corr"], rel=1e-4, abs=1e-6)
+        if "within_view_corr" in p:
+            g = got["per_prompt"][role]["within_view_corr"]
+            assert g == pytest.approx(p["within_view_corr"], rel=1e-4, abs=1e-6)
+    assert got["signal"]["follows"] == want["signal"]["follows"]
+    assert got["teacher"]["preset"] == meta["teacher"]["preset"]
+    empty = tmp_path / "empty"
+    (empty / "data").mkdir(parents=True)
+    shutil.copy(out / "distill.yaml", empty / "distill.yaml")
+    with pytest.raises(SystemExit, match="no data/shard"):
+        check(empty, [out])
+    other = tmp_path / "other"
+    shutil.copytree(out, other)
+    cfg = re.sub(r"(?m)^ *- close_up\n", "", (other / "distill.yaml").read_text(), count=1)
+    (other / "distill.yaml").write_text(cfg)
+    with pytest.raises(SystemExit, match="distilled on views"):
+        check(other, [out])
+
+
 def test_the_plan_spreads_kinds_difficulties_and_failure_variants():
     cfg = load_config("surrogate", ["distill.episodes=40"])
     jobs = plan_jobs(cfg.distill)
