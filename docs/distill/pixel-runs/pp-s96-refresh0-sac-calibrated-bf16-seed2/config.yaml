@@ -172,7 +172,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 250000
+  total_steps: 150000
   seed: 2
   out_dir: /work/runs/s13
   name: pp-refresh0-bf16-seed2
