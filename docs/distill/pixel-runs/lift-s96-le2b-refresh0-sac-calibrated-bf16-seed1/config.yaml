@@ -169,7 +169,7 @@ eval:
   seed: 10000
   n_envs: 8
 run:
-  total_steps: 100000
+  total_steps: 150000
   seed: 1
   out_dir: /work/runs/s13
   name: le2-refresh0-stage1-seed1
