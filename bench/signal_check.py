@@ -30,7 +30,7 @@ def check(data_dir: Path, students: list[Path]) -> dict:
     import yaml
 
     from rmtl.distill.collect import load_dataset
-    from rmtl.distill.train import validation
+    from rmtl.distill.train import held_out, validation
     from rmtl.vlm.student import load_student
 
     cfg = yaml.safe_load((data_dir / "distill.yaml").read_text())
@@ -38,8 +38,7 @@ def check(data_dir: Path, students: list[Path]) -> dict:
     if n == 0:
         raise SystemExit(f"signal_check: no data/shard-*.npz in {data_dir}")
     data = load_dataset(data_dir, n)
-    every = int(cfg["distill"]["val_every"])
-    val = (data.rollout % every) == (every - 1)
+    val = held_out(data.rollout, int(cfg["distill"]["val_every"]))
     out = {
         "data": str(data_dir),
         "preset": cfg.get("preset"),
@@ -73,22 +72,21 @@ def main() -> None:
     a = p.parse_args()
     import torch
 
+    from rmtl.commands.distill import signal_lines
+
     torch.set_num_threads(a.threads)
     got = check(a.data, a.students)
     print(
         f"data {got['data']}: preset {got['preset']}, run.seed {got['run_seed']}, {got['shards']} shards"
     )
     for s, v in got["students"].items():
-        sig = v["signal"]
-        wv = " / ".join(f"{r} {x:+.3f}" for r, x in sig["within_view_corr"].items())
         pooled = " / ".join(f"{r} {p['corr']:.2f}" for r, p in v["per_prompt"].items())
         print(
             f"{s} (teacher {v['teacher']['preset']}, seed {v['teacher']['seed']}): "
-            f"{v['frames']} held-out frames, error {v['rmse_std']:.3f}\n"
-            f"  within view: {wv}; threshold {sig['threshold']:.3f}; follows: "
-            f"{', '.join(sig['follows']) or 'none'}; reversed: {', '.join(sig['reversed']) or 'none'}\n"
-            f"  pooled corr: {pooled}"
+            f"{v['frames']} held-out frames, error {v['rmse_std']:.3f}; pooled corr: {pooled}"
         )
+        for line in signal_lines(v, "held-out rollouts"):
+            print(line)
     if a.json:
         a.json.write_text(json.dumps(got, indent=1))
 

@@ -201,6 +201,16 @@ def test_signal_check_bench_reproduces_the_folders_own_validation(tiny_student, 
             assert g == pytest.approx(p["within_view_corr"], rel=1e-4, abs=1e-6)
     assert got["signal"]["follows"] == want["signal"]["follows"]
     assert got["teacher"]["preset"] == meta["teacher"]["preset"]
+    # the command prints rmtl distill's own signal lines for each student
+    proc = subprocess.run(
+        [sys.executable, f"{bench}/signal_check.py", str(out), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "within-view correlation with the teacher (held-out rollouts" in proc.stdout
+    assert f"{want['frames']} held-out frames" in proc.stdout
     empty = tmp_path / "empty"
     (empty / "data").mkdir(parents=True)
     shutil.copy(out / "distill.yaml", empty / "distill.yaml")

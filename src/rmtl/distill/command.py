@@ -233,7 +233,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
         policy_prefix,
         shard_counts,
     )
-    from rmtl.distill.train import prompt_table, train_student, validation
+    from rmtl.distill.train import held_out, prompt_table, train_student, validation
     from rmtl.run.build import make_embedder, make_reward_model
     from rmtl.vlm.student import load_student, save_student
     from rmtl.vlm.student_folder import CONFIG_NAME, WEIGHTS_NAME, read_student_config
@@ -283,7 +283,7 @@ def refresh(cfg, out: Path, run: str, progress_bar: bool = True) -> dict:
     texts, E, roles = prompt_table(cfg, embedder)
     role_list = [roles[t] for t in texts]
     names = {"views": list(cfg.render.views), "roles": role_list}
-    val = (data.rollout % d.val_every) == (d.val_every - 1)
+    val = held_out(data.rollout, d.val_every)
     lo = POLICY_INDEX + r * ROUND_STRIDE
     pol = (data.rollout >= lo) & (data.rollout < lo + ROUND_STRIDE)  # this round's
     C = data.embeddings[~val] @ E.T

@@ -168,6 +168,13 @@ def signal_check(per_prompt: dict, frames: int) -> dict:
     }
 
 
+def held_out(rollout: np.ndarray, val_every: int) -> np.ndarray:
+    """The validation mask: every ``val_every``-th rollout (``val_every - 1``, ``2 val_every - 1``,
+    ...), never trained on; the base training, the refresh and ``bench/signal_check.py`` all
+    split this way."""
+    return (rollout % val_every) == (val_every - 1)
+
+
 def validation(model, data, val: np.ndarray, E: np.ndarray, mu, sd, names) -> dict:
     """Held-out error: RMSE of the standardised cosines per view and per prompt, the correlation
     of the student's cosines with the teacher's per prompt (pooled over views), and per prompt
@@ -235,7 +242,7 @@ def train_student(
     model.requires_grad_(True)
     opt = torch.optim.AdamW(model.parameters(), lr=peak, weight_decay=d.weight_decay)
     gen = torch.Generator().manual_seed(cfg.run.seed)
-    val = (data.rollout % d.val_every) == (d.val_every - 1)
+    val = held_out(data.rollout, d.val_every)
     train_idx = np.flatnonzero(~val)
     if len(train_idx) == 0 or not val.any():
         from rmtl.errors import RmtlError
